@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# The whole test suite, from a fresh clone: builds sweep, builds the workers'
+# Python environment from the lock file (cached by its hash), then runs the
+# Rust tests (unit, mechanics with fixture workers, the real smoke
+# experiment) and the Python tests.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# Build output and the Python environment live outside the clone, so CI
+# reuses them between runs; cargo's fingerprints and the lock-file hash in
+# the environment's path decide what is rebuilt.
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/sweep/target}"
+export CARGO_TERM_COLOR=never
+
+echo "== build (release; the first build compiles polars and takes a while)"
+cargo build --release --locked --workspace --all-targets
+
+echo "== workers' Python environment"
+python="$("$CARGO_TARGET_DIR/release/sweep" setup)"
+echo "python: $python"
+
+echo "== Rust tests"
+cargo test --release --locked --workspace
+
+echo "== Python tests"
+PYTHONPATH=python_workers "$python" -m pytest python_workers/tests -q -p no:cacheprovider

@@ -1,0 +1,114 @@
+//! `sweep plan FILE`: the expansion and what a run would do, without running.
+
+use serde_json::json;
+
+use super::{EXIT_OK, Error, load};
+use crate::cli::PlanArgs;
+use crate::store::JobState;
+
+pub fn plan(args: PlanArgs) -> Result<i32, Error> {
+    let loaded = load(&args.experiment)?;
+    let (plan, store) = (&loaded.plan, &loaded.store);
+    store.check_experiment(&loaded.exp.name)?;
+    let states = store.job_states(plan)?;
+    let selected: Vec<&str> = plan
+        .select(&loaded.only)
+        .iter()
+        .map(|j| j.id.as_str())
+        .collect();
+    let ids: Vec<&str> = plan.jobs.iter().map(|j| j.id.as_str()).collect();
+    let superseded = store.superseded(&ids)?;
+    let rows: Vec<(&crate::plan::Job, &JobState)> = plan
+        .jobs
+        .iter()
+        .zip(states.iter())
+        .filter(|(j, _)| selected.contains(&j.id.as_str()))
+        .collect();
+    let count = |word: &str| rows.iter().filter(|(_, s)| s.word() == word).count();
+
+    if args.json {
+        let jobs: Vec<_> = rows
+            .iter()
+            .map(|(j, s)| {
+                json!({
+                    "id": j.id, "stage": j.stage, "env": j.env, "method": j.method, "seed": j.seed,
+                    "state": s.word(), "detail": s.detail(), "needs": j.needs,
+                    "threads": j.resources.threads, "gpus": j.resources.gpus,
+                    "memory_mb": j.resources.memory_mb,
+                    "time_limit_s": j.resources.time_limit.map(|d| d.as_secs_f64()),
+                    "params": j.params,
+                })
+            })
+            .collect();
+        let out = json!({
+            "experiment": loaded.exp.name,
+            "store": store.root,
+            "jobs": jobs,
+            "totals": {
+                "jobs": rows.len(), "done": count("done"), "pending": count("pending"),
+                "will_rerun": count("will rerun"), "failed": count("failed"),
+            },
+            "superseded": superseded,
+        });
+        println!("{}", serde_json::to_string_pretty(&out).expect("json"));
+        return Ok(EXIT_OK);
+    }
+
+    let width = rows
+        .iter()
+        .map(|(j, _)| j.id.len())
+        .max()
+        .unwrap_or(2)
+        .max(2);
+    let col = |rows: &[(&crate::plan::Job, &JobState)],
+               f: fn(&crate::plan::Job) -> String,
+               min: usize| {
+        rows.iter()
+            .map(|(j, _)| f(j).len())
+            .max()
+            .unwrap_or(0)
+            .max(min)
+    };
+    let (ws, we, wm) = (
+        col(&rows, |j| j.stage.clone(), 5),
+        col(&rows, |j| j.env.clone().unwrap_or_default(), 3),
+        col(&rows, |j| j.method.clone().unwrap_or_default(), 6),
+    );
+    println!(
+        "{:<width$}  {:<ws$}  {:<we$}  {:<wm$}  {:>4}  STATE",
+        "ID", "STAGE", "ENV", "METHOD", "SEED"
+    );
+    for (job, state) in &rows {
+        let detail = state.detail();
+        println!(
+            "{:<width$}  {:<ws$}  {:<we$}  {:<wm$}  {:>4}  {}{}",
+            job.id,
+            job.stage,
+            job.env.as_deref().unwrap_or("-"),
+            job.method.as_deref().unwrap_or("-"),
+            job.seed,
+            state.word(),
+            if detail.is_empty() {
+                String::new()
+            } else {
+                format!(" ({detail})")
+            },
+        );
+    }
+    println!(
+        "\n{} jobs: {} done, {} pending, {} will rerun, {} failed; store {}",
+        rows.len(),
+        count("done"),
+        count("pending"),
+        count("will rerun"),
+        count("failed"),
+        store.root.display()
+    );
+    if !superseded.is_empty() {
+        println!(
+            "{} superseded runs kept on disk (not in this plan; `sweep clean --superseded` removes them)",
+            superseded.len()
+        );
+    }
+    Ok(EXIT_OK)
+}

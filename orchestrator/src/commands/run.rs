@@ -1,0 +1,264 @@
+//! `sweep run FILE`: validate, plan, lock the store, run what is not done.
+
+use std::collections::BTreeSet;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tokio::sync::mpsc;
+
+use super::{EXIT_INTERRUPTED, EXIT_JOBS_FAILED, EXIT_OK, Error, load};
+use crate::cli::RunArgs;
+use crate::config::Worker;
+use crate::exec::local::{LocalExecutor, Summary};
+use crate::exec::runner::Context;
+use crate::plan::PROTOCOL;
+use crate::progress;
+use crate::provenance::SweepProvenance;
+use crate::python_env;
+use crate::store::{self, JobState, PlanEntry, PlanFile, State, StoreLock};
+
+pub fn run(args: RunArgs) -> Result<i32, Error> {
+    let loaded = load(&args.experiment)?;
+    let (exp, plan, store) = (&loaded.exp, &loaded.plan, &loaded.store);
+    if args.grace < 0.0 || !args.grace.is_finite() {
+        return Err(Error::Usage(
+            "--grace must be a number of seconds, 0 or more".into(),
+        ));
+    }
+    if args.jobs == Some(0) {
+        return Err(Error::Usage("--jobs must be at least 1".into()));
+    }
+
+    let selected = plan.select(&loaded.only);
+    let gpus_needed = selected.iter().map(|j| j.resources.gpus).max().unwrap_or(0) as usize;
+    let gpus = if gpus_needed > 0 {
+        detect_gpus()
+    } else {
+        Vec::new()
+    };
+    let max_threads = selected
+        .iter()
+        .map(|j| j.resources.threads)
+        .max()
+        .unwrap_or(1) as usize;
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let mut slots = args.jobs.unwrap_or((cores / max_threads).max(1));
+    if gpus_needed > 0 {
+        if gpus.len() < gpus_needed {
+            return Err(Error::Usage(format!(
+                "a job needs {gpus_needed} GPU(s) and {} were found\n  hint: set CUDA_VISIBLE_DEVICES, or set resources.gpus: 0 to run on CPU",
+                gpus.len()
+            )));
+        }
+        slots = slots.min(gpus.len() / gpus_needed);
+    }
+
+    // Everything above only read; from here on the store is ours.
+    store.check_experiment(&exp.name)?;
+    let _lock = StoreLock::acquire(store)?;
+    let mut states = store.job_states(plan)?;
+    if args.retry_failed {
+        for (job, state) in plan.jobs.iter().zip(states.iter_mut()) {
+            if let JobState::Failed(why) = state {
+                if let Some(mut status) = store.read_status(&job.id)? {
+                    status.budget_from = status.attempts.len();
+                    store::write_json(&store.run_dir(&job.id).join("status.json"), &status, true)?;
+                    *state = JobState::Rerun(format!("--retry-failed: {why}"));
+                }
+            }
+        }
+    }
+    store::atomic_write(
+        &store.root.join("experiment.yaml"),
+        exp.text.as_bytes(),
+        false,
+    )?;
+    let plan_file = PlanFile {
+        experiment: exp.name.clone(),
+        protocol: PROTOCOL,
+        sets: exp.sets.clone(),
+        jobs: plan.jobs.iter().map(PlanEntry::of).collect(),
+    };
+    store::write_json(&store.root.join("plan.json"), &plan_file, true)?;
+
+    let state_of = |id: &str| {
+        &states[plan
+            .jobs
+            .iter()
+            .position(|j| j.id == id)
+            .expect("job of plan")]
+    };
+    let to_run: Vec<String> = selected
+        .iter()
+        .filter(|j| state_of(&j.id).needs_run())
+        .map(|j| j.id.clone())
+        .collect();
+    let failed_before: BTreeSet<String> = plan
+        .jobs
+        .iter()
+        .filter(|j| matches!(state_of(&j.id), JobState::Failed(_)))
+        .map(|j| j.id.clone())
+        .collect();
+    let already_done = selected
+        .iter()
+        .filter(|j| *state_of(&j.id) == JobState::Done)
+        .count();
+    for job in &selected {
+        if let JobState::Failed(why) = state_of(&job.id) {
+            eprintln!(
+                "sweep: not rerunning {}: {why}\n  hint: --retry-failed grants a fresh retry budget",
+                job.id
+            );
+        }
+    }
+
+    let (argv, env) = worker_command(&loaded, !to_run.is_empty())?;
+    let ctx = Arc::new(Context {
+        store: store.clone(),
+        experiment: exp.name.clone(),
+        provenance: SweepProvenance::gather(
+            loaded.project.as_ref().map(|p| p.root.as_path()),
+            loaded.project.as_ref().map(|p| p.lock_file()).as_deref(),
+            &exp.sets,
+        ),
+        argv,
+        env,
+        grace: Duration::from_secs_f64(args.grace),
+        retries: args.retries,
+    });
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("tokio runtime");
+    let started = Instant::now();
+    let summary = runtime.block_on(async {
+        let (tx, rx) = mpsc::unbounded_channel();
+        let reporter = tokio::spawn(progress::report(args.progress, rx));
+        let executor = LocalExecutor { slots, gpus };
+        let result = executor
+            .run(ctx, plan, to_run, failed_before, already_done, tx)
+            .await;
+        let _ = reporter.await;
+        result
+    })?;
+    print_summary(&summary, store, started.elapsed());
+    Ok(if summary.stopped || !summary.interrupted.is_empty() {
+        EXIT_INTERRUPTED
+    } else if summary.all_ok() {
+        EXIT_OK
+    } else {
+        EXIT_JOBS_FAILED
+    })
+}
+
+/// The argv jobs start with and the environment it needs.
+fn worker_command(
+    loaded: &super::Loaded,
+    needed: bool,
+) -> Result<(Vec<String>, Vec<(String, String)>), Error> {
+    match &loaded.exp.worker {
+        Worker::Command(argv) => {
+            // `./x` and `../x` are relative to the experiment file, not to
+            // the run directory the worker starts in.
+            let base = std::path::absolute(loaded.exp.base_dir())
+                .unwrap_or_else(|_| loaded.exp.base_dir());
+            let argv = argv
+                .iter()
+                .map(|a| {
+                    if a.starts_with("./") || a.starts_with("../") {
+                        base.join(a).display().to_string()
+                    } else {
+                        a.clone()
+                    }
+                })
+                .collect();
+            Ok((argv, Vec::new()))
+        }
+        Worker::Default => {
+            let project = loaded
+                .project
+                .as_ref()
+                .expect("the default worker was validated against the project");
+            if !needed {
+                return Ok((Vec::new(), Vec::new()));
+            }
+            let python = python_env::interpreter(project)?;
+            let mut pythonpath = project.python_dir().display().to_string();
+            if let Ok(existing) = std::env::var("PYTHONPATH") {
+                if !existing.is_empty() {
+                    pythonpath = format!("{pythonpath}:{existing}");
+                }
+            }
+            let argv = vec![
+                python.display().to_string(),
+                "-m".into(),
+                "sweep_workers".into(),
+                "run".into(),
+            ];
+            Ok((argv, vec![("PYTHONPATH".into(), pythonpath)]))
+        }
+    }
+}
+
+/// GPU ids from `CUDA_VISIBLE_DEVICES`, else from `nvidia-smi -L`.
+fn detect_gpus() -> Vec<String> {
+    if let Ok(list) = std::env::var("CUDA_VISIBLE_DEVICES") {
+        return list
+            .split(',')
+            .map(str::trim)
+            .filter(|s| !s.is_empty())
+            .map(str::to_string)
+            .collect();
+    }
+    std::process::Command::new("nvidia-smi")
+        .arg("-L")
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| {
+            (0..String::from_utf8_lossy(&o.stdout).lines().count())
+                .map(|i| i.to_string())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn print_summary(s: &Summary, store: &store::Store, elapsed: Duration) {
+    let mut parts = vec![format!("{} succeeded", s.succeeded.len())];
+    for (n, word) in [
+        (s.failed.len(), "failed"),
+        (s.skipped.len(), "skipped (a needed job failed)"),
+        (s.interrupted.len(), "interrupted"),
+        (s.not_started, "not started"),
+    ] {
+        if n > 0 {
+            parts.push(format!("{n} {word}"));
+        }
+    }
+    if s.already_done > 0 {
+        parts.push(format!("{} already done", s.already_done));
+    }
+    eprintln!(
+        "sweep: {} in {:.1}s; store {}",
+        parts.join(", "),
+        elapsed.as_secs_f64(),
+        store.root.display()
+    );
+    for id in &s.failed {
+        let last = store.read_status(id).ok().flatten().and_then(|st| {
+            debug_assert!(st.state == State::Failed);
+            st.attempts.last().and_then(|a| a.message.clone())
+        });
+        eprintln!("  failed {id}: {}", last.unwrap_or_default());
+        eprintln!(
+            "    logs: {}",
+            store.run_dir(id).join("stderr.log").display()
+        );
+    }
+    if s.stopped || !s.interrupted.is_empty() {
+        eprintln!("  run the same command again to resume");
+    }
+}

@@ -1,0 +1,1271 @@
+//! Experiment files: the schema, `--set` overrides, and validation.
+//!
+//! [`load`] reads a YAML file into an [`Experiment`] or returns *every*
+//! problem it found, each with file, line, column and key. Nothing else in
+//! sweep reads YAML. The schema is documented in the README; in short:
+//!
+//! ```yaml
+//! name: smoke
+//! seeds: [0, 1]                 # or {count: 5, start: 0}
+//! envs: [reacher, hopper]       # or a mapping name -> {params, resources}
+//! methods: [env_reward]         # same forms as envs
+//! params: {total_steps: 500}    # given to every job
+//! stages:                       # optional; default: one `train` stage
+//!   - {name: train, over: [env, method, seed]}
+//! overrides:
+//!   - {when: {env: hopper}, params: {total_steps: 800}}
+//! resources: {threads: 1, memory: 4G, time_limit: 30m, gpus: 0}
+//! retry: {retries: 2, backoff: 5s}
+//! worker: {command: [python3, ./my_worker.py]}   # optional
+//! ```
+
+mod error;
+pub mod yaml;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+pub use error::{ConfigError, ConfigErrors, did_you_mean};
+use serde_json::Value as Json;
+use yaml::{Key, Node, Pos, Value};
+
+use crate::catalog::Catalog;
+
+/// Free-form parameters handed to workers; maps merge deeply.
+pub type Params = serde_json::Map<String, Json>;
+
+/// A validated experiment, ready to be planned.
+#[derive(Debug, Clone)]
+pub struct Experiment {
+    pub name: String,
+    pub description: Option<String>,
+    /// The file it was read from.
+    pub path: PathBuf,
+    /// The file's text, copied into the store as `experiment.yaml`.
+    pub text: String,
+    /// `--set` overrides as given, recorded in manifests.
+    pub sets: Vec<String>,
+    pub seeds: Vec<u64>,
+    pub envs: Vec<Entry>,
+    pub methods: Vec<Entry>,
+    pub params: Params,
+    pub resources: ResourcesPatch,
+    pub retry: RetryPolicy,
+    pub stages: Vec<Stage>,
+    pub overrides: Vec<Override>,
+    pub worker: Worker,
+}
+
+/// An environment or a method, with what it adds to every job it is in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Entry {
+    pub name: String,
+    pub params: Params,
+    pub resources: ResourcesPatch,
+}
+
+/// The grid dimensions a stage can expand over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Axis {
+    Env,
+    Method,
+    Seed,
+}
+
+impl Axis {
+    pub const ALL: [Axis; 3] = [Axis::Env, Axis::Method, Axis::Seed];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Axis::Env => "env",
+            Axis::Method => "method",
+            Axis::Seed => "seed",
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Stage {
+    pub name: String,
+    /// Which of env, method, seed this stage is expanded over.
+    pub over: Vec<Axis>,
+    /// Stages whose matching jobs must finish first.
+    pub needs: Vec<String>,
+    /// Only these methods, when the stage is over methods (default: all).
+    pub methods: Option<Vec<String>>,
+    /// The seed of every job when the stage is not over seeds.
+    pub seed: u64,
+    pub params: Params,
+    pub resources: ResourcesPatch,
+}
+
+impl Stage {
+    pub fn spans(&self, axis: Axis) -> bool {
+        self.over.contains(&axis)
+    }
+}
+
+/// Extra params/resources for the jobs that match `when`.
+#[derive(Debug, Clone)]
+pub struct Override {
+    pub when: Matcher,
+    pub params: Params,
+    pub resources: ResourcesPatch,
+}
+
+/// Selects jobs by stage, env, method and seed; an empty field matches all.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Matcher {
+    pub stages: Vec<String>,
+    pub envs: Vec<String>,
+    pub methods: Vec<String>,
+    pub seeds: Vec<u64>,
+}
+
+impl Matcher {
+    pub fn matches(&self, stage: &str, env: Option<&str>, method: Option<&str>, seed: u64) -> bool {
+        fn any(list: &[String], value: Option<&str>) -> bool {
+            list.is_empty() || value.is_some_and(|v| list.iter().any(|x| x == v))
+        }
+        any(&self.stages, Some(stage))
+            && any(&self.envs, env)
+            && any(&self.methods, method)
+            && (self.seeds.is_empty() || self.seeds.contains(&seed))
+    }
+}
+
+/// Per-job resources, each field optional so that layers can be merged.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ResourcesPatch {
+    pub threads: Option<u32>,
+    pub memory_mb: Option<u64>,
+    pub time_limit: Option<Duration>,
+    pub gpus: Option<u32>,
+}
+
+impl ResourcesPatch {
+    /// Fields set in `other` win.
+    pub fn apply(&mut self, other: &ResourcesPatch) {
+        self.threads = other.threads.or(self.threads);
+        self.memory_mb = other.memory_mb.or(self.memory_mb);
+        self.time_limit = other.time_limit.or(self.time_limit);
+        self.gpus = other.gpus.or(self.gpus);
+    }
+
+    pub fn resolve(&self) -> Resources {
+        Resources {
+            threads: self.threads.unwrap_or(1),
+            memory_mb: self.memory_mb,
+            time_limit: self.time_limit,
+            gpus: self.gpus.unwrap_or(0),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Resources {
+    pub threads: u32,
+    pub memory_mb: Option<u64>,
+    #[serde(serialize_with = "serialize_secs")]
+    pub time_limit: Option<Duration>,
+    pub gpus: u32,
+}
+
+fn serialize_secs<S: serde::Serializer>(d: &Option<Duration>, s: S) -> Result<S::Ok, S::Error> {
+    match d {
+        Some(d) => s.serialize_some(&d.as_secs_f64()),
+        None => s.serialize_none(),
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct RetryPolicy {
+    /// Retries after the first failed attempt.
+    pub retries: u32,
+    /// Wait before each retry.
+    pub backoff: Duration,
+}
+
+impl Default for RetryPolicy {
+    fn default() -> Self {
+        RetryPolicy {
+            retries: 2,
+            backoff: Duration::from_secs(1),
+        }
+    }
+}
+
+/// What runs a job: the project's Python workers, or any argv that speaks the
+/// worker protocol (the path of `job.json` is appended).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Worker {
+    Default,
+    Command(Vec<String>),
+}
+
+/// The directory paths in a custom worker command are resolved against.
+impl Experiment {
+    pub fn base_dir(&self) -> PathBuf {
+        self.path
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| PathBuf::from("."))
+    }
+}
+
+/// Reads, overrides and validates an experiment file.
+///
+/// `catalog` is consulted only when the file uses the default worker: then
+/// environment, method and stage names must be ones the workers implement.
+pub fn load(
+    path: &Path,
+    sets: &[String],
+    catalog: impl FnOnce() -> Result<Catalog, String>,
+) -> Result<Experiment, ConfigErrors> {
+    let source = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        ConfigErrors(vec![ConfigError {
+            source: source.clone(),
+            pos: None,
+            key: String::new(),
+            message: format!("cannot read the experiment file: {e}"),
+            hint: None,
+        }])
+    })?;
+    let mut root = yaml::parse(&text).map_err(|e| {
+        ConfigErrors(vec![ConfigError {
+            source: source.clone(),
+            pos: Some(e.pos),
+            key: String::new(),
+            message: format!("invalid YAML: {}", e.message),
+            hint: None,
+        }])
+    })?;
+    let mut reader = Reader::new(&source);
+    for (i, set) in sets.iter().enumerate() {
+        if let Err(e) = apply_set(&mut root, set, i + 1) {
+            reader.errors.push(e);
+        }
+    }
+    let experiment = reader.experiment(&root, path, text, sets);
+    if let Some(exp) = &experiment {
+        if exp.worker == Worker::Default {
+            match catalog() {
+                Ok(catalog) => reader.check_catalog(exp, &root, &catalog),
+                Err(message) => reader.errors.push(ConfigError {
+                    source: source.clone(),
+                    pos: None,
+                    key: String::new(),
+                    message,
+                    hint: Some(
+                        "set SWEEP_HOME to the sweep checkout, or give `worker: {command: [...]}`"
+                            .into(),
+                    ),
+                }),
+            }
+        }
+    }
+    match (experiment, reader.errors.is_empty()) {
+        (Some(exp), true) => Ok(exp),
+        _ => Err(ConfigErrors(reader.errors)),
+    }
+}
+
+/// Applies `a.b.c=value` to the tree before validation, so overrides are
+/// checked exactly like the file itself.
+fn apply_set(root: &mut Node, set: &str, index: usize) -> Result<(), ConfigError> {
+    let error = |message: String, hint: Option<String>| ConfigError {
+        source: format!("--set #{index} ({set})"),
+        pos: None,
+        key: set.split('=').next().unwrap_or("").to_string(),
+        message,
+        hint,
+    };
+    let Some((key, value)) = set.split_once('=') else {
+        return Err(error(
+            "expected KEY=VALUE".into(),
+            Some("for example --set params.total_steps=1000".into()),
+        ));
+    };
+    let pos = Pos { line: 0, col: 0 };
+    let value = yaml::parse_value(value, pos)
+        .map_err(|e| error(format!("invalid value: {}", e.message), None))?;
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(error("empty key segment".into(), None));
+    }
+    let mut node = root;
+    if node.value == Value::Null {
+        node.value = Value::Map(Vec::new());
+    }
+    for (i, part) in parts.iter().enumerate() {
+        let Value::Map(entries) = &mut node.value else {
+            return Err(error(
+                format!("`{}` is not a mapping", parts[..i].join(".")),
+                None,
+            ));
+        };
+        let idx = match entries.iter().position(|(k, _)| k.name == *part) {
+            Some(idx) => idx,
+            None => {
+                let fill = Value::Map(Vec::new());
+                entries.push((
+                    Key {
+                        name: part.to_string(),
+                        pos,
+                    },
+                    Node::new(fill, pos),
+                ));
+                entries.len() - 1
+            }
+        };
+        node = &mut entries[idx].1;
+    }
+    *node = value;
+    Ok(())
+}
+
+/// Converts the tree to typed config, collecting errors instead of stopping
+/// at the first.
+struct Reader<'s> {
+    source: &'s str,
+    errors: Vec<ConfigError>,
+}
+
+const TOP_KEYS: &[&str] = &[
+    "name",
+    "description",
+    "seeds",
+    "envs",
+    "methods",
+    "params",
+    "stages",
+    "overrides",
+    "resources",
+    "retry",
+    "worker",
+];
+
+impl<'s> Reader<'s> {
+    fn new(source: &'s str) -> Self {
+        Reader {
+            source,
+            errors: Vec::new(),
+        }
+    }
+
+    fn err(&mut self, pos: Pos, key: &str, message: impl Into<String>, hint: Option<String>) {
+        // Positions of `--set` values are line 0: report them as such.
+        let (source, pos) = if pos.line == 0 {
+            ("--set".to_string(), None)
+        } else {
+            (self.source.to_string(), Some(pos))
+        };
+        self.errors.push(ConfigError {
+            source,
+            pos,
+            key: key.to_string(),
+            message: message.into(),
+            hint,
+        });
+    }
+
+    fn expected(&mut self, node: &Node, key: &str, what: &str) {
+        self.err(
+            node.pos,
+            key,
+            format!("expected {what}, found {}", node.type_name()),
+            None,
+        );
+    }
+
+    /// The entries of a mapping, with unknown keys reported.
+    fn map<'n>(
+        &mut self,
+        node: &'n Node,
+        key: &str,
+        allowed: &[&str],
+    ) -> Option<&'n [(Key, Node)]> {
+        let Value::Map(entries) = &node.value else {
+            self.expected(node, key, "a mapping");
+            return None;
+        };
+        for (k, _) in entries {
+            if !allowed.contains(&k.name.as_str()) {
+                let hint = did_you_mean(&k.name, allowed.iter().copied())
+                    .map(|s| format!("did you mean `{s}`?"))
+                    .or_else(|| Some(format!("known keys: {}", allowed.join(", "))));
+                self.err(k.pos, &join(key, &k.name), "unknown key", hint);
+            }
+        }
+        Some(entries)
+    }
+
+    fn string(&mut self, node: &Node, key: &str) -> Option<String> {
+        match &node.value {
+            Value::Str(s) => Some(s.clone()),
+            _ => {
+                self.expected(node, key, "a string");
+                None
+            }
+        }
+    }
+
+    /// A name used in paths and job ids: letters, digits, `_` and `-`.
+    fn name(&mut self, node: &Node, key: &str) -> Option<String> {
+        let s = self.string(node, key)?;
+        if let Err(problem) = check_name(&s) {
+            self.err(node.pos, key, problem, None);
+            return None;
+        }
+        Some(s)
+    }
+
+    fn uint(&mut self, node: &Node, key: &str) -> Option<u64> {
+        match node.value {
+            Value::Int(i) if i >= 0 => Some(i as u64),
+            Value::Int(_) => {
+                self.err(node.pos, key, "must not be negative", None);
+                None
+            }
+            _ => {
+                self.expected(node, key, "a non-negative integer");
+                None
+            }
+        }
+    }
+
+    fn list<'n>(&mut self, node: &'n Node, key: &str) -> Option<&'n [Node]> {
+        match &node.value {
+            Value::Seq(items) => Some(items),
+            _ => {
+                self.expected(node, key, "a list");
+                None
+            }
+        }
+    }
+
+    /// A list of strings, or a single string standing for a list of one.
+    fn names(&mut self, node: &Node, key: &str) -> Vec<String> {
+        match &node.value {
+            Value::Str(_) => self.name(node, key).into_iter().collect(),
+            Value::Seq(items) => items
+                .iter()
+                .enumerate()
+                .filter_map(|(i, n)| self.name(n, &format!("{key}[{i}]")))
+                .collect(),
+            _ => {
+                self.expected(node, key, "a name or a list of names");
+                Vec::new()
+            }
+        }
+    }
+
+    fn params(&mut self, node: &Node, key: &str) -> Params {
+        match to_json(node) {
+            Ok(Json::Object(map)) => map,
+            Ok(Json::Null) => Params::new(),
+            Ok(_) => {
+                self.expected(node, key, "a mapping of parameters");
+                Params::new()
+            }
+            Err((pos, message)) => {
+                self.err(pos, key, message, None);
+                Params::new()
+            }
+        }
+    }
+
+    fn experiment(
+        &mut self,
+        root: &Node,
+        path: &Path,
+        text: String,
+        sets: &[String],
+    ) -> Option<Experiment> {
+        if root.value == Value::Null {
+            self.err(root.pos, "", "the experiment file is empty", None);
+            return None;
+        }
+        let entries = self.map(root, "", TOP_KEYS)?;
+        let get = |k: &str| {
+            entries
+                .iter()
+                .find(|(key, _)| key.name == k)
+                .map(|(_, v)| v)
+        };
+
+        let name = match get("name") {
+            Some(n) => self.name(n, "name"),
+            None => {
+                self.err(
+                    root.pos,
+                    "name",
+                    "missing; every experiment needs a name (it names the store directory)",
+                    None,
+                );
+                None
+            }
+        };
+        let description = get("description").and_then(|n| self.string(n, "description"));
+        let seeds = match get("seeds") {
+            Some(n) => self.seeds(n),
+            None => vec![0],
+        };
+        let envs = self.entries(get("envs"), "envs", root.pos);
+        let methods = self.entries(get("methods"), "methods", root.pos);
+        let params = get("params")
+            .map(|n| self.params(n, "params"))
+            .unwrap_or_default();
+        let resources = get("resources")
+            .map(|n| self.resources(n, "resources"))
+            .unwrap_or_default();
+        let retry = get("retry").map(|n| self.retry(n)).unwrap_or_default();
+        let stages = match get("stages") {
+            Some(n) => self.stages(n),
+            None => vec![Stage {
+                name: "train".into(),
+                over: Axis::ALL.to_vec(),
+                needs: Vec::new(),
+                methods: None,
+                seed: 0,
+                params: Params::new(),
+                resources: ResourcesPatch::default(),
+            }],
+        };
+        let overrides = get("overrides")
+            .map(|n| self.overrides(n))
+            .unwrap_or_default();
+        let worker = get("worker")
+            .map(|n| self.worker(n))
+            .unwrap_or(Worker::Default);
+
+        let exp = Experiment {
+            name: name?,
+            description,
+            path: path.to_path_buf(),
+            text,
+            sets: sets.to_vec(),
+            seeds,
+            envs,
+            methods,
+            params,
+            resources,
+            retry,
+            stages,
+            overrides,
+            worker,
+        };
+        self.check_references(&exp, root);
+        Some(exp)
+    }
+
+    fn seeds(&mut self, node: &Node) -> Vec<u64> {
+        let errors_before = self.errors.len();
+        let seeds: Vec<u64> = match &node.value {
+            Value::Seq(items) => items
+                .iter()
+                .enumerate()
+                .filter_map(|(i, n)| self.uint(n, &format!("seeds[{i}]")))
+                .collect(),
+            Value::Map(_) => {
+                let Some(entries) = self.map(node, "seeds", &["count", "start"]) else {
+                    return Vec::new();
+                };
+                let mut count = None;
+                let mut start = 0;
+                for (k, v) in entries {
+                    match k.name.as_str() {
+                        "count" => count = self.uint(v, "seeds.count"),
+                        "start" => start = self.uint(v, "seeds.start").unwrap_or(0),
+                        _ => {}
+                    }
+                }
+                match count {
+                    Some(count) => (start..start + count).collect(),
+                    None => {
+                        self.err(node.pos, "seeds.count", "missing", None);
+                        return Vec::new();
+                    }
+                }
+            }
+            _ => {
+                self.expected(node, "seeds", "a list of seeds or {count, start}");
+                return Vec::new();
+            }
+        };
+        if seeds.is_empty() && self.errors.len() == errors_before {
+            self.err(node.pos, "seeds", "no seeds: the grid is empty", None);
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for s in &seeds {
+            if !seen.insert(*s) {
+                self.err(node.pos, "seeds", format!("seed {s} is listed twice"), None);
+            }
+        }
+        seeds
+    }
+
+    /// `envs` / `methods`: a list of names or a mapping name -> options.
+    fn entries(&mut self, node: Option<&Node>, key: &str, root: Pos) -> Vec<Entry> {
+        let Some(node) = node else {
+            self.err(
+                root,
+                key,
+                format!("missing; list at least one of the {key} to run"),
+                None,
+            );
+            return Vec::new();
+        };
+        let mut out: Vec<(Entry, Pos)> = Vec::new();
+        match &node.value {
+            Value::Seq(items) => {
+                for (i, item) in items.iter().enumerate() {
+                    if let Some(name) = self.name(item, &format!("{key}[{i}]")) {
+                        out.push((
+                            Entry {
+                                name,
+                                params: Params::new(),
+                                resources: ResourcesPatch::default(),
+                            },
+                            item.pos,
+                        ));
+                    }
+                }
+            }
+            Value::Map(items) => {
+                for (k, v) in items {
+                    let path = join(key, &k.name);
+                    if let Err(problem) = check_name(&k.name) {
+                        self.err(k.pos, &path, problem, None);
+                        continue;
+                    }
+                    let mut entry = Entry {
+                        name: k.name.clone(),
+                        params: Params::new(),
+                        resources: ResourcesPatch::default(),
+                    };
+                    if v.value != Value::Null {
+                        if let Some(fields) = self.map(v, &path, &["params", "resources"]) {
+                            for (fk, fv) in fields {
+                                match fk.name.as_str() {
+                                    "params" => {
+                                        entry.params = self.params(fv, &join(&path, "params"))
+                                    }
+                                    "resources" => {
+                                        entry.resources =
+                                            self.resources(fv, &join(&path, "resources"))
+                                    }
+                                    _ => {}
+                                }
+                            }
+                        }
+                    }
+                    out.push((entry, k.pos));
+                }
+            }
+            _ => self.expected(node, key, "a list of names or a mapping of name to options"),
+        }
+        if out.is_empty() && matches!(node.value, Value::Seq(_) | Value::Map(_)) {
+            self.err(node.pos, key, format!("no {key}: the grid is empty"), None);
+        }
+        for (i, (entry, pos)) in out.iter().enumerate() {
+            if out[..i].iter().any(|(e, _)| e.name == entry.name) {
+                self.err(*pos, key, format!("`{}` is listed twice", entry.name), None);
+            }
+        }
+        out.into_iter().map(|(e, _)| e).collect()
+    }
+
+    fn resources(&mut self, node: &Node, key: &str) -> ResourcesPatch {
+        let mut r = ResourcesPatch::default();
+        let Some(entries) = self.map(node, key, &["threads", "memory", "time_limit", "gpus"])
+        else {
+            return r;
+        };
+        for (k, v) in entries {
+            let path = join(key, &k.name);
+            match k.name.as_str() {
+                "threads" => match self.uint(v, &path) {
+                    Some(0) => self.err(v.pos, &path, "must be at least 1", None),
+                    Some(n) => r.threads = Some(n as u32),
+                    None => {}
+                },
+                "gpus" => r.gpus = self.uint(v, &path).map(|n| n as u32),
+                "memory" => match parse_memory(v) {
+                    Ok(mb) => r.memory_mb = Some(mb),
+                    Err(m) => self.err(
+                        v.pos,
+                        &path,
+                        m,
+                        Some("for example 4G, 512M or 2048 (megabytes)".into()),
+                    ),
+                },
+                "time_limit" => match parse_duration(v) {
+                    Ok(d) => r.time_limit = Some(d),
+                    Err(m) => self.err(
+                        v.pos,
+                        &path,
+                        m,
+                        Some("for example 90s, 30m, 2h or 1h30m".into()),
+                    ),
+                },
+                _ => {}
+            }
+        }
+        r
+    }
+
+    fn retry(&mut self, node: &Node) -> RetryPolicy {
+        let mut policy = RetryPolicy::default();
+        let Some(entries) = self.map(node, "retry", &["retries", "backoff"]) else {
+            return policy;
+        };
+        for (k, v) in entries {
+            let path = join("retry", &k.name);
+            match k.name.as_str() {
+                "retries" => {
+                    policy.retries = self.uint(v, &path).unwrap_or(policy.retries as u64) as u32
+                }
+                "backoff" => match parse_duration(v) {
+                    Ok(d) => policy.backoff = d,
+                    Err(m) => self.err(v.pos, &path, m, None),
+                },
+                _ => {}
+            }
+        }
+        policy
+    }
+
+    fn stages(&mut self, node: &Node) -> Vec<Stage> {
+        let Some(items) = self.list(node, "stages") else {
+            return Vec::new();
+        };
+        if items.is_empty() {
+            self.err(node.pos, "stages", "no stages: the grid is empty", None);
+        }
+        let mut stages: Vec<Stage> = Vec::new();
+        for (i, item) in items.iter().enumerate() {
+            let key = format!("stages[{i}]");
+            let Some(fields) = self.map(
+                item,
+                &key,
+                &[
+                    "name",
+                    "over",
+                    "needs",
+                    "methods",
+                    "seed",
+                    "params",
+                    "resources",
+                ],
+            ) else {
+                continue;
+            };
+            let mut stage = Stage {
+                name: String::new(),
+                over: Axis::ALL.to_vec(),
+                needs: Vec::new(),
+                methods: None,
+                seed: 0,
+                params: Params::new(),
+                resources: ResourcesPatch::default(),
+            };
+            let mut named = false;
+            for (k, v) in fields {
+                let path = join(&key, &k.name);
+                match k.name.as_str() {
+                    "name" => {
+                        if let Some(n) = self.name(v, &path) {
+                            if stages.iter().any(|s| s.name == n) {
+                                self.err(
+                                    v.pos,
+                                    &path,
+                                    format!("stage `{n}` is defined twice"),
+                                    None,
+                                );
+                            }
+                            stage.name = n;
+                            named = true;
+                        }
+                    }
+                    "over" => {
+                        let names = self.names(v, &path);
+                        let mut over = Vec::new();
+                        for n in names {
+                            match Axis::ALL.iter().find(|a| a.name() == n) {
+                                Some(a) if !over.contains(a) => over.push(*a),
+                                Some(_) => {
+                                    self.err(v.pos, &path, format!("`{n}` is listed twice"), None)
+                                }
+                                None => {
+                                    let hint = did_you_mean(&n, Axis::ALL.iter().map(|a| a.name()))
+                                        .map(|s| format!("did you mean `{s}`?"))
+                                        .or(Some(
+                                            "a stage is over any of: env, method, seed".into(),
+                                        ));
+                                    self.err(v.pos, &path, format!("unknown axis `{n}`"), hint);
+                                }
+                            }
+                        }
+                        over.sort();
+                        stage.over = over;
+                    }
+                    "needs" => stage.needs = self.names(v, &path),
+                    "methods" => stage.methods = Some(self.names(v, &path)),
+                    "seed" => stage.seed = self.uint(v, &path).unwrap_or(0),
+                    "params" => stage.params = self.params(v, &path),
+                    "resources" => stage.resources = self.resources(v, &path),
+                    _ => {}
+                }
+            }
+            if !named && !fields.iter().any(|(k, _)| k.name == "name") {
+                self.err(
+                    item.pos,
+                    &join(&key, "name"),
+                    "missing; every stage needs a name",
+                    None,
+                );
+            }
+            stages.push(stage);
+        }
+        stages
+    }
+
+    fn overrides(&mut self, node: &Node) -> Vec<Override> {
+        let Some(items) = self.list(node, "overrides") else {
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        for (i, item) in items.iter().enumerate() {
+            let key = format!("overrides[{i}]");
+            let Some(fields) = self.map(item, &key, &["when", "params", "resources"]) else {
+                continue;
+            };
+            let mut o = Override {
+                when: Matcher::default(),
+                params: Params::new(),
+                resources: ResourcesPatch::default(),
+            };
+            for (k, v) in fields {
+                let path = join(&key, &k.name);
+                match k.name.as_str() {
+                    "when" => {
+                        if let Some(conds) = self.map(v, &path, &["stage", "env", "method", "seed"])
+                        {
+                            for (ck, cv) in conds {
+                                let cpath = join(&path, &ck.name);
+                                match ck.name.as_str() {
+                                    "stage" => o.when.stages = self.names(cv, &cpath),
+                                    "env" => o.when.envs = self.names(cv, &cpath),
+                                    "method" => o.when.methods = self.names(cv, &cpath),
+                                    "seed" => {
+                                        o.when.seeds = match &cv.value {
+                                            Value::Seq(items) => items
+                                                .iter()
+                                                .filter_map(|n| self.uint(n, &cpath))
+                                                .collect(),
+                                            _ => self.uint(cv, &cpath).into_iter().collect(),
+                                        }
+                                    }
+                                    _ => {}
+                                }
+                            }
+                        }
+                    }
+                    "params" => o.params = self.params(v, &path),
+                    "resources" => o.resources = self.resources(v, &path),
+                    _ => {}
+                }
+            }
+            if !fields.iter().any(|(k, _)| k.name == "when") {
+                self.err(
+                    item.pos,
+                    &join(&key, "when"),
+                    "missing; say which jobs the override is for",
+                    Some("for example when: {env: hopper}".into()),
+                );
+            }
+            out.push(o);
+        }
+        out
+    }
+
+    fn worker(&mut self, node: &Node) -> Worker {
+        let Some(fields) = self.map(node, "worker", &["command"]) else {
+            return Worker::Default;
+        };
+        let Some((_, cmd)) = fields.iter().find(|(k, _)| k.name == "command") else {
+            self.err(node.pos, "worker.command", "missing", None);
+            return Worker::Default;
+        };
+        let Some(items) = self.list(cmd, "worker.command") else {
+            return Worker::Default;
+        };
+        let argv: Vec<String> = items
+            .iter()
+            .enumerate()
+            .filter_map(|(i, n)| match &n.value {
+                Value::Str(s) => Some(s.clone()),
+                Value::Int(i) => Some(i.to_string()),
+                Value::Float(f) => Some(f.to_string()),
+                _ => {
+                    self.expected(n, &format!("worker.command[{i}]"), "a string");
+                    None
+                }
+            })
+            .collect();
+        if argv.is_empty() {
+            self.err(
+                cmd.pos,
+                "worker.command",
+                "is empty; give the program and its arguments",
+                None,
+            );
+            return Worker::Default;
+        }
+        Worker::Command(argv)
+    }
+
+    /// Names used in `needs`, `methods`, and overrides must exist.
+    fn check_references(&mut self, exp: &Experiment, root: &Node) {
+        let pos_of = |path: &[&str]| -> Pos {
+            let mut node = root;
+            for p in path {
+                match node.get(p) {
+                    Some(n) => node = n,
+                    None => break,
+                }
+            }
+            node.pos
+        };
+        let stage_names: Vec<&str> = exp.stages.iter().map(|s| s.name.as_str()).collect();
+        let method_names: Vec<&str> = exp.methods.iter().map(|m| m.name.as_str()).collect();
+        let env_names: Vec<&str> = exp.envs.iter().map(|m| m.name.as_str()).collect();
+        let stages_pos = pos_of(&["stages"]);
+        for (i, stage) in exp.stages.iter().enumerate() {
+            for need in &stage.needs {
+                if need == &stage.name {
+                    self.err(
+                        stages_pos,
+                        &format!("stages[{i}].needs"),
+                        format!("stage `{need}` needs itself"),
+                        None,
+                    );
+                } else if !stage_names.contains(&need.as_str()) {
+                    let hint = did_you_mean(need, stage_names.iter().copied())
+                        .map(|s| format!("did you mean `{s}`?"));
+                    self.err(
+                        stages_pos,
+                        &format!("stages[{i}].needs"),
+                        format!("unknown stage `{need}`"),
+                        hint,
+                    );
+                }
+            }
+            for m in stage.methods.iter().flatten() {
+                self.unknown_name(
+                    m,
+                    &method_names,
+                    "method",
+                    stages_pos,
+                    &format!("stages[{i}].methods"),
+                );
+            }
+            if stage.methods.as_ref().is_some_and(|m| m.is_empty()) {
+                self.err(
+                    stages_pos,
+                    &format!("stages[{i}].methods"),
+                    "no methods: the stage is empty",
+                    None,
+                );
+            }
+        }
+        if let Some(cycle) = find_cycle(&exp.stages) {
+            self.err(
+                stages_pos,
+                "stages",
+                format!("the stages' needs form a cycle: {}", cycle.join(" -> ")),
+                None,
+            );
+        }
+        let overrides_pos = pos_of(&["overrides"]);
+        for (i, o) in exp.overrides.iter().enumerate() {
+            let key = format!("overrides[{i}].when");
+            for s in &o.when.stages {
+                self.unknown_name(s, &stage_names, "stage", overrides_pos, &key);
+            }
+            for e in &o.when.envs {
+                self.unknown_name(e, &env_names, "env", overrides_pos, &key);
+            }
+            for m in &o.when.methods {
+                self.unknown_name(m, &method_names, "method", overrides_pos, &key);
+            }
+            for s in &o.when.seeds {
+                if !exp.seeds.contains(s) {
+                    self.err(
+                        overrides_pos,
+                        &key,
+                        format!("seed {s} is not among the experiment's seeds"),
+                        None,
+                    );
+                }
+            }
+        }
+    }
+
+    fn unknown_name(&mut self, name: &str, known: &[&str], what: &str, pos: Pos, key: &str) {
+        if !known.contains(&name) {
+            let hint = did_you_mean(name, known.iter().copied())
+                .map(|s| format!("did you mean `{s}`?"))
+                .or_else(|| Some(format!("this experiment's {what}s: {}", known.join(", "))));
+            self.err(pos, key, format!("unknown {what} `{name}`"), hint);
+        }
+    }
+
+    /// With the default worker, names must be ones the workers implement.
+    fn check_catalog(&mut self, exp: &Experiment, root: &Node, catalog: &Catalog) {
+        let find = |list: Option<&Node>, name: &str| -> Pos {
+            let Some(list) = list else { return root.pos };
+            match &list.value {
+                Value::Seq(items) => items
+                    .iter()
+                    .find(|n| n.value == Value::Str(name.to_string()))
+                    .map(|n| n.pos)
+                    .unwrap_or(list.pos),
+                Value::Map(entries) => entries
+                    .iter()
+                    .find(|(k, _)| k.name == name)
+                    .map(|(k, _)| k.pos)
+                    .unwrap_or(list.pos),
+                _ => list.pos,
+            }
+        };
+        for (i, env) in exp.envs.iter().enumerate() {
+            if !catalog.envs.iter().any(|e| e == &env.name) {
+                let hint = did_you_mean(&env.name, catalog.envs.iter().map(String::as_str))
+                    .map(|s| format!("did you mean `{s}`?"))
+                    .or_else(|| Some(format!("the workers know: {}", catalog.envs.join(", "))));
+                self.err(
+                    find(root.get("envs"), &env.name),
+                    &format!("envs[{i}]"),
+                    format!("unknown environment `{}`", env.name),
+                    hint,
+                );
+            }
+        }
+        for (i, method) in exp.methods.iter().enumerate() {
+            if !catalog.methods.iter().any(|m| m.name == method.name) {
+                let hint = did_you_mean(
+                    &method.name,
+                    catalog.methods.iter().map(|m| m.name.as_str()),
+                )
+                .map(|s| format!("did you mean `{s}`?"))
+                .or_else(|| {
+                    Some(format!(
+                        "the workers know: {}",
+                        catalog.method_names().join(", ")
+                    ))
+                });
+                self.err(
+                    find(root.get("methods"), &method.name),
+                    &format!("methods[{i}]"),
+                    format!("unknown method `{}`", method.name),
+                    hint,
+                );
+            }
+        }
+        let stages_node = root.get("stages");
+        for (i, stage) in exp.stages.iter().enumerate() {
+            let pos = stages_node.map(|n| n.pos).unwrap_or(root.pos);
+            if !catalog.stages.iter().any(|s| s == &stage.name) {
+                let hint = did_you_mean(&stage.name, catalog.stages.iter().map(String::as_str))
+                    .map(|s| format!("did you mean `{s}`?"))
+                    .or_else(|| {
+                        Some(format!(
+                            "the workers run the stages: {}",
+                            catalog.stages.join(", ")
+                        ))
+                    });
+                self.err(
+                    pos,
+                    &format!("stages[{i}].name"),
+                    format!("unknown stage `{}`", stage.name),
+                    hint,
+                );
+            }
+        }
+    }
+}
+
+fn join(prefix: &str, key: &str) -> String {
+    if prefix.is_empty() {
+        key.to_string()
+    } else {
+        format!("{prefix}.{key}")
+    }
+}
+
+/// Names become directory names and job-id parts, so they must not be able
+/// to leave the store or collide with id punctuation.
+pub fn check_name(s: &str) -> Result<(), String> {
+    if s.is_empty() {
+        return Err("must not be empty".into());
+    }
+    if s.contains('/') || s.contains('\\') || s.contains("..") || s.starts_with('.') {
+        return Err(format!(
+            "`{s}` would escape the store directory; use letters, digits, `_` and `-`"
+        ));
+    }
+    if !s
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(format!("`{s}` may hold only letters, digits, `_` and `-`"));
+    }
+    if s.len() > 64 {
+        return Err(format!("`{s}` is longer than 64 characters"));
+    }
+    Ok(())
+}
+
+fn find_cycle(stages: &[Stage]) -> Option<Vec<String>> {
+    fn visit<'a>(
+        name: &'a str,
+        stages: &'a [Stage],
+        path: &mut Vec<&'a str>,
+        done: &mut Vec<&'a str>,
+    ) -> Option<Vec<String>> {
+        if let Some(start) = path.iter().position(|p| *p == name) {
+            let mut cycle: Vec<String> = path[start..].iter().map(|s| s.to_string()).collect();
+            cycle.push(name.to_string());
+            return Some(cycle);
+        }
+        if done.contains(&name) {
+            return None;
+        }
+        path.push(name);
+        if let Some(stage) = stages.iter().find(|s| s.name == name) {
+            for need in &stage.needs {
+                if need != name {
+                    if let Some(c) = visit(need, stages, path, done) {
+                        return Some(c);
+                    }
+                }
+            }
+        }
+        path.pop();
+        done.push(name);
+        None
+    }
+    let mut done = Vec::new();
+    stages
+        .iter()
+        .find_map(|s| visit(&s.name, stages, &mut Vec::new(), &mut done))
+}
+
+fn to_json(node: &Node) -> Result<Json, (Pos, String)> {
+    Ok(match &node.value {
+        Value::Null => Json::Null,
+        Value::Bool(b) => Json::Bool(*b),
+        Value::Int(i) => Json::from(*i),
+        Value::Float(f) => serde_json::Number::from_f64(*f).map(Json::Number).ok_or((
+            node.pos,
+            "NaN and infinity cannot be passed to workers".to_string(),
+        ))?,
+        Value::Str(s) => Json::String(s.clone()),
+        Value::Seq(items) => Json::Array(items.iter().map(to_json).collect::<Result<_, _>>()?),
+        Value::Map(entries) => Json::Object(
+            entries
+                .iter()
+                .map(|(k, v)| Ok((k.name.clone(), to_json(v)?)))
+                .collect::<Result<_, _>>()?,
+        ),
+    })
+}
+
+fn parse_memory(node: &Node) -> Result<u64, String> {
+    match &node.value {
+        Value::Int(mb) if *mb > 0 => Ok(*mb as u64),
+        Value::Str(s) => {
+            let s = s.trim();
+            let split = s
+                .find(|c: char| !c.is_ascii_digit() && c != '.')
+                .unwrap_or(s.len());
+            let (num, unit) = s.split_at(split);
+            let num: f64 = num
+                .parse()
+                .map_err(|_| format!("cannot read `{s}` as a memory size"))?;
+            let factor = match unit.trim().to_ascii_uppercase().as_str() {
+                "" | "M" | "MB" | "MIB" => 1.0,
+                "G" | "GB" | "GIB" => 1024.0,
+                "T" | "TB" | "TIB" => 1024.0 * 1024.0,
+                "K" | "KB" | "KIB" => 1.0 / 1024.0,
+                other => return Err(format!("unknown memory unit `{other}`")),
+            };
+            let mb = (num * factor).ceil();
+            if mb <= 0.0 {
+                return Err("must be more than zero".into());
+            }
+            Ok(mb as u64)
+        }
+        _ => Err(format!(
+            "expected a memory size, found {}",
+            node.type_name()
+        )),
+    }
+}
+
+/// Durations: plain seconds, or humantime strings such as `30m` or `1h30m`.
+pub fn parse_duration(node: &Node) -> Result<Duration, String> {
+    match &node.value {
+        Value::Int(s) if *s >= 0 => Ok(Duration::from_secs(*s as u64)),
+        Value::Float(s) if *s >= 0.0 && s.is_finite() => Ok(Duration::from_secs_f64(*s)),
+        Value::Str(s) => humantime::parse_duration(s)
+            .map_err(|e| format!("cannot read `{s}` as a duration: {e}")),
+        _ => Err(format!("expected a duration, found {}", node.type_name())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn memory_units() {
+        let n = |s: &str| Node::new(Value::Str(s.into()), Pos::default());
+        assert_eq!(parse_memory(&n("4G")), Ok(4096));
+        assert_eq!(parse_memory(&n("512M")), Ok(512));
+        assert_eq!(parse_memory(&n("1.5GB")), Ok(1536));
+        assert!(parse_memory(&n("4Q")).is_err());
+    }
+
+    #[test]
+    fn names_cannot_escape() {
+        assert!(check_name("../etc").is_err());
+        assert!(check_name("a/b").is_err());
+        assert!(check_name(".hidden").is_err());
+        assert!(check_name("half_cheetah-v5").is_ok());
+    }
+
+    #[test]
+    fn set_overlays_nested_keys() {
+        let mut root = yaml::parse("name: x\nparams: {a: 1}\n").unwrap();
+        apply_set(&mut root, "params.b.c=1e-3", 1).unwrap();
+        apply_set(&mut root, "params.a=[1, 2]", 2).unwrap();
+        let params = to_json(root.get("params").unwrap()).unwrap();
+        assert_eq!(params, serde_json::json!({"a": [1, 2], "b": {"c": 0.001}}));
+        assert!(apply_set(&mut root, "params", 3).is_err());
+    }
+
+    #[test]
+    fn matcher_empty_fields_match_all() {
+        let m = Matcher {
+            envs: vec!["hopper".into()],
+            ..Default::default()
+        };
+        assert!(m.matches("train", Some("hopper"), Some("r4"), 3));
+        assert!(!m.matches("train", Some("reacher"), Some("r4"), 3));
+        assert!(!m.matches("collect", None, None, 0));
+    }
+}

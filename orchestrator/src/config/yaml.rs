@@ -1,0 +1,340 @@
+//! A YAML tree that remembers where every node came from.
+//!
+//! Experiment files are validated before anything runs, and every error must
+//! name the file, line and column of the offending key. Serde-based YAML
+//! crates lose positions once a value is deserialized, so we build our own
+//! small tree from `saphyr-parser`'s event stream and convert it to typed
+//! config by hand (see `config::load`). Scalars are resolved with the YAML 1.2
+//! core schema: `null`/`~`, `true`/`false`, integers, floats; quoted scalars
+//! are always strings.
+
+use std::fmt;
+
+use saphyr_parser::{Event, Parser, ScalarStyle, Span};
+
+/// Where a node starts: 1-based line and column, as editors show them.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Pos {
+    pub line: usize,
+    pub col: usize,
+}
+
+impl Pos {
+    fn from_span(span: &Span) -> Pos {
+        Pos {
+            line: span.start.line(),
+            col: span.start.col() + 1,
+        }
+    }
+}
+
+impl fmt::Display for Pos {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}:{}", self.line, self.col)
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Value {
+    Null,
+    Bool(bool),
+    Int(i64),
+    Float(f64),
+    Str(String),
+    Seq(Vec<Node>),
+    /// Keys in file order; duplicate keys are rejected while parsing.
+    Map(Vec<(Key, Node)>),
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Key {
+    pub name: String,
+    pub pos: Pos,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Node {
+    pub value: Value,
+    pub pos: Pos,
+}
+
+impl Node {
+    pub fn new(value: Value, pos: Pos) -> Node {
+        Node { value, pos }
+    }
+
+    /// A short name for the node's type, for "expected X, found Y" messages.
+    pub fn type_name(&self) -> &'static str {
+        match self.value {
+            Value::Null => "null",
+            Value::Bool(_) => "a boolean",
+            Value::Int(_) => "an integer",
+            Value::Float(_) => "a float",
+            Value::Str(_) => "a string",
+            Value::Seq(_) => "a list",
+            Value::Map(_) => "a mapping",
+        }
+    }
+
+    pub fn get(&self, key: &str) -> Option<&Node> {
+        match &self.value {
+            Value::Map(entries) => entries.iter().find(|(k, _)| k.name == key).map(|(_, v)| v),
+            _ => None,
+        }
+    }
+}
+
+/// A syntax error, or a structural one such as a duplicate key.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SyntaxError {
+    pub pos: Pos,
+    pub message: String,
+}
+
+/// Parses one YAML document. An empty document is `Null`.
+pub fn parse(text: &str) -> Result<Node, SyntaxError> {
+    let mut builder = Builder::default();
+    for item in Parser::new_from_str(text) {
+        let (event, span) = item.map_err(|e| SyntaxError {
+            pos: Pos {
+                line: e.marker().line(),
+                col: e.marker().col() + 1,
+            },
+            message: e.info().to_string(),
+        })?;
+        if builder.event(event, &span)? {
+            break;
+        }
+    }
+    Ok(builder
+        .root
+        .unwrap_or(Node::new(Value::Null, Pos { line: 1, col: 1 })))
+}
+
+/// Parses a scalar given on the command line (`--set key=VALUE`) with the
+/// same rules as a plain scalar in a file, so `1e-3` is a float and `[0, 1]`
+/// a list.
+pub fn parse_value(text: &str, pos: Pos) -> Result<Node, SyntaxError> {
+    let mut node = parse(text)?;
+    relocate(&mut node, pos);
+    Ok(node)
+}
+
+fn relocate(node: &mut Node, pos: Pos) {
+    node.pos = pos;
+    match &mut node.value {
+        Value::Seq(items) => items.iter_mut().for_each(|n| relocate(n, pos)),
+        Value::Map(entries) => entries.iter_mut().for_each(|(k, v)| {
+            k.pos = pos;
+            relocate(v, pos);
+        }),
+        _ => {}
+    }
+}
+
+enum Open {
+    Seq(Vec<Node>, Pos, usize),
+    Map(Vec<(Key, Node)>, Option<Key>, Pos, usize),
+}
+
+#[derive(Default)]
+struct Builder {
+    stack: Vec<Open>,
+    anchors: Vec<(usize, Node)>,
+    root: Option<Node>,
+    documents: usize,
+}
+
+impl Builder {
+    /// Feeds one event; returns true once the first document is complete.
+    fn event(&mut self, event: Event<'_>, span: &Span) -> Result<bool, SyntaxError> {
+        let pos = Pos::from_span(span);
+        match event {
+            Event::DocumentStart(_) => {
+                self.documents += 1;
+                if self.documents > 1 {
+                    return Err(SyntaxError {
+                        pos,
+                        message: "an experiment file holds one YAML document; found a second `---`"
+                            .into(),
+                    });
+                }
+            }
+            Event::Scalar(text, style, anchor, _tag) => {
+                let value = if style == ScalarStyle::Plain {
+                    resolve_plain(&text)
+                } else {
+                    Value::Str(text.into_owned())
+                };
+                self.push(Node::new(value, pos), anchor)?;
+            }
+            Event::Alias(id) => {
+                let node = self
+                    .anchors
+                    .iter()
+                    .rev()
+                    .find(|(a, _)| *a == id)
+                    .map(|(_, n)| n.clone())
+                    .ok_or_else(|| SyntaxError {
+                        pos,
+                        message: "alias to an unknown anchor".into(),
+                    })?;
+                self.push(node, 0)?;
+            }
+            Event::SequenceStart(anchor, _) => self.stack.push(Open::Seq(Vec::new(), pos, anchor)),
+            Event::MappingStart(anchor, _) => {
+                self.stack.push(Open::Map(Vec::new(), None, pos, anchor))
+            }
+            Event::SequenceEnd | Event::MappingEnd => {
+                let (node, anchor) = match self.stack.pop() {
+                    Some(Open::Seq(items, pos, anchor)) => {
+                        (Node::new(Value::Seq(items), pos), anchor)
+                    }
+                    Some(Open::Map(entries, _, pos, anchor)) => {
+                        (Node::new(Value::Map(entries), pos), anchor)
+                    }
+                    None => unreachable!("the parser balances collection events"),
+                };
+                self.push(node, anchor)?;
+            }
+            Event::DocumentEnd => return Ok(self.root.is_some()),
+            Event::StreamStart | Event::StreamEnd | Event::Nothing => {}
+        }
+        Ok(false)
+    }
+
+    fn push(&mut self, node: Node, anchor: usize) -> Result<(), SyntaxError> {
+        if anchor != 0 {
+            self.anchors.push((anchor, node.clone()));
+        }
+        match self.stack.last_mut() {
+            None => self.root = Some(node),
+            Some(Open::Seq(items, ..)) => items.push(node),
+            Some(Open::Map(entries, pending, ..)) => match pending.take() {
+                None => {
+                    let name = match node.value {
+                        Value::Str(s) => s,
+                        Value::Int(i) => i.to_string(),
+                        Value::Bool(b) => b.to_string(),
+                        Value::Float(f) => f.to_string(),
+                        Value::Null => "null".to_string(),
+                        Value::Seq(_) | Value::Map(_) => {
+                            return Err(SyntaxError {
+                                pos: node.pos,
+                                message: "mapping keys must be plain words, not lists or mappings"
+                                    .into(),
+                            });
+                        }
+                    };
+                    if let Some((first, _)) = entries.iter().find(|(k, _)| k.name == name) {
+                        return Err(SyntaxError {
+                            pos: node.pos,
+                            message: format!(
+                                "duplicate key `{name}` (first given at line {})",
+                                first.pos.line
+                            ),
+                        });
+                    }
+                    *pending = Some(Key {
+                        name,
+                        pos: node.pos,
+                    });
+                }
+                Some(key) => entries.push((key, node)),
+            },
+        }
+        Ok(())
+    }
+}
+
+fn resolve_plain(text: &str) -> Value {
+    match text {
+        "" | "~" | "null" | "Null" | "NULL" => return Value::Null,
+        "true" | "True" | "TRUE" => return Value::Bool(true),
+        "false" | "False" | "FALSE" => return Value::Bool(false),
+        ".inf" | ".Inf" | ".INF" | "+.inf" => return Value::Float(f64::INFINITY),
+        "-.inf" | "-.Inf" | "-.INF" => return Value::Float(f64::NEG_INFINITY),
+        ".nan" | ".NaN" | ".NAN" => return Value::Float(f64::NAN),
+        _ => {}
+    }
+    let digits = text.strip_prefix(['-', '+']).unwrap_or(text);
+    if !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit()) {
+        if let Ok(i) = text.parse::<i64>() {
+            return Value::Int(i);
+        }
+    }
+    if let Some(hex) = text.strip_prefix("0x") {
+        if let Ok(i) = i64::from_str_radix(hex, 16) {
+            return Value::Int(i);
+        }
+    }
+    let looks_numeric = digits
+        .bytes()
+        .next()
+        .is_some_and(|b| b.is_ascii_digit() || b == b'.')
+        && digits
+            .bytes()
+            .all(|b| b.is_ascii_digit() || matches!(b, b'.' | b'e' | b'E' | b'-' | b'+'));
+    if looks_numeric {
+        if let Ok(f) = text.parse::<f64>() {
+            return Value::Float(f);
+        }
+    }
+    Value::Str(text.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scalar(text: &str) -> Value {
+        parse(text).unwrap().value
+    }
+
+    #[test]
+    fn core_schema_scalars() {
+        assert_eq!(scalar("12"), Value::Int(12));
+        assert_eq!(scalar("-3"), Value::Int(-3));
+        assert_eq!(scalar("1e-3"), Value::Float(1e-3));
+        assert_eq!(scalar("0.5"), Value::Float(0.5));
+        assert_eq!(scalar("true"), Value::Bool(true));
+        assert_eq!(scalar("~"), Value::Null);
+        assert_eq!(scalar("'12'"), Value::Str("12".into()));
+        assert_eq!(scalar("1.0.2"), Value::Str("1.0.2".into()));
+        assert_eq!(scalar("30m"), Value::Str("30m".into()));
+    }
+
+    #[test]
+    fn positions_are_one_based() {
+        let root = parse("a: 1\nb:\n  c: [x, y]\n").unwrap();
+        let b = root.get("b").unwrap();
+        let c = b.get("c").unwrap();
+        assert_eq!(c.pos, Pos { line: 3, col: 6 });
+        let Value::Map(entries) = &b.value else {
+            panic!()
+        };
+        assert_eq!(entries[0].0.pos, Pos { line: 3, col: 3 });
+    }
+
+    #[test]
+    fn duplicate_keys_are_errors() {
+        let err = parse("a: 1\nb: 2\na: 3\n").unwrap_err();
+        assert_eq!(err.pos, Pos { line: 3, col: 1 });
+        assert!(err.message.contains("duplicate key `a`"), "{}", err.message);
+    }
+
+    #[test]
+    fn anchors_and_aliases_copy_nodes() {
+        let root = parse("base: &b {x: 1}\nother: *b\n").unwrap();
+        assert_eq!(
+            root.get("other").unwrap().get("x").unwrap().value,
+            Value::Int(1)
+        );
+    }
+
+    #[test]
+    fn syntax_errors_have_positions() {
+        let err = parse("a: [1, 2\nb: 3\n").unwrap_err();
+        assert!(err.pos.line >= 1);
+    }
+}

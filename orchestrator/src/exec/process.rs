@@ -1,0 +1,113 @@
+//! Starting a worker in its own process group, and stopping the whole group.
+//!
+//! A worker's process group holds the worker and anything it starts, so a
+//! time limit or Ctrl-C can stop all of it with one signal: SIGTERM, a grace
+//! period, then SIGKILL. On Linux each worker also asks the kernel to
+//! SIGKILL it when sweep dies, so a SIGKILLed `sweep` leaves no orphans
+//! (children a worker starts outside its group are beyond this; under Slurm
+//! the job's cgroup covers them).
+
+use std::path::Path;
+use std::process::Stdio;
+use std::time::Duration;
+
+use tokio::process::{Child, Command};
+
+/// How a worker process ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Exit {
+    Code(i32),
+    Signal(i32),
+}
+
+pub struct Spawned {
+    pub child: Child,
+    pub pid: u32,
+}
+
+pub fn spawn(
+    argv: &[String],
+    cwd: &Path,
+    env: &[(String, String)],
+    stdout: std::fs::File,
+    stderr: std::fs::File,
+) -> std::io::Result<Spawned> {
+    let mut cmd = Command::new(&argv[0]);
+    cmd.args(&argv[1..])
+        .current_dir(cwd)
+        .envs(env.iter().map(|(k, v)| (k, v)))
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(stderr)
+        .kill_on_drop(true);
+    #[cfg(unix)]
+    {
+        cmd.process_group(0);
+    }
+    #[cfg(target_os = "linux")]
+    {
+        let parent = std::process::id();
+        // SAFETY: between fork and exec only async-signal-safe calls are
+        // made (prctl, getppid, _exit).
+        unsafe {
+            cmd.pre_exec(move || {
+                nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL)?;
+                // sweep may have died before the prctl took effect.
+                if nix::unistd::getppid().as_raw() as u32 != parent {
+                    nix::libc::_exit(137);
+                }
+                Ok(())
+            });
+        }
+    }
+    let child = cmd.spawn()?;
+    let pid = child.id().unwrap_or(0);
+    Ok(Spawned { child, pid })
+}
+
+pub fn exit_of(status: std::process::ExitStatus) -> Exit {
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        if let Some(sig) = status.signal() {
+            return Exit::Signal(sig);
+        }
+    }
+    Exit::Code(status.code().unwrap_or(-1))
+}
+
+/// Sends `signal` to every process of the group; a gone group is fine.
+#[cfg(unix)]
+pub fn signal_group(pgid: u32, signal: nix::sys::signal::Signal) {
+    if pgid > 1 {
+        let _ = nix::sys::signal::killpg(nix::unistd::Pid::from_raw(pgid as i32), signal);
+    }
+}
+
+/// TERM the group, wait up to `grace` for the worker to exit, then KILL the
+/// group. Always KILLs the group at the end, so nothing the worker left
+/// behind survives the attempt.
+pub async fn stop_group(
+    spawned: &mut Spawned,
+    grace: Duration,
+) -> Option<std::process::ExitStatus> {
+    #[cfg(unix)]
+    signal_group(spawned.pid, nix::sys::signal::Signal::SIGTERM);
+    #[cfg(not(unix))]
+    let _ = spawned.child.start_kill();
+    let status = tokio::time::timeout(grace, spawned.child.wait())
+        .await
+        .ok()
+        .and_then(Result::ok);
+    kill_group(spawned).await;
+    match status {
+        Some(s) => Some(s),
+        None => spawned.child.wait().await.ok(),
+    }
+}
+
+pub async fn kill_group(spawned: &mut Spawned) {
+    #[cfg(unix)]
+    signal_group(spawned.pid, nix::sys::signal::Signal::SIGKILL);
+    let _ = spawned.child.start_kill();
+}

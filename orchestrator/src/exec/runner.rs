@@ -1,0 +1,466 @@
+//! Running one job to completion: attempts, retries, time limit, cancel,
+//! status and manifest writes, ingestion. Every executor runs jobs through
+//! [`run_job`], so a run's files look the same however it was scheduled.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use serde_json::json;
+use tokio::sync::{mpsc, watch};
+
+use super::process::{self, Exit};
+use super::{Cancel, RunEvent};
+use crate::plan::Job;
+use crate::provenance::{self, SweepProvenance, sha256_hex};
+use crate::store::{self, Attempt, EndReason, OutputFile, State, Status, Store, StoreError};
+use crate::worker::{self, EventTail, exit};
+
+/// What every job of one sweep shares.
+pub struct Context {
+    pub store: Store,
+    pub experiment: String,
+    pub provenance: SweepProvenance,
+    /// The worker program and its fixed arguments; `job.json` is appended.
+    pub argv: Vec<String>,
+    /// Extra environment for every worker (e.g. `PYTHONPATH`).
+    pub env: Vec<(String, String)>,
+    /// Time between SIGTERM and SIGKILL when stopping a worker.
+    pub grace: Duration,
+    /// Overrides every job's `retry.retries`.
+    pub retries: Option<u32>,
+}
+
+/// The last word on one job in this sweep.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    Succeeded,
+    Failed,
+    Interrupted,
+}
+
+/// Where a slot's worker runs: its slot number and the GPUs it may use.
+#[derive(Debug, Clone, Default)]
+pub struct Slot {
+    pub index: usize,
+    pub gpus: Vec<String>,
+}
+
+pub async fn run_job(
+    ctx: Arc<Context>,
+    job: Job,
+    needs: Vec<Job>,
+    slot: Slot,
+    mut cancel: watch::Receiver<Cancel>,
+    events: mpsc::UnboundedSender<RunEvent>,
+) -> Result<Outcome, StoreError> {
+    let run_dir = ctx.store.run_dir(&job.id);
+    fs::create_dir_all(run_dir.join("artifacts")).map_err(store::io_err(&run_dir))?;
+    let mut status = ctx
+        .store
+        .read_status(&job.id)?
+        .unwrap_or_else(|| Status::new(&job.id));
+    // A run left `running` belongs to a sweep that died: close its attempt.
+    if let Some(last) = status.attempts.last_mut() {
+        if last.ended.is_none() {
+            last.ended = Some(provenance::now());
+            last.reason = Some(EndReason::Interrupted);
+            last.message = Some("sweep stopped before the attempt ended".into());
+        }
+    }
+    let retries = ctx.retries.unwrap_or(job.retry.retries) as usize;
+    let needs: Vec<(&Job, String)> = needs.iter().map(|d| (d, format!("../{}", d.id))).collect();
+
+    loop {
+        if *cancel.borrow() != Cancel::None {
+            return Ok(Outcome::Interrupted);
+        }
+        let number = status.attempts.len() as u32 + 1;
+        archive_previous_attempt(&run_dir, number)?;
+        store::write_json(
+            &run_dir.join("job.json"),
+            &worker::job_file(&job, &ctx.experiment, number, &needs),
+            false,
+        )?;
+        status.state = State::Running;
+        status.outputs.clear();
+        status.attempts.push(Attempt {
+            number,
+            started: provenance::now(),
+            ended: None,
+            host: ctx.provenance.host.clone(),
+            pid: None,
+            exit_code: None,
+            signal: None,
+            reason: None,
+            message: None,
+            seconds: None,
+        });
+
+        let started = Instant::now();
+        let result = attempt(
+            &ctx,
+            &job,
+            &run_dir,
+            &slot,
+            &mut status,
+            &mut cancel,
+            &events,
+        )
+        .await?;
+        let seconds = started.elapsed().as_secs_f64();
+        let (reason, message, tail) = result;
+
+        let a = status.attempts.last_mut().expect("pushed above");
+        a.ended = Some(provenance::now());
+        a.seconds = Some(seconds);
+        a.reason = Some(reason);
+        a.message = message.clone();
+        status.state = match reason {
+            EndReason::Ok => State::Succeeded,
+            EndReason::Interrupted => State::Interrupted,
+            _ => State::Failed,
+        };
+        write_manifest(&ctx, &job, &run_dir, &status, &tail, &slot)?;
+        store::write_json(&run_dir.join("status.json"), &status, true)?;
+
+        let bad_spec = reason == EndReason::BadSpec;
+        let retrying = status.state == State::Failed && !bad_spec && status.failures() <= retries
+            || reason == EndReason::Preempted && preemptions(&status) <= MAX_REQUEUES;
+        let _ = events.send(RunEvent::Finished {
+            id: job.id.clone(),
+            attempt: number,
+            reason,
+            message,
+            seconds,
+            retrying,
+        });
+        match status.state {
+            State::Succeeded => return Ok(Outcome::Succeeded),
+            State::Interrupted => return Ok(Outcome::Interrupted),
+            _ if !retrying => return Ok(Outcome::Failed),
+            _ => {}
+        }
+        if reason != EndReason::Preempted {
+            tokio::select! {
+                _ = tokio::time::sleep(job.retry.backoff) => {}
+                _ = cancel.changed() => return Ok(Outcome::Interrupted),
+            }
+        }
+    }
+}
+
+/// Requeues of a checkpointing worker that don't spend the retry budget.
+const MAX_REQUEUES: usize = 20;
+
+fn preemptions(status: &Status) -> usize {
+    status
+        .attempts
+        .iter()
+        .filter(|a| a.reason == Some(EndReason::Preempted))
+        .count()
+}
+
+type AttemptResult = (EndReason, Option<String>, EventTail);
+
+/// Runs the worker once and classifies how it ended.
+async fn attempt(
+    ctx: &Context,
+    job: &Job,
+    run_dir: &Path,
+    slot: &Slot,
+    status: &mut Status,
+    cancel: &mut watch::Receiver<Cancel>,
+    events: &mpsc::UnboundedSender<RunEvent>,
+) -> Result<AttemptResult, StoreError> {
+    let events_path = run_dir.join("events.jsonl");
+    let mut tail = EventTail::default();
+    let open = |name: &str| {
+        let p = run_dir.join(name);
+        fs::File::create(&p).map_err(store::io_err(&p))
+    };
+    let (stdout, stderr) = (open("stdout.log")?, open("stderr.log")?);
+    let mut argv = ctx.argv.clone();
+    argv.push(run_dir.join("job.json").display().to_string());
+    let env = worker_env(ctx, job, run_dir, slot);
+
+    let mut spawned = match process::spawn(&argv, run_dir, &env, stdout, stderr) {
+        Ok(s) => s,
+        Err(e) => {
+            let msg = format!("cannot start the worker `{}`: {e}", argv[0]);
+            store::write_json(&run_dir.join("status.json"), status, false)?;
+            return Ok((EndReason::Error, Some(msg), tail));
+        }
+    };
+    status.attempts.last_mut().expect("pushed").pid = Some(spawned.pid);
+    store::write_json(&run_dir.join("status.json"), status, false)?;
+    let number = status.attempts.len() as u32;
+    let _ = events.send(RunEvent::Started {
+        id: job.id.clone(),
+        label: job.label(),
+        attempt: number,
+        slot: slot.index,
+    });
+
+    let deadline = job
+        .resources
+        .time_limit
+        .map(|d| tokio::time::Instant::now() + d);
+    let mut tick = tokio::time::interval(Duration::from_millis(200));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut stopped_for: Option<EndReason> = None;
+    let exit_status = loop {
+        tokio::select! {
+            status = spawned.child.wait() => {
+                process::kill_group(&mut spawned).await;
+                break status.ok();
+            }
+            _ = sleep_until(deadline), if stopped_for.is_none() => {
+                stopped_for = Some(EndReason::Timeout);
+                break process::stop_group(&mut spawned, ctx.grace).await;
+            }
+            _ = cancel.changed() => {
+                stopped_for = Some(EndReason::Interrupted);
+                let level = *cancel.borrow();
+                if level == Cancel::Now {
+                    process::kill_group(&mut spawned).await;
+                    break spawned.child.wait().await.ok();
+                }
+                // A second Ctrl-C during the grace period escalates.
+                let grace = ctx.grace;
+                let stopped = tokio::select! {
+                    s = process::stop_group(&mut spawned, grace) => s,
+                    _ = wait_for(cancel, Cancel::Now) => {
+                        process::kill_group(&mut spawned).await;
+                        spawned.child.wait().await.ok()
+                    }
+                };
+                break stopped;
+            }
+            _ = tick.tick() => {
+                if tail.poll(&events_path) {
+                    if let Some((step, total)) = tail.progress {
+                        let _ = events.send(RunEvent::Progress { id: job.id.clone(), step, total });
+                    }
+                }
+            }
+        }
+    };
+    tail.poll(&events_path);
+    let exit = exit_status.map(process::exit_of);
+    {
+        let a = status.attempts.last_mut().expect("pushed");
+        match exit {
+            Some(Exit::Code(c)) => a.exit_code = Some(c),
+            Some(Exit::Signal(s)) => a.signal = Some(s),
+            None => {}
+        }
+    }
+    if let Some(reason) = stopped_for {
+        let msg = match reason {
+            EndReason::Timeout => format!(
+                "time limit of {} reached; the process group was stopped",
+                humantime::format_duration(job.resources.time_limit.unwrap_or_default())
+            ),
+            _ => "interrupted by sweep's shutdown".to_string(),
+        };
+        return Ok((reason, Some(msg), tail));
+    }
+    Ok(match exit {
+        Some(Exit::Code(exit::OK)) => match (&tail.done, &tail.bad_line) {
+            (_, Some((line, problem))) => (
+                EndReason::Error,
+                Some(format!("events.jsonl line {line}: {problem}")),
+                tail,
+            ),
+            (None, None) => (
+                EndReason::Error,
+                Some("exited 0 without a `done` event".into()),
+                tail,
+            ),
+            (Some(_), None) => match ingest(job, run_dir, status) {
+                Ok(()) => (EndReason::Ok, None, tail),
+                Err(msg) => (EndReason::Error, Some(msg), tail),
+            },
+        },
+        Some(Exit::Code(exit::BAD_SPEC)) => (
+            EndReason::BadSpec,
+            Some(stderr_hint(run_dir, "bad job spec (exit 2)")),
+            tail,
+        ),
+        Some(Exit::Code(exit::TEMPFAIL)) => (
+            EndReason::Error,
+            Some("temporary failure (exit 75)".into()),
+            tail,
+        ),
+        Some(Exit::Code(exit::REQUEUE)) => (
+            EndReason::Preempted,
+            Some("checkpointed and asked to be requeued (exit 85)".into()),
+            tail,
+        ),
+        Some(Exit::Code(code)) => (
+            EndReason::Error,
+            Some(stderr_hint(run_dir, &format!("exit code {code}"))),
+            tail,
+        ),
+        Some(Exit::Signal(sig)) => {
+            let reason = if sig == 9 {
+                "killed by SIGKILL (out of memory?)"
+            } else {
+                "killed by a signal"
+            };
+            (
+                EndReason::Error,
+                Some(format!("{reason} (signal {sig})")),
+                tail,
+            )
+        }
+        None => (
+            EndReason::Error,
+            Some("lost track of the worker process".into()),
+            tail,
+        ),
+    })
+}
+
+async fn sleep_until(deadline: Option<tokio::time::Instant>) {
+    match deadline {
+        Some(d) => tokio::time::sleep_until(d).await,
+        None => std::future::pending().await,
+    }
+}
+
+async fn wait_for(cancel: &mut watch::Receiver<Cancel>, level: Cancel) {
+    while *cancel.borrow() < level {
+        if cancel.changed().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    }
+}
+
+/// The last non-empty stderr line, to make "exit code 1" say something.
+fn stderr_hint(run_dir: &Path, what: &str) -> String {
+    let last = fs::read_to_string(run_dir.join("stderr.log"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .map(|l| l.trim().to_string())
+        });
+    match last {
+        Some(line) => format!("{what}: {}", truncate(&line, 300)),
+        None => what.to_string(),
+    }
+}
+
+fn truncate(s: &str, n: usize) -> String {
+    if s.chars().count() <= n {
+        s.to_string()
+    } else {
+        format!("{}…", s.chars().take(n).collect::<String>())
+    }
+}
+
+fn ingest(job: &Job, run_dir: &Path, status: &mut Status) -> Result<(), String> {
+    let bytes = crate::ingest::metrics_parquet(job, &run_dir.join("events.jsonl"))
+        .map_err(|e| e.to_string())?;
+    store::atomic_write(&run_dir.join("metrics.parquet"), &bytes, true)
+        .map_err(|e| e.to_string())?;
+    status.outputs.insert(
+        "metrics.parquet".into(),
+        OutputFile {
+            bytes: bytes.len() as u64,
+            sha256: sha256_hex(&bytes),
+        },
+    );
+    Ok(())
+}
+
+fn worker_env(ctx: &Context, job: &Job, run_dir: &Path, slot: &Slot) -> Vec<(String, String)> {
+    let threads = job.resources.threads.to_string();
+    let mut env: Vec<(String, String)> = ctx.env.clone();
+    // Oversubscribed BLAS threads are the 12x slowdown measured in
+    // research/: every worker gets exactly its thread count.
+    for var in ["OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"] {
+        env.push((var.into(), threads.clone()));
+    }
+    env.push(("PYTHONHASHSEED".into(), "0".into()));
+    env.push(("PYTHONUNBUFFERED".into(), "1".into()));
+    env.push(("SWEEP_JOB_ID".into(), job.id.clone()));
+    env.push(("SWEEP_RUN_DIR".into(), run_dir.display().to_string()));
+    env.push(("SWEEP_SLOT".into(), slot.index.to_string()));
+    if job.resources.gpus > 0 {
+        env.push(("CUDA_VISIBLE_DEVICES".into(), slot.gpus.join(",")));
+        // Needed by cuBLAS for torch.use_deterministic_algorithms(True).
+        env.push(("CUBLAS_WORKSPACE_CONFIG".into(), ":4096:8".into()));
+    }
+    env
+}
+
+/// Keeps the files of earlier attempts under `attempts/<n>/` so a retry
+/// never erases the evidence of why the previous one failed.
+fn archive_previous_attempt(run_dir: &Path, number: u32) -> Result<(), StoreError> {
+    if number <= 1 {
+        return Ok(());
+    }
+    let names = ["events.jsonl", "stdout.log", "stderr.log", "manifest.json"];
+    if !names.iter().any(|n| run_dir.join(n).exists()) {
+        return Ok(());
+    }
+    let dest: PathBuf = run_dir.join("attempts").join((number - 1).to_string());
+    fs::create_dir_all(&dest).map_err(store::io_err(&dest))?;
+    for name in names {
+        let from = run_dir.join(name);
+        if from.exists() {
+            fs::rename(&from, dest.join(name)).map_err(store::io_err(&from))?;
+        }
+    }
+    for stale in ["metrics.parquet"] {
+        let _ = fs::remove_file(run_dir.join(stale));
+    }
+    // Artifacts of a failed attempt are partial; the checkpoint directory is
+    // the one thing a retry may resume from.
+    let artifacts = run_dir.join("artifacts");
+    if let Ok(entries) = fs::read_dir(&artifacts) {
+        for entry in entries.flatten() {
+            if entry.file_name() != "checkpoint" {
+                let p = entry.path();
+                let _ = if p.is_dir() {
+                    fs::remove_dir_all(&p)
+                } else {
+                    fs::remove_file(&p)
+                };
+            }
+        }
+    }
+    Ok(())
+}
+
+fn write_manifest(
+    ctx: &Context,
+    job: &Job,
+    run_dir: &Path,
+    status: &Status,
+    tail: &EventTail,
+    slot: &Slot,
+) -> Result<(), StoreError> {
+    let attempt = status.attempts.last();
+    let manifest = json!({
+        "id": job.id,
+        "experiment": ctx.experiment,
+        "attempt": attempt.map(|a| a.number),
+        "started": attempt.map(|a| a.started.clone()),
+        "ended": attempt.and_then(|a| a.ended.clone()),
+        "sweep": &ctx.provenance,
+        "worker_argv": ctx.argv,
+        "worker": tail.start.clone(),
+        "threads": job.resources.threads,
+        "device": job.device(),
+        "gpus": slot.gpus,
+        "seed": job.seed,
+        "executor": {"kind": "local", "slot": slot.index},
+    });
+    store::write_json(&run_dir.join("manifest.json"), &manifest, false)
+}

@@ -1,0 +1,21 @@
+use clap::Parser;
+use sweep::cli::{Cli, Cmd};
+use sweep::commands::{self, Error};
+
+fn main() {
+    let cli = Cli::parse();
+    let result: Result<i32, Error> = match cli.command {
+        Cmd::Run(args) => commands::run(args),
+        Cmd::Plan(args) => commands::plan(args),
+        Cmd::Status(args) => commands::status(args),
+        Cmd::Clean(args) => commands::clean(args),
+        Cmd::Setup => commands::setup(),
+    };
+    match result {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("{}", e.render());
+            std::process::exit(e.exit_code());
+        }
+    }
+}

@@ -1,0 +1,492 @@
+//! The run store: plain files under `results/<experiment>/`, the truth about
+//! every run.
+//!
+//! ```text
+//! experiment.yaml  plan.json  sweep.lock
+//! runs/<job-id>/job.json status.json manifest.json events.jsonl
+//!               stdout.log stderr.log metrics.parquet artifacts/ attempts/<n>/
+//! ```
+//!
+//! Files that mark progress are replaced atomically (temp file in the same
+//! directory, then rename), so a reader never sees half a file and a killed
+//! `sweep` leaves every file either old or new. Only the transitions resume
+//! depends on (a run's final status and its metrics) are fsynced; the rest
+//! is recreated by the next run if a crash loses it.
+
+use std::collections::BTreeMap;
+use std::fs::{self, File};
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value as Json;
+
+use crate::plan::{Job, Plan, spec_diff};
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: io::Error },
+    #[error("{path}: invalid JSON: {source}")]
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
+    #[error(
+        "the store {path} is in use by another sweep ({holder})\n  hint: wait for it to finish, or pass another --store"
+    )]
+    Locked { path: PathBuf, holder: String },
+    #[error(
+        "the store {path} holds the experiment `{found}`, not `{wanted}`\n  hint: pass another --store"
+    )]
+    OtherExperiment {
+        path: PathBuf,
+        found: String,
+        wanted: String,
+    },
+}
+
+pub fn io_err(path: &Path) -> impl FnOnce(io::Error) -> StoreError + '_ {
+    move |source| StoreError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Writes `bytes` to `path` atomically; `durable` also fsyncs the file, for
+/// the writes a resume relies on.
+pub fn atomic_write(path: &Path, bytes: &[u8], durable: bool) -> Result<(), StoreError> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
+    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+    let result = (|| {
+        let mut f = File::create(&tmp)?;
+        f.write_all(bytes)?;
+        if durable {
+            f.sync_all()?;
+        }
+        fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result.map_err(io_err(path))
+}
+
+pub fn write_json<T: Serialize>(path: &Path, value: &T, durable: bool) -> Result<(), StoreError> {
+    let mut bytes = serde_json::to_vec_pretty(value).expect("store types serialize");
+    bytes.push(b'\n');
+    atomic_write(path, &bytes, durable)
+}
+
+pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<Option<T>, StoreError> {
+    match fs::read(path) {
+        Ok(bytes) => serde_json::from_slice(&bytes)
+            .map(Some)
+            .map_err(|source| StoreError::Json {
+                path: path.to_path_buf(),
+                source,
+            }),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(io_err(path)(e)),
+    }
+}
+
+/// How a run stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, PartialOrd, Ord, Hash)]
+#[serde(rename_all = "snake_case")]
+pub enum State {
+    Pending,
+    Running,
+    Succeeded,
+    Failed,
+    Interrupted,
+}
+
+/// Why an attempt ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EndReason {
+    Ok,
+    Error,
+    BadSpec,
+    Timeout,
+    Interrupted,
+    Preempted,
+    Oom,
+    NodeFail,
+}
+
+impl EndReason {
+    /// Whether the attempt spends the retry budget. Interruptions and
+    /// preemptions are not the job's fault.
+    pub fn counts_as_failure(self) -> bool {
+        !matches!(
+            self,
+            EndReason::Ok | EndReason::Interrupted | EndReason::Preempted
+        )
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Attempt {
+    pub number: u32,
+    pub started: String,
+    pub ended: Option<String>,
+    pub host: String,
+    /// Process id (and process group id) of the worker.
+    pub pid: Option<u32>,
+    pub exit_code: Option<i32>,
+    pub signal: Option<i32>,
+    pub reason: Option<EndReason>,
+    pub message: Option<String>,
+    pub seconds: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OutputFile {
+    pub bytes: u64,
+    pub sha256: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Status {
+    pub id: String,
+    pub state: State,
+    pub attempts: Vec<Attempt>,
+    /// Failed attempts before this index no longer count against the retry
+    /// budget (`--retry-failed` moves it).
+    #[serde(default)]
+    pub budget_from: usize,
+    /// Files whose presence and size make the run complete.
+    #[serde(default)]
+    pub outputs: BTreeMap<String, OutputFile>,
+}
+
+impl Status {
+    pub fn new(id: &str) -> Status {
+        Status {
+            id: id.to_string(),
+            state: State::Pending,
+            attempts: Vec::new(),
+            budget_from: 0,
+            outputs: BTreeMap::new(),
+        }
+    }
+
+    /// Failed attempts that count against the budget.
+    pub fn failures(&self) -> usize {
+        self.attempts[self.budget_from.min(self.attempts.len())..]
+            .iter()
+            .filter(|a| a.reason.is_some_and(EndReason::counts_as_failure))
+            .count()
+    }
+
+    pub fn last_bad_spec(&self) -> bool {
+        self.attempts.last().and_then(|a| a.reason) == Some(EndReason::BadSpec)
+            && self.attempts.len() > self.budget_from
+    }
+
+    pub fn last_attempt(&self) -> Option<&Attempt> {
+        self.attempts.last()
+    }
+}
+
+/// What a job of the plan needs next, given the store.
+#[derive(Debug, Clone, PartialEq)]
+pub enum JobState {
+    Done,
+    /// Never started (and no older version explains why).
+    Pending,
+    /// Started before but not complete; will run again.
+    Rerun(String),
+    /// An older version of this cell exists; these fields changed.
+    Changed(Vec<String>),
+    /// Failed with its retry budget spent; `--retry-failed` reruns it.
+    Failed(String),
+}
+
+impl JobState {
+    pub fn word(&self) -> &'static str {
+        match self {
+            JobState::Done => "done",
+            JobState::Pending => "pending",
+            JobState::Rerun(_) | JobState::Changed(_) => "will rerun",
+            JobState::Failed(_) => "failed",
+        }
+    }
+
+    pub fn detail(&self) -> String {
+        match self {
+            JobState::Done | JobState::Pending => String::new(),
+            JobState::Rerun(why) | JobState::Failed(why) => why.clone(),
+            JobState::Changed(fields) => format!("spec changed: {}", fields.join("; ")),
+        }
+    }
+
+    pub fn needs_run(&self) -> bool {
+        !matches!(self, JobState::Done | JobState::Failed(_))
+    }
+}
+
+/// What `plan.json` holds: enough to read the store without the YAML.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PlanFile {
+    pub experiment: String,
+    pub protocol: u32,
+    pub sets: Vec<String>,
+    pub jobs: Vec<PlanEntry>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PlanEntry {
+    pub id: String,
+    pub stage: String,
+    pub env: Option<String>,
+    pub method: Option<String>,
+    pub seed: u64,
+    pub needs: Vec<String>,
+}
+
+impl PlanEntry {
+    pub fn of(job: &Job) -> PlanEntry {
+        PlanEntry {
+            id: job.id.clone(),
+            stage: job.stage.clone(),
+            env: job.env.clone(),
+            method: job.method.clone(),
+            seed: job.seed,
+            needs: job.needs.clone(),
+        }
+    }
+}
+
+/// A run directory that is not in the current plan.
+#[derive(Debug, Clone, Serialize)]
+pub struct Superseded {
+    pub id: String,
+    pub stage: Option<String>,
+    pub env: Option<String>,
+    pub method: Option<String>,
+    pub seed: Option<u64>,
+    pub state: Option<State>,
+}
+
+#[derive(Debug, Clone)]
+pub struct Store {
+    pub root: PathBuf,
+}
+
+impl Store {
+    pub fn new(root: impl Into<PathBuf>) -> Store {
+        Store { root: root.into() }
+    }
+
+    pub fn runs_dir(&self) -> PathBuf {
+        self.root.join("runs")
+    }
+
+    pub fn run_dir(&self, id: &str) -> PathBuf {
+        self.runs_dir().join(id)
+    }
+
+    pub fn exists(&self) -> bool {
+        self.root.join("plan.json").is_file()
+    }
+
+    pub fn read_plan(&self) -> Result<Option<PlanFile>, StoreError> {
+        read_json(&self.root.join("plan.json"))
+    }
+
+    pub fn read_status(&self, id: &str) -> Result<Option<Status>, StoreError> {
+        read_json(&self.run_dir(id).join("status.json"))
+    }
+
+    /// Refuses to mix two experiments in one store.
+    pub fn check_experiment(&self, name: &str) -> Result<(), StoreError> {
+        match self.read_plan()? {
+            Some(plan) if plan.experiment != name => Err(StoreError::OtherExperiment {
+                path: self.root.clone(),
+                found: plan.experiment,
+                wanted: name.to_string(),
+            }),
+            _ => Ok(()),
+        }
+    }
+
+    /// Ids of all run directories on disk.
+    pub fn run_ids(&self) -> Result<Vec<String>, StoreError> {
+        let dir = self.runs_dir();
+        let entries = match fs::read_dir(&dir) {
+            Ok(e) => e,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
+            Err(e) => return Err(io_err(&dir)(e)),
+        };
+        let mut ids = Vec::new();
+        for entry in entries {
+            let entry = entry.map_err(io_err(&dir))?;
+            if entry.path().is_dir() {
+                if let Some(name) = entry.file_name().to_str() {
+                    if !name.starts_with('.') {
+                        ids.push(name.to_string());
+                    }
+                }
+            }
+        }
+        ids.sort();
+        Ok(ids)
+    }
+
+    /// Whether a run is complete: its status says so and its outputs are
+    /// there with the sizes recorded when they were written.
+    pub fn is_complete(&self, id: &str, status: &Status) -> bool {
+        status.state == State::Succeeded
+            && status.outputs.iter().all(|(name, out)| {
+                fs::metadata(self.run_dir(id).join(name)).is_ok_and(|m| m.len() == out.bytes)
+            })
+    }
+
+    /// Runs on disk that are not in `plan`, with their coordinates.
+    pub fn superseded(&self, plan_ids: &[&str]) -> Result<Vec<Superseded>, StoreError> {
+        let mut out = Vec::new();
+        for id in self.run_ids()? {
+            if plan_ids.contains(&id.as_str()) {
+                continue;
+            }
+            let spec: Option<Json> = read_json::<Json>(&self.run_dir(&id).join("job.json"))
+                .ok()
+                .flatten()
+                .and_then(|j| j.get("spec").cloned());
+            let field = |k: &str| {
+                spec.as_ref()
+                    .and_then(|s| s.get(k))
+                    .and_then(|v| v.as_str())
+                    .map(str::to_string)
+            };
+            out.push(Superseded {
+                stage: field("stage"),
+                env: field("env"),
+                method: field("method"),
+                seed: spec
+                    .as_ref()
+                    .and_then(|s| s.get("seed"))
+                    .and_then(Json::as_u64),
+                state: self.read_status(&id).ok().flatten().map(|s| s.state),
+                id,
+            });
+        }
+        Ok(out)
+    }
+
+    /// The state of every job of `plan`, in plan order.
+    pub fn job_states(&self, plan: &Plan) -> Result<Vec<JobState>, StoreError> {
+        let ids: Vec<&str> = plan.jobs.iter().map(|j| j.id.as_str()).collect();
+        let superseded = self.superseded(&ids)?;
+        let mut states = Vec::with_capacity(plan.jobs.len());
+        for job in &plan.jobs {
+            states.push(match self.read_status(&job.id)? {
+                Some(status) => self.state_of(job, &status),
+                None => match self.changed_fields(job, &superseded) {
+                    Some(fields) => JobState::Changed(fields),
+                    None => JobState::Pending,
+                },
+            });
+        }
+        Ok(states)
+    }
+
+    fn state_of(&self, job: &Job, status: &Status) -> JobState {
+        if self.is_complete(&job.id, status) {
+            return JobState::Done;
+        }
+        let last = status.last_attempt();
+        let why = last
+            .map(|a| {
+                let reason = a
+                    .reason
+                    .map(|r| format!("{r:?}").to_lowercase())
+                    .unwrap_or_else(|| "died with sweep".into());
+                format!(
+                    "attempt {} ended: {}",
+                    a.number,
+                    a.message.clone().unwrap_or(reason)
+                )
+            })
+            .unwrap_or_else(|| "never attempted".into());
+        if status.state == State::Succeeded {
+            return JobState::Rerun("outputs missing or changed since it succeeded".into());
+        }
+        if status.last_bad_spec() {
+            return JobState::Failed(format!("{why} (bad job spec: not retried)"));
+        }
+        let failures = status.failures();
+        if failures > job.retry.retries as usize {
+            return JobState::Failed(format!(
+                "{why}; {failures} failed attempts spent the retry budget"
+            ));
+        }
+        JobState::Rerun(why)
+    }
+
+    fn changed_fields(&self, job: &Job, superseded: &[Superseded]) -> Option<Vec<String>> {
+        let same_slot = superseded.iter().filter(|s| {
+            s.stage.as_deref() == Some(&job.stage)
+                && s.env == job.env
+                && s.method == job.method
+                && s.seed == Some(job.seed)
+        });
+        // The most recently modified older version is the one the user
+        // changed from.
+        let newest = same_slot.max_by_key(|s| {
+            fs::metadata(self.run_dir(&s.id).join("job.json"))
+                .and_then(|m| m.modified())
+                .ok()
+        })?;
+        let old: Json = read_json(&self.run_dir(&newest.id).join("job.json"))
+            .ok()
+            .flatten()?;
+        Some(spec_diff(old.get("spec")?, &job.spec))
+    }
+}
+
+/// An exclusive hold on a store, released when dropped (or when the process
+/// dies: the kernel drops the lock with the file descriptor).
+pub struct StoreLock {
+    _file: File,
+}
+
+impl StoreLock {
+    pub fn acquire(store: &Store) -> Result<StoreLock, StoreError> {
+        fs::create_dir_all(&store.root).map_err(io_err(&store.root))?;
+        let path = store.root.join("sweep.lock");
+        let mut file = fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(fs::TryLockError::WouldBlock) => {
+                let holder = fs::read_to_string(&path)
+                    .unwrap_or_default()
+                    .trim()
+                    .to_string();
+                return Err(StoreError::Locked {
+                    path: store.root.clone(),
+                    holder,
+                });
+            }
+            Err(fs::TryLockError::Error(e)) => return Err(io_err(&path)(e)),
+        }
+        let holder = format!(
+            "pid {} on {} since {}",
+            std::process::id(),
+            crate::provenance::hostname(),
+            crate::provenance::now()
+        );
+        file.set_len(0).map_err(io_err(&path))?;
+        file.write_all(holder.as_bytes()).map_err(io_err(&path))?;
+        Ok(StoreLock { _file: file })
+    }
+}

@@ -1,0 +1,188 @@
+//! The worker protocol, sweep's side (documented in `python_workers/PROTOCOL.md`).
+//!
+//! A worker is started as `ARGV... <run_dir>/job.json` with the run directory
+//! as its working directory. It appends one JSON object per line to
+//! `events.jsonl` and exits with one of the codes in [`exit`]. Unknown events
+//! are kept and ignored here, so workers can grow without breaking sweep.
+
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::Path;
+
+use serde_json::{Value as Json, json};
+
+use crate::plan::{Job, PROTOCOL};
+
+/// Exit codes with a meaning; anything else is a failed attempt.
+pub mod exit {
+    pub const OK: i32 = 0;
+    /// The job spec is wrong: retrying cannot help.
+    pub const BAD_SPEC: i32 = 2;
+    /// A temporary failure: retry.
+    pub const TEMPFAIL: i32 = 75;
+    /// Checkpointed on a pre-end signal: requeue without spending retries.
+    pub const REQUEUE: i32 = 85;
+}
+
+/// The content of `job.json`. Paths are relative to the run directory so a
+/// store can be moved or shared.
+pub fn job_file(job: &Job, experiment: &str, attempt: u32, needs: &[(&Job, String)]) -> Json {
+    let mut by_stage = serde_json::Map::new();
+    for (dep, dir) in needs {
+        let list = by_stage
+            .entry(dep.stage.clone())
+            .or_insert_with(|| json!([]));
+        list.as_array_mut().expect("array").push(json!({
+            "id": dep.id,
+            "env": dep.env,
+            "method": dep.method,
+            "seed": dep.seed,
+            "dir": dir,
+            "artifacts": format!("{dir}/artifacts"),
+        }));
+    }
+    json!({
+        "protocol": PROTOCOL,
+        "id": job.id,
+        "experiment": experiment,
+        "stage": job.stage,
+        "env": job.env,
+        "method": job.method,
+        "seed": job.seed,
+        "params": job.params,
+        "threads": job.resources.threads,
+        "device": job.device(),
+        "gpus": job.resources.gpus,
+        "memory_mb": job.resources.memory_mb,
+        "time_limit_s": job.resources.time_limit.map(|d| d.as_secs_f64()),
+        "attempt": attempt,
+        "needs": by_stage,
+        "paths": {"events": "events.jsonl", "artifacts": "artifacts"},
+        "spec": job.spec,
+    })
+}
+
+/// What sweep acts on while a worker runs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    Start(Json),
+    Progress {
+        step: u64,
+        total: Option<u64>,
+    },
+    Done(Json),
+    /// Any other event, including `episode`, `eval` and `metric`.
+    Other,
+}
+
+pub fn parse_event(line: &str) -> Result<Event, String> {
+    let value: Json = serde_json::from_str(line).map_err(|e| e.to_string())?;
+    let kind = value
+        .get("event")
+        .and_then(Json::as_str)
+        .ok_or("no \"event\" field")?;
+    Ok(match kind {
+        "start" => Event::Start(value),
+        "done" => Event::Done(value),
+        "progress" => Event::Progress {
+            step: value.get("step").and_then(Json::as_u64).unwrap_or(0),
+            total: value.get("total").and_then(Json::as_u64),
+        },
+        _ => Event::Other,
+    })
+}
+
+/// Follows a growing `events.jsonl`, handing out complete lines only.
+#[derive(Debug, Default)]
+pub struct EventTail {
+    offset: u64,
+    partial: Vec<u8>,
+    pub lines: usize,
+    pub start: Option<Json>,
+    pub done: Option<Json>,
+    pub progress: Option<(u64, Option<u64>)>,
+    /// The first line that was not a valid event (line number, problem).
+    pub bad_line: Option<(usize, String)>,
+}
+
+impl EventTail {
+    /// Reads what was appended since the last call; returns whether the
+    /// progress changed.
+    pub fn poll(&mut self, path: &Path) -> bool {
+        let Ok(mut file) = File::open(path) else {
+            return false;
+        };
+        if file.seek(SeekFrom::Start(self.offset)).is_err() {
+            return false;
+        }
+        let mut buf = Vec::new();
+        let Ok(n) = file.read_to_end(&mut buf) else {
+            return false;
+        };
+        self.offset += n as u64;
+        self.partial.extend_from_slice(&buf);
+        let mut progressed = false;
+        while let Some(end) = self.partial.iter().position(|&b| b == b'\n') {
+            let line: Vec<u8> = self.partial.drain(..=end).collect();
+            self.lines += 1;
+            let text = String::from_utf8_lossy(&line[..line.len() - 1]);
+            if text.trim().is_empty() {
+                continue;
+            }
+            match parse_event(&text) {
+                Ok(Event::Start(v)) => self.start = Some(v),
+                Ok(Event::Done(v)) => self.done = Some(v),
+                Ok(Event::Progress { step, total }) => {
+                    self.progress = Some((step, total));
+                    progressed = true;
+                }
+                Ok(Event::Other) => {}
+                Err(problem) => {
+                    self.bad_line.get_or_insert((self.lines, problem));
+                }
+            }
+        }
+        progressed
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    #[test]
+    fn tail_waits_for_complete_lines() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("events.jsonl");
+        let mut f = File::create(&path).unwrap();
+        write!(
+            f,
+            "{{\"event\":\"start\",\"python\":\"3.11\"}}\n{{\"event\":\"progress\",\"step\":5,"
+        )
+        .unwrap();
+        let mut tail = EventTail::default();
+        assert!(!tail.poll(&path));
+        assert!(tail.start.is_some());
+        write!(
+            f,
+            "\"total\":10}}\n{{\"event\":\"custom\"}}\n{{\"event\":\"done\"}}\n"
+        )
+        .unwrap();
+        assert!(tail.poll(&path));
+        assert_eq!(tail.progress, Some((5, Some(10))));
+        assert!(tail.done.is_some());
+        assert_eq!(tail.bad_line, None);
+        assert_eq!(tail.lines, 4);
+    }
+
+    #[test]
+    fn bad_lines_are_reported_with_their_number() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("events.jsonl");
+        std::fs::write(&path, "{\"event\":\"start\"}\nnot json\n{\"no_event\":1}\n").unwrap();
+        let mut tail = EventTail::default();
+        tail.poll(&path);
+        assert_eq!(tail.bad_line.as_ref().map(|b| b.0), Some(2));
+    }
+}

@@ -1,0 +1,134 @@
+//! Helpers shared by the integration tests: run the real `sweep` binary on
+//! experiment files written into a temporary directory.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+pub fn sweep_bin() -> &'static str {
+    env!("CARGO_BIN_EXE_sweep")
+}
+
+pub fn fixture_worker() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/worker.py")
+}
+
+/// A temporary directory holding an experiment file and its store.
+pub struct Sandbox {
+    pub dir: tempfile::TempDir,
+}
+
+impl Sandbox {
+    pub fn new() -> Sandbox {
+        Sandbox {
+            dir: tempfile::tempdir().expect("tempdir"),
+        }
+    }
+
+    pub fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    pub fn store(&self) -> PathBuf {
+        self.path().join("store")
+    }
+
+    /// Writes `exp.yaml`; `{worker}` in the text becomes the fixture worker.
+    pub fn experiment(&self, yaml: &str) -> PathBuf {
+        self.experiment_named("exp.yaml", yaml)
+    }
+
+    pub fn experiment_named(&self, name: &str, yaml: &str) -> PathBuf {
+        let worker = format!(
+            "worker: {{command: [python3, \"{}\"]}}",
+            fixture_worker().display()
+        );
+        let path = self.path().join(name);
+        std::fs::write(&path, yaml.replace("{worker}", &worker)).unwrap();
+        path
+    }
+
+    /// `sweep ARGS...` with the sandbox as working directory.
+    pub fn cmd(&self, args: &[&str]) -> Command {
+        let mut c = Command::new(sweep_bin());
+        c.args(args)
+            .current_dir(self.path())
+            .env_remove("SWEEP_HOME");
+        c
+    }
+
+    pub fn run(&self, args: &[&str]) -> Output {
+        self.cmd(args).output().expect("sweep runs")
+    }
+
+    /// `sweep run exp.yaml --store store --progress plain ARGS...`
+    pub fn sweep_run(&self, extra: &[&str]) -> Output {
+        let store = self.store();
+        let mut args = vec![
+            "run",
+            "exp.yaml",
+            "--store",
+            store.to_str().unwrap(),
+            "--progress",
+            "plain",
+        ];
+        args.extend_from_slice(extra);
+        self.run(&args)
+    }
+
+    pub fn run_dirs(&self) -> Vec<PathBuf> {
+        let mut dirs: Vec<PathBuf> = match std::fs::read_dir(self.store().join("runs")) {
+            Ok(rd) => rd.map(|e| e.unwrap().path()).collect(),
+            Err(_) => Vec::new(),
+        };
+        dirs.sort();
+        dirs
+    }
+
+    pub fn status(&self, run_dir: &Path) -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(run_dir.join("status.json")).unwrap()).unwrap()
+    }
+
+    /// Every file under the sandbox except the experiment files.
+    pub fn files(&self) -> Vec<PathBuf> {
+        fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+            for e in std::fs::read_dir(dir).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    walk(&p, out);
+                } else {
+                    out.push(p);
+                }
+            }
+        }
+        let mut out = Vec::new();
+        walk(self.path(), &mut out);
+        out.retain(|p| p.extension().is_none_or(|e| e != "yaml"));
+        out
+    }
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Whether a process with this pid exists (and is not a zombie).
+pub fn alive(pid: i32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => !stat
+            .rsplit(')')
+            .next()
+            .unwrap_or("")
+            .trim_start()
+            .starts_with('Z'),
+        Err(_) => false,
+    }
+}
+
+pub fn read_pid(path: &Path) -> Option<i32> {
+    std::fs::read_to_string(path).ok()?.trim().parse().ok()
+}

@@ -1,0 +1,209 @@
+//! Validation: every class of bad experiment file gets an error naming file,
+//! line, column and key, exit code 2, and nothing written.
+
+mod common;
+use common::*;
+
+/// Runs `sweep run` and `sweep plan` on `yaml`; both must fail with exit 2,
+/// print every `expected` fragment, and leave no file behind.
+fn rejects(yaml: &str, expected: &[&str]) {
+    let sb = Sandbox::new();
+    sb.experiment(yaml);
+    for cmd in ["run", "plan"] {
+        let out = sb.run(&[cmd, "exp.yaml", "--store", "store"]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{cmd}: {err}");
+        for e in expected {
+            assert!(err.contains(e), "{cmd}: expected {e:?} in:\n{err}");
+        }
+        assert!(err.contains("nothing was run or written"), "{err}");
+        assert!(sb.files().is_empty(), "{cmd} wrote {:?}", sb.files());
+        assert!(!sb.store().exists());
+    }
+}
+
+#[test]
+fn unknown_key_with_suggestion() {
+    rejects(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparms: {x: 1}\n{worker}\n",
+        &[
+            "exp.yaml:5:1: key `parms`: unknown key",
+            "did you mean `params`?",
+        ],
+    );
+}
+
+#[test]
+fn unknown_nested_key() {
+    rejects(
+        "name: t\nenvs: [a]\nmethods: [m]\nresources:\n  thread: 2\n{worker}\n",
+        &[
+            "exp.yaml:5:3: key `resources.thread`: unknown key",
+            "did you mean `threads`?",
+        ],
+    );
+}
+
+#[test]
+fn unknown_environment_and_method_names_for_the_project_workers() {
+    rejects(
+        "name: t\nenvs: [reachr, hopper]\nmethods: [env_rewrd]\n",
+        &[
+            "exp.yaml:2:8: key `envs[0]`: unknown environment `reachr`",
+            "did you mean `reacher`?",
+            "exp.yaml:3:11: key `methods[0]`: unknown method `env_rewrd`",
+            "did you mean `env_reward`?",
+        ],
+    );
+}
+
+#[test]
+fn wrong_types() {
+    rejects(
+        "name: t\nseeds: five\nenvs: [a]\nmethods: [m]\nresources: {threads: two, time_limit: soon}\n{worker}\n",
+        &[
+            "exp.yaml:2:8: key `seeds`: expected a list of seeds",
+            "key `resources.threads`: expected a non-negative integer, found a string",
+            "key `resources.time_limit`: cannot read `soon` as a duration",
+        ],
+    );
+}
+
+#[test]
+fn empty_grids() {
+    rejects(
+        "name: t\nseeds: []\nenvs: [a]\nmethods: [m]\n{worker}\n",
+        &["exp.yaml:2:8: key `seeds`: no seeds: the grid is empty"],
+    );
+    rejects(
+        "name: t\nenvs: []\nmethods: [m]\n{worker}\n",
+        &["exp.yaml:2:7: key `envs`: no envs: the grid is empty"],
+    );
+    rejects(
+        "name: t\nenvs: [a]\n{worker}\n",
+        &["key `methods`: missing"],
+    );
+}
+
+#[test]
+fn duplicate_names() {
+    rejects(
+        "name: t\nenvs: [a, b, a]\nmethods: [m]\n{worker}\n",
+        &["exp.yaml:2:14: key `envs`: `a` is listed twice"],
+    );
+    rejects(
+        "name: t\nseeds: [1, 1]\nenvs: [a]\nmethods: [m]\n{worker}\n",
+        &["key `seeds`: seed 1 is listed twice"],
+    );
+    rejects(
+        "name: t\nenvs: [a]\nmethods: [m]\nstages:\n  - {name: s}\n  - {name: s}\n{worker}\n",
+        &["exp.yaml:6:12: key `stages[1].name`: stage `s` is defined twice"],
+    );
+    rejects(
+        "name: t\nname: u\n",
+        &["exp.yaml:2:1: invalid YAML: duplicate key `name`"],
+    );
+}
+
+#[test]
+fn names_that_would_escape_the_store() {
+    rejects(
+        "name: ../evil\nenvs: [a]\nmethods: [m]\n{worker}\n",
+        &["exp.yaml:1:7: key `name`: `../evil` would escape the store directory"],
+    );
+    rejects(
+        "name: t\nenvs: [a/b]\nmethods: [m]\n{worker}\n",
+        &["key `envs[0]`: `a/b` would escape the store directory"],
+    );
+}
+
+#[test]
+fn stage_dag_errors() {
+    rejects(
+        "name: t\nenvs: [a]\nmethods: [m]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [colect]}\n{worker}\n",
+        &[
+            "key `stages[1].needs`: unknown stage `colect`",
+            "did you mean `collect`?",
+        ],
+    );
+    rejects(
+        "name: t\nenvs: [a]\nmethods: [m]\nstages:\n  - {name: x, needs: [y]}\n  - {name: y, needs: [x]}\n{worker}\n",
+        &["the stages' needs form a cycle: x -> y -> x"],
+    );
+    rejects(
+        "name: t\nenvs: [a]\nmethods: [m]\nstages:\n  - {name: x, over: [env, sed]}\n{worker}\n",
+        &["unknown axis `sed`", "did you mean `seed`?"],
+    );
+}
+
+#[test]
+fn override_references_are_checked() {
+    rejects(
+        "name: t\nenvs: [a]\nmethods: [m]\noverrides:\n  - when: {env: b}\n    params: {x: 1}\n{worker}\n",
+        &["key `overrides[0].when`: unknown env `b`"],
+    );
+}
+
+#[test]
+fn yaml_syntax_errors_have_positions() {
+    rejects(
+        "name: t\nenvs: [a\nmethods: [m]\n",
+        &["exp.yaml:", "invalid YAML"],
+    );
+}
+
+#[test]
+fn bad_set_and_only() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    let out = sb.run(&[
+        "run",
+        "exp.yaml",
+        "--store",
+        "store",
+        "--set",
+        "total_steps=5",
+    ]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--set: key `total_steps`: unknown key"),
+        "{err}"
+    );
+    let out = sb.run(&["run", "exp.yaml", "--store", "store", "--set", "params.x"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("expected KEY=VALUE"),
+        "{}",
+        stderr(&out)
+    );
+    let out = sb.run(&["run", "exp.yaml", "--store", "store", "--only", "env=b"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("--only: key `env=b`: unknown env `b`"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(sb.files().is_empty());
+}
+
+#[test]
+fn several_errors_are_reported_together() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nenvs: []\nmethods: [m]\nretry: {retries: -1}\nextra: 1\n{worker}\n");
+    let out = sb.run(&["plan", "exp.yaml", "--store", "store"]);
+    let err = stderr(&out);
+    assert!(err.contains("3 errors"), "{err}");
+}
+
+#[test]
+fn missing_file() {
+    let sb = Sandbox::new();
+    let out = sb.run(&["run", "nope.yaml"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("nope.yaml: cannot read the experiment file"),
+        "{}",
+        stderr(&out)
+    );
+}

@@ -1,0 +1,439 @@
+//! `sweep run` with a fixture worker: store layout, resume, retries, the
+//! lock, timeouts, plan states and superseded runs.
+
+mod common;
+use common::*;
+use serde_json::Value;
+
+const GRID: &str = "name: t\nseeds: [0, 1]\nenvs: [a, b]\nmethods: [m, n]\nretry: {retries: 1, backoff: 0}\n{worker}\n";
+
+fn plan_json(sb: &Sandbox, file: &str) -> Value {
+    let store = sb.store();
+    let out = sb.run(&["plan", file, "--store", store.to_str().unwrap(), "--json"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn plan_expands_seed_major_with_stable_ids() {
+    let sb = Sandbox::new();
+    sb.experiment(GRID);
+    let plan = plan_json(&sb, "exp.yaml");
+    let jobs = plan["jobs"].as_array().unwrap();
+    assert_eq!(jobs.len(), 8);
+    let coords: Vec<(u64, &str, &str)> = jobs
+        .iter()
+        .map(|j| {
+            (
+                j["seed"].as_u64().unwrap(),
+                j["env"].as_str().unwrap(),
+                j["method"].as_str().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        coords[..4],
+        [(0, "a", "m"), (0, "a", "n"), (0, "b", "m"), (0, "b", "n")]
+    );
+    assert!(coords[4..].iter().all(|c| c.0 == 1));
+    let id = jobs[0]["id"].as_str().unwrap();
+    assert!(id.starts_with("train.a.m.s0-"), "{id}");
+    assert_eq!(
+        plan_json(&sb, "exp.yaml")["jobs"][0]["id"],
+        jobs[0]["id"],
+        "ids are deterministic"
+    );
+    assert_eq!(plan["totals"]["pending"], 8);
+}
+
+#[test]
+fn ids_ignore_memory_time_and_retries_but_not_params_or_threads() {
+    let sb = Sandbox::new();
+    sb.experiment(GRID);
+    let base = plan_json(&sb, "exp.yaml")["jobs"][0]["id"].clone();
+    let with = |extra: &str| {
+        sb.experiment_named("b.yaml", &format!("{GRID}{extra}"));
+        plan_json(&sb, "b.yaml")["jobs"][0]["id"].clone()
+    };
+    assert_eq!(with("resources: {memory: 2G, time_limit: 1h}\n"), base);
+    assert_ne!(with("resources: {threads: 2}\n"), base);
+    assert_ne!(with("params: {lr: 0.1}\n"), base);
+}
+
+#[test]
+fn dag_needs_match_shared_axes() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0, 1]\nenvs: [a, b]\nmethods: [m]\nstages:\n  - {name: train, needs: [collect]}\n  - {name: collect, over: [env], seed: 7}\n{worker}\n",
+    );
+    let plan = plan_json(&sb, "exp.yaml");
+    let jobs = plan["jobs"].as_array().unwrap();
+    assert_eq!(jobs.len(), 6);
+    // collect comes first although the file lists it second.
+    assert_eq!(jobs[0]["stage"], "collect");
+    assert_eq!(jobs[0]["seed"], 7);
+    assert!(jobs[0]["id"].as_str().unwrap().starts_with("collect.a-"));
+    let collect_a = jobs[0]["id"].clone();
+    for j in &jobs[2..] {
+        assert_eq!(j["needs"].as_array().unwrap().len(), 1);
+        if j["env"] == "a" {
+            assert_eq!(j["needs"][0], collect_a);
+        }
+    }
+
+    // The DAG runs: dependents see their upstream's artifacts path.
+    let out = sb.sweep_run(&["--jobs", "2"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let train = sb
+        .run_dirs()
+        .into_iter()
+        .find(|d| {
+            d.file_name()
+                .unwrap()
+                .to_str()
+                .unwrap()
+                .starts_with("train.a.m.s1")
+        })
+        .unwrap();
+    let job: Value =
+        serde_json::from_slice(&std::fs::read(train.join("job.json")).unwrap()).unwrap();
+    let need = &job["needs"]["collect"][0];
+    assert_eq!(need["id"], collect_a);
+    assert!(train.join(need["artifacts"].as_str().unwrap()).is_dir());
+}
+
+#[test]
+fn run_writes_the_store_and_resume_skips_done_runs() {
+    let sb = Sandbox::new();
+    sb.experiment(GRID);
+    let out = sb.sweep_run(&["--jobs", "2"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(stderr(&out).contains("8 succeeded"), "{}", stderr(&out));
+    for f in ["experiment.yaml", "plan.json", "sweep.lock"] {
+        assert!(sb.store().join(f).is_file(), "{f}");
+    }
+    let dirs = sb.run_dirs();
+    assert_eq!(dirs.len(), 8);
+    for d in &dirs {
+        for f in [
+            "job.json",
+            "status.json",
+            "manifest.json",
+            "events.jsonl",
+            "stdout.log",
+            "stderr.log",
+            "metrics.parquet",
+        ] {
+            assert!(d.join(f).is_file(), "{}/{f}", d.display());
+        }
+        let status = sb.status(d);
+        assert_eq!(status["state"], "succeeded");
+        assert_eq!(status["attempts"][0]["reason"], "ok");
+        assert_eq!(status["attempts"][0]["exit_code"], 0);
+        let env: Value =
+            serde_json::from_slice(&std::fs::read(d.join("env.json")).unwrap()).unwrap();
+        assert_eq!(env["OMP_NUM_THREADS"], "1");
+        assert_eq!(env["MKL_NUM_THREADS"], "1");
+        let manifest: Value =
+            serde_json::from_slice(&std::fs::read(d.join("manifest.json")).unwrap()).unwrap();
+        assert_eq!(manifest["threads"], 1);
+        assert!(manifest["sweep"]["host"].is_string());
+        assert!(manifest["sweep"]["cpu"].is_string());
+        assert!(manifest["sweep"]["command_line"].is_array());
+        assert_eq!(manifest["worker"]["event"], "start", "start event recorded");
+    }
+    // Temp files of atomic writes never stay behind.
+    assert!(
+        sb.files()
+            .iter()
+            .all(|p| !p.file_name().unwrap().to_str().unwrap().contains(".tmp-"))
+    );
+
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(0));
+    assert!(
+        stderr(&out).contains("0 succeeded, 8 already done"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(plan_json(&sb, "exp.yaml")["totals"]["done"], 8);
+}
+
+#[test]
+fn metrics_parquet_holds_one_row_per_episode_and_metric() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [3]\nenvs: [a]\nmethods: [m]\nparams: {episodes: 4}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let parquet = std::fs::read(sb.run_dirs()[0].join("metrics.parquet")).unwrap();
+    assert_eq!(&parquet[..4], b"PAR1");
+    let status = sb.status(&sb.run_dirs()[0]);
+    assert_eq!(
+        status["outputs"]["metrics.parquet"]["bytes"],
+        parquet.len() as u64
+    );
+    // Content is checked through polars in the library's own tests; here,
+    // that the columns exist in the footer.
+    let text = String::from_utf8_lossy(&parquet);
+    for col in ["job_id", "env_return", "episode", "learned_return", "step"] {
+        assert!(text.contains(col), "{col}");
+    }
+}
+
+#[test]
+fn failures_are_retried_with_every_attempt_recorded() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {fail_attempts: 1}\nretry: {retries: 2, backoff: 0}\n{worker}\n");
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let d = &sb.run_dirs()[0];
+    let status = sb.status(d);
+    let attempts = status["attempts"].as_array().unwrap();
+    assert_eq!(attempts.len(), 2);
+    assert_eq!(attempts[0]["reason"], "error");
+    assert_eq!(attempts[0]["exit_code"], 1);
+    assert!(
+        attempts[0]["message"]
+            .as_str()
+            .unwrap()
+            .contains("failing on purpose on attempt 1")
+    );
+    assert_eq!(attempts[1]["reason"], "ok");
+    // The failed attempt's logs are kept.
+    let old = std::fs::read_to_string(d.join("attempts/1/stderr.log")).unwrap();
+    assert!(old.contains("failing on purpose"));
+}
+
+#[test]
+fn budget_spent_then_retry_failed_grants_a_new_one() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0, 1]\nenvs: [a]\nmethods: [m]\nparams: {fail: [1]}\nretry: {retries: 1, backoff: 0}\n{worker}\n");
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("1 succeeded, 1 failed"),
+        "{}",
+        stderr(&out)
+    );
+    let failed = sb
+        .run_dirs()
+        .into_iter()
+        .find(|d| sb.status(d)["state"] == "failed")
+        .unwrap();
+    assert_eq!(sb.status(&failed)["attempts"].as_array().unwrap().len(), 2);
+
+    // Budget spent: the next run does not retry it.
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("--retry-failed"), "{}", stderr(&out));
+    assert_eq!(sb.status(&failed)["attempts"].as_array().unwrap().len(), 2);
+    let plan = plan_json(&sb, "exp.yaml");
+    assert_eq!(plan["totals"]["failed"], 1);
+
+    // --retry-failed: two more attempts.
+    let out = sb.sweep_run(&["--retry-failed"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(sb.status(&failed)["attempts"].as_array().unwrap().len(), 4);
+
+    // status shows the failure with its stderr.
+    let out = sb.run(&["status", sb.store().to_str().unwrap()]);
+    let text = stdout(&out);
+    assert!(text.contains("1 done, 1 failed"), "{text}");
+    assert!(text.contains("failing on purpose for seed 1"), "{text}");
+}
+
+#[test]
+fn bad_spec_exit_is_not_retried() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {exit: 2}\nretry: {retries: 3, backoff: 0}\n{worker}\n");
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(1));
+    let status = sb.status(&sb.run_dirs()[0]);
+    assert_eq!(status["attempts"].as_array().unwrap().len(), 1);
+    assert_eq!(status["attempts"][0]["reason"], "bad_spec");
+}
+
+#[test]
+fn exit_zero_without_done_is_a_failure() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {no_done: true}\nretry: {retries: 0}\n{worker}\n");
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(1));
+    let status = sb.status(&sb.run_dirs()[0]);
+    assert_eq!(
+        status["attempts"][0]["message"],
+        "exited 0 without a `done` event"
+    );
+}
+
+#[test]
+fn downstream_of_a_failed_job_is_skipped() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nstages:\n  - {name: collect, over: [env], params: {exit: 1}}\n  - {name: train, needs: [collect]}\nretry: {retries: 0}\n{worker}\n",
+    );
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("1 failed, 1 skipped"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(
+        sb.run_dirs().len(),
+        1,
+        "the skipped job never got a run directory"
+    );
+}
+
+#[test]
+fn timeout_kills_the_whole_process_group() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60, child: true, ignore_term: true}\nresources: {time_limit: 1s}\nretry: {retries: 0}\n{worker}\n",
+    );
+    let started = std::time::Instant::now();
+    let out = sb.sweep_run(&["--grace", "1"]);
+    assert!(started.elapsed().as_secs() < 30);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let d = &sb.run_dirs()[0];
+    let status = sb.status(d);
+    assert_eq!(status["attempts"][0]["reason"], "timeout");
+    assert_eq!(
+        status["attempts"][0]["signal"], 9,
+        "TERM was ignored, so KILL ended it"
+    );
+    let worker = read_pid(&d.join("pid")).unwrap();
+    let child = read_pid(&d.join("child.pid")).unwrap();
+    assert!(!alive(worker), "worker {worker} survived");
+    assert!(!alive(child), "grandchild {child} survived");
+}
+
+#[test]
+fn a_second_sweep_on_the_same_store_is_refused() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 3}\n{worker}\n");
+    let mut first = sb
+        .cmd(&["run", "exp.yaml", "--store", "store", "--progress", "none"])
+        .spawn()
+        .unwrap();
+    let lock = sb.store().join("sweep.lock");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    while !std::fs::read_to_string(&lock).is_ok_and(|s| s.contains("pid")) {
+        assert!(std::time::Instant::now() < deadline);
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = sb.run(&["run", "exp.yaml", "--store", "store"]);
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("is in use by another sweep"),
+        "{}",
+        stderr(&out)
+    );
+    let status = sb.run(&["status", "--store", "store", "--json"]);
+    let status: Value = serde_json::from_slice(&status.stdout).unwrap();
+    assert_eq!(status["sweep_active"], true);
+    assert_eq!(first.wait().unwrap().code(), Some(0));
+}
+
+#[test]
+fn changed_spec_supersedes_and_clean_removes() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {episodes: 2}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let old = sb.run_dirs();
+
+    // A --set changes the spec: the plan explains the rerun field by field.
+    let store = sb.store();
+    let out = sb.run(&[
+        "plan",
+        "exp.yaml",
+        "--store",
+        store.to_str().unwrap(),
+        "--set",
+        "params.episodes=5",
+    ]);
+    let text = stdout(&out);
+    assert!(
+        text.contains("will rerun (spec changed: params.episodes: 2 -> 5)"),
+        "{text}"
+    );
+
+    assert_eq!(
+        sb.sweep_run(&["--set", "params.episodes=5"]).status.code(),
+        Some(0)
+    );
+    let dirs = sb.run_dirs();
+    assert_eq!(dirs.len(), 2, "the old run is kept");
+    let plan: Value =
+        serde_json::from_slice(&std::fs::read(store.join("plan.json")).unwrap()).unwrap();
+    assert_eq!(plan["sets"][0], "params.episodes=5");
+    let manifest: Value = serde_json::from_slice(
+        &std::fs::read(
+            dirs.iter()
+                .find(|d| !old.contains(d))
+                .unwrap()
+                .join("manifest.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(manifest["sweep"]["sets"][0], "params.episodes=5");
+
+    let status: Value = serde_json::from_slice(
+        &sb.run(&["status", store.to_str().unwrap(), "--json"])
+            .stdout,
+    )
+    .unwrap();
+    assert_eq!(
+        status["superseded"][0]["id"],
+        old[0].file_name().unwrap().to_str().unwrap()
+    );
+
+    let out = sb.run(&["clean", store.to_str().unwrap(), "--superseded"]);
+    assert_eq!(out.status.code(), Some(0));
+    assert!(!old[0].exists());
+    assert_eq!(sb.run_dirs().len(), 1);
+}
+
+#[test]
+fn only_filters_and_pulls_in_what_is_needed() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0, 1]\nenvs: [a, b]\nmethods: [m]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\n{worker}\n",
+    );
+    let out = sb.sweep_run(&[
+        "--only",
+        "env=b",
+        "--only",
+        "seed=1",
+        "--only",
+        "stage=train",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let names: Vec<String> = sb
+        .run_dirs()
+        .iter()
+        .map(|d| d.file_name().unwrap().to_str().unwrap().to_string())
+        .collect();
+    assert_eq!(names.len(), 2, "{names:?}");
+    assert!(names.iter().any(|n| n.starts_with("collect.b-")));
+    assert!(names.iter().any(|n| n.starts_with("train.b.m.s1-")));
+}
+
+#[test]
+fn a_store_holds_one_experiment() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    sb.experiment("name: other\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(3));
+    assert!(
+        stderr(&out).contains("holds the experiment `t`, not `other`"),
+        "{}",
+        stderr(&out)
+    );
+}

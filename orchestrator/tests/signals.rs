@@ -1,0 +1,172 @@
+//! Stopping `sweep run`: Ctrl-C/SIGTERM stop workers and record them as
+//! interrupted; SIGKILL at any moment leaves no orphans and nothing corrupt,
+//! and the next run finishes every job exactly once.
+#![cfg(target_os = "linux")]
+
+mod common;
+use std::time::{Duration, Instant};
+
+use common::*;
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use serde_json::Value;
+
+fn wait_until(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !f() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn worker_pids(sb: &Sandbox) -> Vec<i32> {
+    sb.run_dirs()
+        .iter()
+        .filter_map(|d| read_pid(&d.join("pid")))
+        .collect()
+}
+
+#[test]
+fn sigint_and_sigterm_interrupt_running_workers() {
+    for signal in [Signal::SIGINT, Signal::SIGTERM] {
+        let sb = Sandbox::new();
+        sb.experiment(
+            "name: t\nseeds: [0, 1, 2]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60}\n{worker}\n",
+        );
+        let mut child = sb
+            .cmd(&[
+                "run",
+                "exp.yaml",
+                "--store",
+                "store",
+                "--jobs",
+                "2",
+                "--progress",
+                "plain",
+            ])
+            .spawn()
+            .unwrap();
+        wait_until("two workers", Duration::from_secs(20), || {
+            worker_pids(&sb).len() == 2
+        });
+        let pids = worker_pids(&sb);
+        kill(Pid::from_raw(child.id() as i32), signal).unwrap();
+        let code = child.wait().unwrap().code();
+        assert_eq!(code, Some(130), "{signal:?}");
+        for pid in pids {
+            assert!(!alive(pid), "worker {pid} survived {signal:?}");
+        }
+        let states: Vec<Value> = sb.run_dirs().iter().map(|d| sb.status(d)).collect();
+        assert_eq!(states.len(), 2, "the third job was never started");
+        for s in states {
+            assert_eq!(s["state"], "interrupted");
+            assert_eq!(s["attempts"][0]["reason"], "interrupted");
+        }
+        // Interruptions don't spend the retry budget: the rerun finishes.
+        let out = sb.sweep_run(&["--set", "params.sleep=0"]);
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    }
+}
+
+#[test]
+fn second_ctrl_c_kills_at_once() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60, ignore_term: true}\n{worker}\n");
+    let mut child = sb
+        .cmd(&[
+            "run",
+            "exp.yaml",
+            "--store",
+            "store",
+            "--grace",
+            "60",
+            "--progress",
+            "none",
+        ])
+        .spawn()
+        .unwrap();
+    wait_until("the worker", Duration::from_secs(20), || {
+        worker_pids(&sb).len() == 1
+    });
+    let pid = Pid::from_raw(child.id() as i32);
+    kill(pid, Signal::SIGINT).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let started = Instant::now();
+    kill(pid, Signal::SIGINT).unwrap();
+    assert_eq!(child.wait().unwrap().code(), Some(130));
+    assert!(
+        started.elapsed() < Duration::from_secs(10),
+        "the grace period was not cut short"
+    );
+    assert!(!alive(worker_pids(&sb)[0]));
+}
+
+#[test]
+fn sigkill_leaves_no_orphans_and_resume_completes_each_job_once() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0, 1, 2, 3, 4, 5]\nenvs: [a, b]\nmethods: [m]\nparams: {sleep: 0.15}\n{worker}\n");
+    let mut seen_pids = Vec::new();
+    // Kill at different moments: before, during and between workers.
+    for (round, delay_ms) in [40u64, 250, 600, 900, 1300].into_iter().enumerate() {
+        let mut child = sb
+            .cmd(&[
+                "run",
+                "exp.yaml",
+                "--store",
+                "store",
+                "--jobs",
+                "2",
+                "--progress",
+                "none",
+            ])
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        let _ = kill(Pid::from_raw(child.id() as i32), Signal::SIGKILL);
+        let _ = child.wait();
+        seen_pids.extend(worker_pids(&sb));
+        // The kernel delivers the parent-death signal promptly.
+        wait_until(
+            &format!("orphans to die (round {round})"),
+            Duration::from_secs(5),
+            || seen_pids.iter().all(|p| !alive(*p)),
+        );
+    }
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let dirs = sb.run_dirs();
+    assert_eq!(dirs.len(), 12);
+    for d in &dirs {
+        let status = sb.status(d);
+        assert_eq!(status["state"], "succeeded");
+        let attempts = status["attempts"].as_array().unwrap();
+        let ok = attempts.iter().filter(|a| a["reason"] == "ok").count();
+        assert_eq!(ok, 1, "{}: {attempts:?}", d.display());
+        assert_eq!(attempts.last().unwrap()["reason"], "ok");
+        for a in &attempts[..attempts.len() - 1] {
+            assert_eq!(a["reason"], "interrupted", "{a}");
+        }
+        // Every JSON file parses, every line of the events too.
+        for f in ["job.json", "manifest.json"] {
+            let _: Value = serde_json::from_slice(&std::fs::read(d.join(f)).unwrap()).unwrap();
+        }
+        for line in std::fs::read_to_string(d.join("events.jsonl"))
+            .unwrap()
+            .lines()
+        {
+            let _: Value = serde_json::from_str(line).unwrap();
+        }
+    }
+    assert!(
+        sb.files()
+            .iter()
+            .all(|p| !p.to_str().unwrap().contains(".tmp-")),
+        "temp files left"
+    );
+    let plan: Value = serde_json::from_slice(
+        &sb.run(&["plan", "exp.yaml", "--store", "store", "--json"])
+            .stdout,
+    )
+    .unwrap();
+    assert_eq!(plan["totals"]["done"], 12);
+}

@@ -1,0 +1,41 @@
+"""`python -m sweep_workers run <run_dir>/job.json`: run one job."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+USAGE = "usage: python -m sweep_workers run <run_dir>/job.json"
+
+PACKAGES = ["torch", "stable-baselines3", "gymnasium", "mujoco", "numpy", "dm-control"]
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 2 or argv[0] != "run":
+        print(USAGE, file=sys.stderr)
+        return 2
+    # torch and NumPy first, so that run_job_file seeds them and pins their
+    # threads before any work happens.
+    import numpy  # noqa: F401
+    import torch  # noqa: F401
+
+    from .catalog import method_names, method_stages
+    from .protocol import BadSpec, Events, Job, run_job_file
+
+    def dispatch(job: Job, events: Events) -> dict:
+        if job.method is None:
+            raise BadSpec(f"stage {job.stage!r} without a method is not implemented")
+        if job.method not in method_names():
+            raise BadSpec(f"unknown method {job.method!r}; known: {', '.join(method_names())}")
+        if job.stage not in method_stages(job.method):
+            raise BadSpec(f"method {job.method!r} has no stage {job.stage!r}")
+        module = importlib.import_module(f".methods.{job.method}", __package__)
+        return module.run(job, events)
+
+    from . import __version__
+
+    return run_job_file(argv[1], dispatch, PACKAGES, {"name": "sweep_workers", "version": __version__})
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

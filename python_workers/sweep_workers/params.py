@@ -1,0 +1,53 @@
+"""Typed job parameters: a dataclass per method, filled from `job.params`.
+
+Unknown keys and wrong types are a bad job spec (exit 2, never retried), so
+a typo in an experiment file fails at once instead of being ignored.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from typing import Any, TypeVar
+
+from .protocol import BadSpec
+
+T = TypeVar("T")
+
+
+def parse(cls: type[T], params: dict[str, Any], where: str = "params") -> T:
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(params) - set(fields))
+    if unknown:
+        raise BadSpec(f"unknown {where}: {', '.join(unknown)}; known: {', '.join(sorted(fields))}")
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for name, value in params.items():
+        values[name] = _coerce(value, hints[name], f"{where}.{name}")
+    return cls(**values)
+
+
+def _coerce(value: Any, hint: Any, where: str) -> Any:
+    origin = typing.get_origin(hint)
+    if origin is list:
+        (inner,) = typing.get_args(hint)
+        if not isinstance(value, list):
+            raise BadSpec(f"{where}: expected a list, got {value!r}")
+        return [_coerce(v, inner, f"{where}[{i}]") for i, v in enumerate(value)]
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise BadSpec(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise BadSpec(f"{where}: expected an integer, got {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise BadSpec(f"{where}: expected true or false, got {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise BadSpec(f"{where}: expected a string, got {value!r}")
+        return value
+    return value

@@ -1,0 +1,97 @@
+"""Soft Actor-Critic from Stable-Baselines3, shared by every method.
+
+One construction for all methods keeps comparisons fair: a reward-learning
+method differs from `env_reward` only in the reward it puts in the buffer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import gymnasium as gym
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback
+
+from .protocol import Events
+
+
+@dataclass
+class SacParams:
+    """SB3 SAC settings; the defaults are SB3's, except where noted."""
+
+    total_steps: int = 100_000
+    """Environment steps to train for."""
+    learning_starts: int = 1_000
+    """Steps of random actions before the first gradient update (SB3: 100)."""
+    batch_size: int = 256
+    """Transitions per gradient update."""
+    buffer_size: int = 1_000_000
+    """Replay buffer capacity, in transitions."""
+    learning_rate: float = 3e-4
+    """Adam learning rate of actor, critics and temperature."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak averaging rate of the target critics."""
+    train_freq: int = 1
+    """Environment steps between updates."""
+    gradient_steps: int = 1
+    """Gradient updates per update round."""
+    net_arch: list[int] = field(default_factory=lambda: [256, 256])
+    """Hidden layer widths of actor and critics."""
+
+    def gradient_updates(self) -> int:
+        """How many gradient updates a run of `total_steps` makes."""
+        rounds = max(0, self.total_steps - self.learning_starts) // self.train_freq
+        return rounds * self.gradient_steps
+
+
+def make_sac(env: gym.Env, params: SacParams, seed: int, device: str) -> SAC:
+    return SAC(
+        "MlpPolicy",
+        env,
+        learning_rate=params.learning_rate,
+        buffer_size=params.buffer_size,
+        learning_starts=params.learning_starts,
+        batch_size=params.batch_size,
+        tau=params.tau,
+        gamma=params.gamma,
+        train_freq=params.train_freq,
+        gradient_steps=params.gradient_steps,
+        policy_kwargs={"net_arch": list(params.net_arch)},
+        seed=seed,
+        device=device,
+        verbose=0,
+    )
+
+
+class EpisodeLogger(BaseCallback):
+    """Emits an `episode` event per finished episode and `progress` events."""
+
+    def __init__(self, events: Events, total_steps: int):
+        super().__init__()
+        self.events = events
+        self.total_steps = total_steps
+        self.episodes = 0
+        self.returns: list[float] = []
+
+    def _on_step(self) -> bool:
+        for info in self.locals.get("infos", []):
+            episode = info.get("episode")
+            if episode is not None:
+                self.episodes += 1
+                ret = float(episode["r"])
+                self.returns.append(ret)
+                self.events.emit(
+                    "episode",
+                    step=int(self.num_timesteps),
+                    episode=self.episodes,
+                    env_return=ret,
+                    length=int(episode["l"]),
+                )
+        self.events.progress(self.num_timesteps, self.total_steps)
+        return True
+
+
+def describe(params: SacParams) -> dict:
+    return asdict(params)
