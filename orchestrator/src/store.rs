@@ -277,8 +277,13 @@ pub struct Store {
 }
 
 impl Store {
+    /// The root is made absolute: workers start in their run directory, so
+    /// every path handed to them must not depend on sweep's working directory.
     pub fn new(root: impl Into<PathBuf>) -> Store {
-        Store { root: root.into() }
+        let root = root.into();
+        Store {
+            root: std::path::absolute(&root).unwrap_or(root),
+        }
     }
 
     pub fn runs_dir(&self) -> PathBuf {

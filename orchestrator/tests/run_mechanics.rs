@@ -437,3 +437,23 @@ fn a_store_holds_one_experiment() {
         stderr(&out)
     );
 }
+
+#[test]
+fn a_missing_python_is_a_clear_error() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [reacher]\nmethods: [env_reward]\n");
+    let out = sb
+        .cmd(&["run", "exp.yaml", "--store", "store", "--progress", "none"])
+        .env_remove("SWEEP_PYTHON")
+        .env("SWEEP_VENV", sb.path().join("venv"))
+        .env("SWEEP_BOOTSTRAP_PYTHON", "/nonexistent/python3")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(4), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("no `/nonexistent/python3` found"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!sb.path().join("venv").exists());
+}

@@ -104,7 +104,9 @@ fn second_ctrl_c_kills_at_once() {
 #[test]
 fn sigkill_leaves_no_orphans_and_resume_completes_each_job_once() {
     let sb = Sandbox::new();
-    sb.experiment("name: t\nseeds: [0, 1, 2, 3, 4, 5]\nenvs: [a, b]\nmethods: [m]\nparams: {sleep: 0.15}\n{worker}\n");
+    sb.experiment(
+        "name: t\nseeds: {count: 10}\nenvs: [a, b]\nmethods: [m]\nparams: {sleep: 0.3}\n{worker}\n",
+    );
     let mut seen_pids = Vec::new();
     // Kill at different moments: before, during and between workers.
     for (round, delay_ms) in [40u64, 250, 600, 900, 1300].into_iter().enumerate() {
@@ -135,7 +137,7 @@ fn sigkill_leaves_no_orphans_and_resume_completes_each_job_once() {
     let out = sb.sweep_run(&[]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     let dirs = sb.run_dirs();
-    assert_eq!(dirs.len(), 12);
+    assert_eq!(dirs.len(), 20);
     for d in &dirs {
         let status = sb.status(d);
         assert_eq!(status["state"], "succeeded");
@@ -168,5 +170,5 @@ fn sigkill_leaves_no_orphans_and_resume_completes_each_job_once() {
             .stdout,
     )
     .unwrap();
-    assert_eq!(plan["totals"]["done"], 12);
+    assert_eq!(plan["totals"]["done"], 20);
 }

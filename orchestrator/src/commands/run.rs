@@ -144,6 +144,12 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
         let _ = reporter.await;
         result
     })?;
+    let mut summary = summary;
+    summary.failed_earlier = selected
+        .iter()
+        .filter(|j| matches!(state_of(&j.id), JobState::Failed(_)))
+        .map(|j| j.id.clone())
+        .collect();
     print_summary(&summary, store, started.elapsed());
     Ok(if summary.stopped || !summary.interrupted.is_empty() {
         EXIT_INTERRUPTED
@@ -230,6 +236,7 @@ fn print_summary(s: &Summary, store: &store::Store, elapsed: Duration) {
     let mut parts = vec![format!("{} succeeded", s.succeeded.len())];
     for (n, word) in [
         (s.failed.len(), "failed"),
+        (s.failed_earlier.len(), "failed earlier and not rerun"),
         (s.skipped.len(), "skipped (a needed job failed)"),
         (s.interrupted.len(), "interrupted"),
         (s.not_started, "not started"),

@@ -20,6 +20,9 @@ use crate::store::StoreError;
 #[derive(Debug, Default, Clone)]
 pub struct Summary {
     pub already_done: usize,
+    /// Asked-for jobs that failed in an earlier sweep and were not rerun
+    /// (retry budget spent, or a bad spec).
+    pub failed_earlier: Vec<String>,
     pub succeeded: Vec<String>,
     pub failed: Vec<String>,
     pub skipped: Vec<String>,
@@ -32,6 +35,7 @@ pub struct Summary {
 impl Summary {
     pub fn all_ok(&self) -> bool {
         self.failed.is_empty()
+            && self.failed_earlier.is_empty()
             && self.skipped.is_empty()
             && self.interrupted.is_empty()
             && !self.stopped
