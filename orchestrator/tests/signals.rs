@@ -172,3 +172,41 @@ fn sigkill_leaves_no_orphans_and_resume_completes_each_job_once() {
     .unwrap();
     assert_eq!(plan["totals"]["done"], 20);
 }
+
+#[test]
+fn leftovers_of_a_sigkilled_sweep_are_reaped_on_resume() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60, child: true}\n{worker}\n");
+    let mut child = sb
+        .cmd(&["run", "exp.yaml", "--store", "store", "--progress", "none"])
+        .spawn()
+        .unwrap();
+    wait_until("the grandchild", Duration::from_secs(20), || {
+        sb.run_dirs()
+            .first()
+            .is_some_and(|d| read_pid(&d.join("child.pid")).is_some())
+    });
+    let dir = sb.run_dirs()[0].clone();
+    let worker = read_pid(&dir.join("pid")).unwrap();
+    let grandchild = read_pid(&dir.join("child.pid")).unwrap();
+    kill(Pid::from_raw(child.id() as i32), Signal::SIGKILL).unwrap();
+    child.wait().unwrap();
+    wait_until(
+        "the worker to die with sweep",
+        Duration::from_secs(5),
+        || !alive(worker),
+    );
+    // The grandchild was not the parent-death signal's business...
+    assert!(alive(grandchild));
+    // ...but the next run on the store finds and kills it, whatever it runs.
+    let out = sb.sweep_run(&["--set", "params.sleep=0", "--set", "params.child=false"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("killed 1 leftover process(es)"),
+        "{}",
+        stderr(&out)
+    );
+    wait_until("the grandchild to die", Duration::from_secs(5), || {
+        !alive(grandchild)
+    });
+}

@@ -58,6 +58,7 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
     // Everything above only read; from here on the store is ours.
     store.check_experiment(&exp.name)?;
     let _lock = StoreLock::acquire(store)?;
+    reap_leftovers(store)?;
     let mut states = store.job_states(plan)?;
     if args.retry_failed {
         for (job, state) in plan.jobs.iter().zip(states.iter_mut()) {
@@ -158,6 +159,32 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
     } else {
         EXIT_JOBS_FAILED
     })
+}
+
+/// Kills processes that workers of a SIGKILLed sweep left behind on this
+/// host, in any run of the store (superseded ones too).
+fn reap_leftovers(store: &store::Store) -> Result<(), Error> {
+    let host = crate::provenance::hostname();
+    for id in store.run_ids()? {
+        let Some(status) = store.read_status(&id)? else {
+            continue;
+        };
+        let Some(last) = status.attempts.last() else {
+            continue;
+        };
+        if status.state != State::Running || last.ended.is_some() || last.host != host {
+            continue;
+        }
+        if let Some(pid) = last.pid {
+            let killed = crate::exec::process::reap_stale_group(pid, &id);
+            if killed > 0 {
+                eprintln!(
+                    "sweep: killed {killed} leftover process(es) of {id} from a sweep that died"
+                );
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The argv jobs start with and the environment it needs.

@@ -106,6 +106,51 @@ pub async fn stop_group(
     }
 }
 
+/// Kills what is left of a worker's process group from a sweep that was
+/// SIGKILLed: the worker itself died with sweep, but processes it started
+/// may live on. Only processes still in that group *and* carrying the job's
+/// `SWEEP_JOB_ID` are killed, so a reused process-group id is never hit.
+/// Returns how many were killed.
+#[cfg(target_os = "linux")]
+pub fn reap_stale_group(pgid: u32, job_id: &str) -> usize {
+    let marker = format!("SWEEP_JOB_ID={job_id}");
+    let Ok(procs) = std::fs::read_dir("/proc") else {
+        return 0;
+    };
+    let mut killed = 0;
+    for entry in procs.flatten() {
+        let Some(pid) = entry
+            .file_name()
+            .to_str()
+            .and_then(|s| s.parse::<i32>().ok())
+        else {
+            continue;
+        };
+        let in_group = nix::unistd::getpgid(Some(nix::unistd::Pid::from_raw(pid)))
+            .is_ok_and(|g| g.as_raw() as u32 == pgid);
+        if !in_group {
+            continue;
+        }
+        let ours = std::fs::read(entry.path().join("environ"))
+            .is_ok_and(|env| env.split(|b| *b == 0).any(|var| var == marker.as_bytes()));
+        if ours
+            && nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(pid),
+                nix::sys::signal::Signal::SIGKILL,
+            )
+            .is_ok()
+        {
+            killed += 1;
+        }
+    }
+    killed
+}
+
+#[cfg(not(target_os = "linux"))]
+pub fn reap_stale_group(_pgid: u32, _job_id: &str) -> usize {
+    0
+}
+
 pub async fn kill_group(spawned: &mut Spawned) {
     #[cfg(unix)]
     signal_group(spawned.pid, nix::sys::signal::Signal::SIGKILL);
