@@ -160,6 +160,8 @@ impl Bars {
                 .progress_chars("=> "),
         );
         main.set_prefix("sweep");
+        // Redraw each second so elapsed time moves between job events.
+        main.enable_steady_tick(Duration::from_secs(1));
         Bars {
             multi,
             main,
