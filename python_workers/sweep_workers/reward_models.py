@@ -1,0 +1,58 @@
+"""Reward models r̂(s, a): the paper's MLPs and ensembles of them."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+# The paper's offline sizes (Appendix "Hyperparameters"): one hidden layer.
+SIZES = {"medium": [10], "large": [100]}
+
+
+class RewardMLP(nn.Module):
+    """r̂(s, a) = MLP([s, a]); ReLU hidden layers, optional tanh output."""
+
+    def __init__(self, in_dim: int, hidden: list[int], tanh_output: bool = False):
+        super().__init__()
+        layers: list[nn.Module] = []
+        width = in_dim
+        for h in hidden:
+            layers += [nn.Linear(width, h), nn.ReLU()]
+            width = h
+        layers.append(nn.Linear(width, 1))
+        if tanh_output:
+            layers.append(nn.Tanh())
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, obs_act: torch.Tensor) -> torch.Tensor:
+        return self.net(obs_act).squeeze(-1)
+
+
+class Ensemble(nn.Module):
+    """Members trained separately; r̂ is their mean."""
+
+    def __init__(self, members: list[nn.Module]):
+        super().__init__()
+        self.members = nn.ModuleList(members)
+
+    def forward(self, obs_act: torch.Tensor) -> torch.Tensor:
+        return torch.stack([m(obs_act) for m in self.members]).mean(0)
+
+
+def make_reward_model(in_dim: int, size: str = "large", members: int = 1, tanh_output: bool = False) -> nn.Module:
+    if size not in SIZES:
+        raise ValueError(f"unknown reward model size {size!r}; known: {', '.join(SIZES)}")
+    nets = [RewardMLP(in_dim, SIZES[size], tanh_output) for _ in range(members)]
+    return nets[0] if members == 1 else Ensemble(nets)
+
+
+def predicted_returns(model: nn.Module, obs_act: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """Undiscounted predicted returns of padded trajectories.
+
+    `obs_act` is (..., T, D); `mask` (..., T) marks real steps, so padding
+    contributes nothing.
+    """
+    rewards = model(obs_act)
+    if mask is not None:
+        rewards = rewards * mask
+    return rewards.sum(-1)
