@@ -1,0 +1,120 @@
+"""Simulated raters for the offline setting: return bins, balanced class
+sampling, label noise and class imbalance.
+
+A rater maps a trajectory's true (undiscounted) return to an ordinal class
+0..K-1 through bin edges. The paper's and the reference code's edges are
+below; edges are inclusive on both sides (`lo <= G <= hi`, the reference's
+rule), a return on a shared edge goes to the lower class, and returns
+outside every bin are not rated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# The reference code's configs/bins.json (used in the paper's offline runs).
+PAPER_BINS: dict[str, list[float]] = {
+    "reacher": [-100, -40, -25, -10, 0],
+    "inverted_double_pendulum": [0, 100, 500, 1000, 10000],
+    "half_cheetah": [-500, -250, 0, 250, 700, 3000, 6000],
+    # Not in the paper or the reference code; our choice. Hopper-v5 pays
+    # about 1 per step alive plus forward progress: a falling policy
+    # scores under 200, one that stands 200-500, a hopping one 500-1000,
+    # and a good runner 1000-4000.
+    "hopper": [0, 200, 500, 1000, 2000, 4000],
+}
+
+
+def equal_width_edges(lo: float, hi: float, n: int) -> list[float]:
+    """`n` classes of equal width on [lo, hi]."""
+    if n < 2 or not hi > lo:
+        raise ValueError(f"need n >= 2 and hi > lo, got n={n}, [{lo}, {hi}]")
+    return list(np.linspace(lo, hi, n + 1))
+
+
+def classify(returns: np.ndarray, edges: list[float]) -> np.ndarray:
+    """Class of each return, or -1 outside [edges[0], edges[-1]]."""
+    returns = np.asarray(returns, dtype=np.float64)
+    inner = np.asarray(edges[1:-1])
+    classes = np.searchsorted(inner, returns, side="left")
+    outside = (returns < edges[0]) | (returns > edges[-1])
+    return np.where(outside, -1, classes)
+
+
+@dataclass
+class RatedSet:
+    """Indices into a dataset, with the class each is labelled as."""
+
+    indices: np.ndarray
+    classes: np.ndarray
+    n_classes: int
+
+    def by_class(self) -> list[np.ndarray]:
+        return [self.indices[self.classes == c] for c in range(self.n_classes)]
+
+
+def balanced_sample(
+    classes: np.ndarray,
+    n_classes: int,
+    total: int,
+    rng: np.random.Generator,
+    imbalance: float | None = None,
+) -> RatedSet:
+    """About `total` trajectories spread over the classes.
+
+    Uniform: `total // K` per class, the remainder to the last classes (the
+    reference's split). With `imbalance = f`, the first class gets a
+    fraction f of the total and the rest share the remainder evenly.
+    Classes with fewer trajectories than their share are sampled with
+    replacement; classes with none are left out.
+    """
+    present = [c for c in range(n_classes) if np.any(classes == c)]
+    if len(present) < 2:
+        raise ValueError(f"only {len(present)} class(es) have trajectories; a rater needs two or more")
+    if imbalance is None:
+        shares = [total // n_classes] * n_classes
+        for i in range(total - sum(shares)):
+            shares[n_classes - 1 - i % n_classes] += 1
+    else:
+        if not 0 < imbalance < 1:
+            raise ValueError(f"imbalance must be in (0, 1), got {imbalance}")
+        first = int(round(imbalance * total))
+        rest = (total - first) // max(1, n_classes - 1)
+        shares = [first] + [rest] * (n_classes - 1)
+    idx, cls = [], []
+    for c in present:
+        pool = np.flatnonzero(classes == c)
+        take = rng.choice(pool, size=shares[c], replace=len(pool) < shares[c])
+        idx.append(take)
+        cls.append(np.full(len(take), c))
+    return RatedSet(np.concatenate(idx), np.concatenate(cls), n_classes)
+
+
+def add_label_noise(rated: RatedSet, eta: float, rng: np.random.Generator) -> RatedSet:
+    """Moves a fraction `eta` of the labels to a neighbouring class, up or
+    down with probability ½ each; edge classes can only move inward.
+
+    The paper reassigns η% of the trajectories to their class ±1; the
+    reference swaps pairs between adjacent bins instead. We follow the
+    paper.
+    """
+    if not 0 <= eta <= 1:
+        raise ValueError(f"label noise must be in [0, 1], got {eta}")
+    classes = rated.classes.copy()
+    n_noisy = int(round(eta * len(classes)))
+    chosen = rng.choice(len(classes), size=n_noisy, replace=False)
+    step = np.where(rng.random(n_noisy) < 0.5, -1, 1)
+    moved = classes[chosen] + step
+    moved = np.where(moved < 0, 1, moved)
+    moved = np.where(moved >= rated.n_classes, rated.n_classes - 2, moved)
+    classes[chosen] = moved
+    return RatedSet(rated.indices.copy(), classes, rated.n_classes)
+
+
+def stacks(rated: RatedSet, n_stacks: int, rng: np.random.Generator) -> np.ndarray:
+    """`n_stacks` × K indices: one trajectory of each present class per
+    stack, the items R4's rMSE ranks (the reference's BinRankingDataset)."""
+    groups = [g for g in rated.by_class() if len(g)]
+    return np.stack([rng.choice(g, size=n_stacks) for g in groups], axis=1)

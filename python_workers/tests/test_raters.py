@@ -1,0 +1,119 @@
+"""Rater binning, balancing, noise rates, and the human-ratings format."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+from sweep_workers.human import load_human, write_synthetic_annotators
+from sweep_workers.raters import (
+    PAPER_BINS,
+    add_label_noise,
+    balanced_sample,
+    classify,
+    equal_width_edges,
+    stacks,
+)
+
+
+def test_paper_bins_are_inclusive_and_shared_edges_go_down():
+    edges = PAPER_BINS["reacher"]  # [-100, -40, -25, -10, 0]
+    got = classify(np.array([-100, -40, -39.9, -25, -10, -5, 0, 0.1, -100.1]), edges)
+    assert got.tolist() == [0, 0, 1, 1, 2, 3, 3, -1, -1]
+    assert len(PAPER_BINS["half_cheetah"]) - 1 == 6
+
+
+def test_equal_width_edges():
+    assert equal_width_edges(0, 10, 5) == [0, 2, 4, 6, 8, 10]
+    with pytest.raises(ValueError):
+        equal_width_edges(1, 1, 3)
+
+
+def test_balanced_sample_has_equal_classes_and_oversamples_short_ones():
+    rng = np.random.default_rng(0)
+    classes = np.array([0] * 50 + [1] * 3 + [2] * 20)
+    rated = balanced_sample(classes, 3, total=30, rng=rng)
+    counts = np.bincount(rated.classes, minlength=3)
+    assert counts.tolist() == [10, 10, 10]
+    # Class 1 had 3 trajectories: sampled with replacement.
+    assert set(rated.by_class()[1]) <= {50, 51, 52}
+    # Every index points at a trajectory of the class it is labelled as.
+    assert np.all(classes[rated.indices] == rated.classes)
+
+
+def test_imbalance_gives_the_first_class_its_fraction():
+    rng = np.random.default_rng(1)
+    classes = np.repeat(np.arange(4), 100)
+    rated = balanced_sample(classes, 4, total=100, rng=rng, imbalance=0.7)
+    assert np.bincount(rated.classes).tolist() == [70, 10, 10, 10]
+
+
+@pytest.mark.parametrize("eta", [0.0, 0.1, 0.5, 0.8])
+def test_label_noise_moves_exactly_eta_to_neighbours(eta):
+    rng = np.random.default_rng(2)
+    classes = np.repeat(np.arange(5), 200)
+    rated = balanced_sample(classes, 5, total=1000, rng=rng)
+    noisy = add_label_noise(rated, eta, rng)
+    diff = noisy.classes - rated.classes
+    assert np.count_nonzero(diff) == round(eta * 1000)
+    assert set(np.unique(diff)) <= {-1, 0, 1}
+    assert noisy.classes.min() >= 0 and noisy.classes.max() <= 4
+    if eta >= 0.5:
+        inner = (rated.classes > 0) & (rated.classes < 4) & (diff != 0)
+        ups = np.mean(diff[inner] == 1)
+        assert 0.4 < ups < 0.6, "±1 with probability ½ each"
+
+
+def test_stacks_hold_one_trajectory_per_class():
+    rng = np.random.default_rng(3)
+    classes = np.repeat(np.arange(4), 10)
+    rated = balanced_sample(classes, 4, total=40, rng=rng)
+    s = stacks(rated, 64, rng)
+    assert s.shape == (64, 4)
+    assert np.all(classes[s] == np.arange(4))
+
+
+def write_fixture(folder, participant, labels, returns, trajectories, reference_names=False):
+    prefix = "trajectories_(0, 0, 1.0, 1.0)_" if reference_names else ""
+    for kind, values in (("labels", labels), ("returns", returns), ("state_action_pairs", trajectories)):
+        with open(folder / f"{prefix}p{participant}_{kind}.pkl", "wb") as f:
+            pickle.dump(values, f)
+
+
+def test_human_loader_on_hand_written_files(tmp_path):
+    folder = tmp_path / "Reacher_Human"
+    folder.mkdir()
+    traj = [np.full((3, 12), i, dtype=np.float32) for i in range(5)]
+    # Participant 1 rates on a scale from -2 to 3, skips one clip.
+    write_fixture(folder, 1, [3, -2, None, 0, 3], [-3.0, -40.0, -20.0, -12.0, -4.0], traj)
+    # Participant 2 uses the reference code's file names and a 1..2 scale.
+    write_fixture(folder, 2, [1, 2, 2], [-30.0, -5.0, -6.0], traj[:3], reference_names=True)
+    a, b = load_human(folder)
+    assert a.participant == 1 and a.skipped == 1
+    assert a.raw_labels == [3, -2, 0, 3]
+    assert a.classes.tolist() == [2, 0, 1, 2]  # sorted order of {-2, 0, 3}
+    assert a.returns.tolist() == [-3.0, -40.0, -12.0, -4.0]
+    assert [t[0, 0] for t in a.trajectories] == [0, 1, 3, 4]
+    assert b.classes.tolist() == [0, 1, 1] and b.n_classes == 2
+
+
+def test_human_loader_rejects_misaligned_lists(tmp_path):
+    write_fixture(tmp_path, 1, [1, 2], [0.0], [np.zeros((2, 2))] * 2)
+    with pytest.raises(ValueError, match="not index-aligned"):
+        load_human(tmp_path)
+
+
+def test_synthetic_annotators_round_trip(tmp_path):
+    rng = np.random.default_rng(4)
+    returns = rng.normal(-15, 9, size=400)
+    trajectories = [rng.normal(size=(5, 12)).astype(np.float32) for _ in returns]
+    write_synthetic_annotators(tmp_path / "Reacher_Human", returns, trajectories, 6, rng)
+    annotators = load_human(tmp_path / "Reacher_Human")
+    assert len(annotators) == 6
+    for a in annotators:
+        assert 3 <= a.n_classes <= 12
+        assert a.skipped > 0 or len(a.classes) == 100
+        # Ordinal: higher classes have higher mean returns.
+        means = [a.returns[a.classes == c].mean() for c in range(a.n_classes) if np.any(a.classes == c)]
+        assert np.corrcoef(np.arange(len(means)), means)[0, 1] > 0.8
+    assert len({a.n_classes for a in annotators}) > 1, "annotators use scales of their own"
