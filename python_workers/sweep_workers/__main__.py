@@ -19,12 +19,14 @@ def main(argv: list[str]) -> int:
     import numpy  # noqa: F401
     import torch  # noqa: F401
 
-    from .catalog import method_names, method_stages
+    from .catalog import catalog, method_names, method_stages
     from .protocol import BadSpec, Events, Job, run_job_file
 
     def dispatch(job: Job, events: Events) -> dict:
         if job.method is None:
-            raise BadSpec(f"stage {job.stage!r} without a method is not implemented")
+            if job.stage not in catalog()["stages"] or job.stage == "train":
+                raise BadSpec(f"stage {job.stage!r} needs a method")
+            return importlib.import_module(f".stages.{job.stage}", __package__).run(job, events)
         if job.method not in method_names():
             raise BadSpec(f"unknown method {job.method!r}; known: {', '.join(method_names())}")
         if job.stage not in method_stages(job.method):

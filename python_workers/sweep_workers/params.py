@@ -28,6 +28,10 @@ def parse(cls: type[T], params: dict[str, Any], where: str = "params") -> T:
 
 
 def _coerce(value: Any, hint: Any, where: str) -> Any:
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, dict):
+            raise BadSpec(f"{where}: expected a mapping, got {value!r}")
+        return parse(hint, value, where)
     origin = typing.get_origin(hint)
     if origin is list:
         (inner,) = typing.get_args(hint)

@@ -74,6 +74,7 @@ class EpisodeLogger(BaseCallback):
         self.total_steps = total_steps
         self.episodes = 0
         self.returns: list[float] = []
+        self.learned_returns: list[float] = []
 
     def _on_step(self) -> bool:
         for info in self.locals.get("infos", []):
@@ -82,12 +83,16 @@ class EpisodeLogger(BaseCallback):
                 self.episodes += 1
                 ret = float(episode["r"])
                 self.returns.append(ret)
+                if "learned_return" in info:
+                    self.learned_returns.append(float(info["learned_return"]))
+                fields = {"learned_return": info["learned_return"]} if "learned_return" in info else {}
                 self.events.emit(
                     "episode",
                     step=int(self.num_timesteps),
                     episode=self.episodes,
                     env_return=ret,
                     length=int(episode["l"]),
+                    **fields,
                 )
         self.events.progress(self.num_timesteps, self.total_steps)
         return True

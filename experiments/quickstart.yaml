@@ -1,0 +1,33 @@
+# Offline reward learning from ratings on Reacher: R4 vs RbRL vs SAC on the
+# true reward, 3 seeds. One `collect` job trains SAC on the true reward and
+# keeps every episode as the dataset; each `train` job rates it with the
+# paper's Reacher bins, learns a reward model, then trains SAC on that
+# reward and reports TAC (Kendall's tau-b of learned vs true returns).
+# Scaled down from experiments/paper/offline.yaml to run in minutes.
+name: quickstart
+seeds: [0, 1, 2]
+envs: [reacher]
+methods: [r4, rbrl, env_reward]
+stages:
+  - name: collect
+    over: [env]
+    seed: 0
+    params:
+      total_steps: 12000
+      learning_starts: 1000
+      buffer_size: 50000
+  - name: train
+    needs: [collect]
+overrides:
+  - when: {stage: train, method: [r4, rbrl]}
+    params:
+      rater: {bins: paper, trajectories: 200}
+      reward: {model: medium, updates: 1500}
+      sac: {total_steps: 5000, learning_starts: 500, buffer_size: 50000}
+  - when: {stage: train, method: env_reward}
+    params: {total_steps: 5000, learning_starts: 500, buffer_size: 50000}
+resources:
+  threads: 1
+  time_limit: 30m
+retry:
+  retries: 1

@@ -1,0 +1,40 @@
+"""`rbrl`: Rating-based RL (White et al., AAAI 2024), offline.
+
+Each update rates B·K trajectories drawn from the rated set (the data of B
+R4 stacks), normalizes their predicted returns to [0, 1], derives class
+boundaries from the label counts and minimizes the rating cross-entropy.
+The rest of the pipeline is `offline.py`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .. import offline
+from ..losses import rbrl_loss
+from ..params import parse
+from ..protocol import Events, Job
+from ..raters import RatedSet
+
+
+@dataclass
+class RbRLParams(offline.OfflineParams):
+    k: float = 30.0
+    """Sharpness of the class scores Q_i (reference: 30)."""
+
+
+def run(job: Job, events: Events) -> dict:
+    params = parse(RbRLParams, job.params)
+
+    def sample(rated: RatedSet, batch: int, rng: np.random.Generator):
+        pick = rng.choice(len(rated.indices), size=batch * rated.n_classes)
+        return rated.indices[pick], torch.from_numpy(rated.classes[pick])
+
+    def loss(pred: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+        return rbrl_loss(pred, labels, rated_classes, params.k)
+
+    rated_classes = offline.n_classes_of(job, params.rater)
+    return offline.run(job, events, params, sample, loss)

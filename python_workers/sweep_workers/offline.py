@@ -1,0 +1,193 @@
+"""The offline pipeline shared by R4 and RbRL (paper, "Offline Feedback
+Experiments"): rate the collected dataset, learn a reward model, then
+train SAC on an unseen environment seed with the learned reward in place
+of the true one, and score how well the learned reward ranks trajectories.
+
+Each method supplies only how it samples a batch and its loss
+(`methods/r4.py`, `methods/rbrl.py`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import numpy as np
+import torch
+from scipy.stats import kendalltau
+from stable_baselines3.common.monitor import Monitor
+
+from . import datasets
+from .envs import make_env
+from .protocol import BadSpec, Events, Job
+from .raters import PAPER_BINS, RatedSet, add_label_noise, balanced_sample, classify, equal_width_edges
+from .reward_models import make_reward_model
+from .sac import EpisodeLogger, SacParams, describe, make_sac
+from .wrappers import LearnedReward
+
+
+@dataclass
+class RaterParams:
+    """The simulated rater."""
+
+    bins: str = "paper"
+    """`paper`: the paper's return edges for the env; `equal`: `n_classes` equal-width classes."""
+    n_classes: int = 4
+    """Classes when `bins: equal` (spanning the paper's outer edges)."""
+    trajectories: int = 1000
+    """Rated trajectories, spread evenly over the classes (oversampled where short)."""
+    noise: float = 0.0
+    """Fraction of labels moved to a neighbouring class."""
+    imbalance: float = 0.0
+    """If > 0, the fraction of rated trajectories in the lowest class."""
+
+
+@dataclass
+class RewardParams:
+    """Reward-model training."""
+
+    model: str = "large"
+    """`medium` (1 hidden layer of 10) or `large` (1 of 100)."""
+    tanh_output: bool = False
+    updates: int = 1000
+    """Gradient updates of the reward model."""
+    batch: int = 64
+    """B: stacks per update (R4); RbRL rates B·K trajectories per update, the same data."""
+    learning_rate: float = 3e-4
+    discounted: bool = True
+    """Rank discounted predicted returns (the paper); the reference code sums undiscounted."""
+    gamma: float = 0.99
+    l2: float = 0.0
+    """β of the L2 term."""
+    l2_form: str = "returns"
+    """`returns`: β·mean(Ĝ²) (the paper); `params`: β·Σ‖θ‖ (the reference code)."""
+
+
+@dataclass
+class OfflineParams:
+    rater: RaterParams = field(default_factory=RaterParams)
+    reward: RewardParams = field(default_factory=RewardParams)
+    sac: SacParams = field(default_factory=SacParams)
+    eval_seed_offset: int = 1000
+    """SAC runs on env/agent seed `seed + eval_seed_offset`, unseen by the dataset."""
+
+
+def n_classes_of(job: Job, p: RaterParams) -> int:
+    if p.bins == "paper":
+        if job.env not in PAPER_BINS:
+            raise BadSpec(f"no paper bins for {job.env!r}; use rater.bins: equal")
+        return len(PAPER_BINS[job.env]) - 1
+    return p.n_classes
+
+
+def rate(job: Job, data: datasets.Dataset, p: RaterParams, rng: np.random.Generator) -> tuple[RatedSet, list[float]]:
+    if p.bins == "paper":
+        if job.env not in PAPER_BINS:
+            raise BadSpec(f"no paper bins for {job.env!r}; use rater.bins: equal")
+        edges = PAPER_BINS[job.env]
+    elif p.bins == "equal":
+        paper = PAPER_BINS.get(job.env)
+        lo, hi = (paper[0], paper[-1]) if paper else (float(data.returns.min()), float(data.returns.max()))
+        edges = equal_width_edges(lo, hi, p.n_classes)
+    else:
+        raise BadSpec(f"params.rater.bins: {p.bins!r}; use paper or equal")
+    classes = classify(data.returns, edges)
+    rated = balanced_sample(classes, len(edges) - 1, p.trajectories, rng, p.imbalance or None)
+    if p.noise:
+        rated = add_label_noise(rated, p.noise, rng)
+    return rated, edges
+
+
+Batch = Callable[[RatedSet, int, np.random.Generator], tuple[np.ndarray, torch.Tensor]]
+Loss = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def learn_reward(
+    job: Job, events: Events, data: datasets.Dataset, rated: RatedSet, p: RewardParams, sample: Batch, loss_fn: Loss, rng
+) -> torch.nn.Module:
+    """`p.updates` Adam steps on `loss_fn(predicted returns, labels)`."""
+    model = make_reward_model(data.obs_act.shape[1], p.model, tanh_output=p.tanh_output)
+    opt = torch.optim.Adam(model.parameters(), lr=p.learning_rate)
+    gamma = p.gamma if p.discounted else None
+    for update in range(1, p.updates + 1):
+        episodes, labels = sample(rated, p.batch, rng)
+        pred = datasets.predicted_returns(model, data, episodes.reshape(-1), gamma).reshape(labels.shape)
+        loss = loss_fn(pred, labels)
+        if p.l2:
+            if p.l2_form == "returns":
+                loss = loss + p.l2 * (pred**2).mean()
+            elif p.l2_form == "params":
+                loss = loss + p.l2 * sum(w.norm() for w in model.parameters())
+            else:
+                raise BadSpec(f"params.reward.l2_form: {p.l2_form!r}; use returns or params")
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if update % 50 == 0 or update == p.updates:
+            events.metric("reward_loss", float(loss.detach()), step=update)
+        events.progress(update, p.updates + 1)
+    return model
+
+
+def train_policy(job: Job, events: Events, reward_model: torch.nn.Module, p: OfflineParams) -> dict:
+    """SAC on the learned reward; every episode logs true and learned return."""
+    env = LearnedReward(Monitor(make_env(job.env)), reward_model)
+    agent = make_sac(env, p.sac, seed=job.seed + p.eval_seed_offset, device=job.device)
+    logger = EpisodeLogger(events, p.sac.total_steps)
+    started = time.monotonic()
+    agent.learn(total_timesteps=p.sac.total_steps, callback=logger)
+    seconds = time.monotonic() - started
+    return {
+        "returns": logger.returns,
+        "learned_returns": logger.learned_returns,
+        "steps_per_second": agent.num_timesteps / seconds if seconds > 0 else None,
+        "gradient_updates": int(agent._n_updates),
+    }
+
+
+def tac(true: np.ndarray, learned: np.ndarray) -> float | None:
+    """Kendall's τ-b between true and learned returns (the R4 code's TAC)."""
+    if len(true) < 2:
+        return None
+    value = kendalltau(true, learned).statistic
+    return None if np.isnan(value) else float(value)
+
+
+def run(job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn: Loss) -> dict:
+    needed = job.needed_artifacts("collect")
+    if len(needed) != 1:
+        raise BadSpec(f"the train stage needs exactly one collect job of its env, got {len(needed)}")
+    data = datasets.load(needed[0])
+    rng = np.random.default_rng(job.seed)
+    rated, edges = rate(job, data, params.rater, rng)
+    reward_started = time.monotonic()
+    model = learn_reward(job, events, data, rated, params.reward, sample, loss_fn, rng)
+    reward_seconds = time.monotonic() - reward_started
+
+    with torch.no_grad():
+        on_dataset = datasets.predicted_returns(model, data, np.arange(data.n_episodes), None).numpy()
+    tac_dataset = tac(data.returns, on_dataset)
+    events.metric("tac_dataset", tac_dataset if tac_dataset is not None else 0.0)
+
+    policy = train_policy(job, events, model, params)
+    true, learned = np.array(policy["returns"]), np.array(policy["learned_returns"])
+    np.savez_compressed(job.artifacts / "tac_pairs.npz", env_return=true, learned_return=learned)
+    torch.save(model.state_dict(), job.artifacts / "reward_model.pt")
+    tac_policy = tac(true, learned)
+    if tac_policy is not None:
+        events.metric("tac", tac_policy)
+    last = true[-10:]
+    return {
+        "tac": tac_policy,
+        "tac_dataset": tac_dataset,
+        "bins": edges,
+        "rated": int(len(rated.indices)),
+        "classes": int(rated.n_classes),
+        "reward_seconds": reward_seconds,
+        "episodes": int(len(true)),
+        "mean_return_last_10": float(last.mean()) if len(last) else None,
+        "steps_per_second": policy["steps_per_second"],
+        "gradient_updates": policy["gradient_updates"],
+        "params": {"rater": asdict(params.rater), "reward": asdict(params.reward), "sac": describe(params.sac)},
+    }

@@ -1,0 +1,1 @@
+"""Stages that are not a method's: one module each, `run(job, events)`."""

@@ -1,0 +1,50 @@
+"""`collect`: the offline dataset of one environment.
+
+SB3 SAC trains on the true reward, and every episode it plays is kept with
+its observations, actions and returns, so the dataset spans poor (early)
+to good (late) behaviour. The same seed gives the same dataset.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+from stable_baselines3.common.monitor import Monitor
+
+from .. import datasets
+from ..envs import make_env
+from ..params import parse
+from ..protocol import Events, Job
+from ..sac import EpisodeLogger, SacParams, describe, make_sac
+from ..wrappers import TrajectoryRecorder
+
+
+@dataclass
+class CollectParams(SacParams):
+    """SAC settings of the data-collecting agent, plus the dataset's discount."""
+
+    gamma_returns: float = 0.99
+    """Discount of the recorded discounted returns."""
+
+
+def run(job: Job, events: Events) -> dict:
+    params = parse(CollectParams, job.params)
+    recorder = TrajectoryRecorder(make_env(job.env), gamma=params.gamma_returns)
+    env = Monitor(recorder)
+    sac_params = SacParams(**{f.name: getattr(params, f.name) for f in fields(SacParams)})
+    model = make_sac(env, sac_params, seed=job.seed, device=job.device)
+    logger = EpisodeLogger(events, params.total_steps)
+    model.learn(total_timesteps=params.total_steps, callback=logger)
+    if not recorder.episodes:
+        raise RuntimeError("no episode finished; raise total_steps")
+    info = datasets.save(job.artifacts, recorder.episodes, {"env": job.env, "seed": job.seed, "sac": describe(sac_params)})
+    returns = np.array([e["return"] for e in recorder.episodes])
+    return {
+        "episodes": info["episodes"],
+        "steps": info["steps"],
+        "sha256": info["sha256"],
+        "return_min": float(returns.min()),
+        "return_max": float(returns.max()),
+        "gradient_updates": int(model._n_updates),
+    }
