@@ -11,6 +11,7 @@ methods: [r4, rbrl, env_reward]
 stages:
   - name: collect
     over: [env]
+    share: true    # reuse the dataset another file under results/ already collected
     seed: 0
     params:
       total_steps: 12000

@@ -31,6 +31,8 @@ pub struct Job {
     pub retry: RetryPolicy,
     /// Ids of the jobs that must succeed first.
     pub needs: Vec<String>,
+    /// Whether a complete run with this id may be reused from a sibling store.
+    pub shared: bool,
     /// The hashed part of the job, stored in `job.json` so that a changed
     /// spec can be explained field by field.
     pub spec: Json,
@@ -255,6 +257,7 @@ fn make_job(
         resources,
         retry: exp.retry.clone(),
         needs,
+        shared: stage.share,
         spec,
     }
 }

@@ -453,6 +453,58 @@ impl Store {
     }
 }
 
+impl Store {
+    /// A complete run with this id in another store beside this one (under
+    /// the same results root), if any.
+    pub fn find_in_siblings(&self, id: &str) -> Option<PathBuf> {
+        let parent = self.root.parent()?;
+        let mut siblings: Vec<PathBuf> = fs::read_dir(parent)
+            .ok()?
+            .flatten()
+            .map(|e| e.path())
+            .collect();
+        siblings.sort();
+        siblings
+            .into_iter()
+            .filter(|p| *p != self.root)
+            .find_map(|other| {
+                let store = Store { root: other };
+                let status = store.read_status(id).ok().flatten()?;
+                store.is_complete(id, &status).then(|| store.run_dir(id))
+            })
+    }
+
+    /// Copies a complete run from another store into this one, hard-linking
+    /// files where the file system allows; the copy appears atomically and
+    /// records where it came from in `reused.json`.
+    pub fn adopt(&self, id: &str, from: &Path) -> Result<(), StoreError> {
+        fn copy_tree(from: &Path, to: &Path) -> io::Result<()> {
+            fs::create_dir_all(to)?;
+            for entry in fs::read_dir(from)? {
+                let entry = entry?;
+                let (src, dst) = (entry.path(), to.join(entry.file_name()));
+                if entry.file_type()?.is_dir() {
+                    copy_tree(&src, &dst)?;
+                } else if fs::hard_link(&src, &dst).is_err() {
+                    fs::copy(&src, &dst)?;
+                }
+            }
+            Ok(())
+        }
+        let runs = self.runs_dir();
+        let tmp = runs.join(format!(".adopt-{id}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&tmp);
+        copy_tree(from, &tmp).map_err(io_err(&tmp))?;
+        let note = serde_json::json!({"from": from, "at": crate::provenance::now()});
+        write_json(&tmp.join("reused.json"), &note, false)?;
+        let dest = self.run_dir(id);
+        if dest.exists() {
+            fs::remove_dir_all(&dest).map_err(io_err(&dest))?;
+        }
+        fs::rename(&tmp, &dest).map_err(io_err(&dest))
+    }
+}
+
 /// An exclusive hold on a store, released when dropped (or when the process
 /// dies: the kernel drops the lock with the file descriptor).
 pub struct StoreLock {

@@ -457,3 +457,64 @@ fn a_missing_python_is_a_clear_error() {
     );
     assert!(!sb.path().join("venv").exists());
 }
+
+#[test]
+fn shared_stages_are_reused_across_stores_of_one_results_root() {
+    let sb = Sandbox::new();
+    let stages = "stages:\n  - {name: collect, over: [env], share: true}\n  - {name: train, needs: [collect]}\n";
+    sb.experiment_named(
+        "a.yaml",
+        &format!("name: a\nseeds: [0]\nenvs: [x]\nmethods: [m]\n{stages}{{worker}}\n"),
+    );
+    sb.experiment_named(
+        "b.yaml",
+        &format!("name: b\nseeds: [1]\nenvs: [x]\nmethods: [m]\n{stages}{{worker}}\n"),
+    );
+    let root = sb.path().join("results");
+    let run = |file: &str, name: &str| {
+        let store = root.join(name);
+        sb.run(&[
+            "run",
+            file,
+            "--store",
+            store.to_str().unwrap(),
+            "--progress",
+            "none",
+        ])
+    };
+    assert_eq!(run("a.yaml", "a").status.code(), Some(0));
+    let out = run("b.yaml", "b");
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("sweep: reused collect.x-"),
+        "{}",
+        stderr(&out)
+    );
+    let collect = |name: &str| {
+        std::fs::read_dir(root.join(name).join("runs"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| {
+                p.file_name()
+                    .unwrap()
+                    .to_str()
+                    .unwrap()
+                    .starts_with("collect.")
+            })
+            .unwrap()
+    };
+    let (a, b) = (collect("a"), collect("b"));
+    assert_eq!(a.file_name(), b.file_name(), "same spec, same id");
+    assert!(b.join("reused.json").is_file());
+    assert_eq!(
+        std::fs::read(a.join("events.jsonl")).unwrap(),
+        std::fs::read(b.join("events.jsonl")).unwrap()
+    );
+    // b's train job read b's own copy of the dataset.
+    let train = std::fs::read_dir(root.join("b/runs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_str().unwrap().contains("train."))
+        .unwrap();
+    assert_eq!(sb.status(&train)["state"], "succeeded");
+}

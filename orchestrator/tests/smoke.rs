@@ -71,5 +71,24 @@ fn smoke_experiment_runs_real_workers_end_to_end() {
         assert_eq!(manifest["worker"]["packages"], start["packages"]);
         assert!(manifest["sweep"]["lock_file_sha256"].is_string());
         assert!(dir.join("metrics.parquet").is_file());
+
+        match (job["stage"].as_str(), job["method"].as_str()) {
+            (Some("collect"), _) => assert!(dir.join("artifacts/dataset.npz").is_file()),
+            (Some("train"), Some("r4" | "rbrl")) => {
+                // SAC trained on the learned reward, and logged both returns.
+                assert!(
+                    events
+                        .iter()
+                        .any(|e| e["event"] == "episode" && e["learned_return"].is_f64())
+                );
+                assert!(done["summary"]["tac"].is_f64() || done["summary"]["tac"].is_null());
+                assert!(dir.join("artifacts/tac_pairs.npz").is_file());
+                assert!(dir.join("artifacts/reward_model.pt").is_file());
+            }
+            _ => {}
+        }
     }
+    let stages: std::collections::BTreeSet<&str> =
+        jobs.iter().filter_map(|j| j["stage"].as_str()).collect();
+    assert_eq!(stages, ["collect", "train"].into_iter().collect());
 }

@@ -34,7 +34,9 @@ class RaterParams:
     bins: str = "paper"
     """`paper`: the paper's return edges for the env; `equal`: `n_classes` equal-width classes."""
     n_classes: int = 4
-    """Classes when `bins: equal` (spanning the paper's outer edges)."""
+    """Classes when `bins: equal`."""
+    span: str = "paper"
+    """Range the equal-width classes cover: `paper` (the paper's outer edges) or `data` (the dataset's returns)."""
     trajectories: int = 1000
     """Rated trajectories, spread evenly over the classes (oversampled where short)."""
     noise: float = 0.0
@@ -88,7 +90,12 @@ def rate(job: Job, data: datasets.Dataset, p: RaterParams, rng: np.random.Genera
         edges = PAPER_BINS[job.env]
     elif p.bins == "equal":
         paper = PAPER_BINS.get(job.env)
-        lo, hi = (paper[0], paper[-1]) if paper else (float(data.returns.min()), float(data.returns.max()))
+        if p.span == "paper" and paper:
+            lo, hi = paper[0], paper[-1]
+        elif p.span in ("paper", "data"):
+            lo, hi = float(data.returns.min()), float(data.returns.max())
+        else:
+            raise BadSpec(f"params.rater.span: {p.span!r}; use paper or data")
         edges = equal_width_edges(lo, hi, p.n_classes)
     else:
         raise BadSpec(f"params.rater.bins: {p.bins!r}; use paper or equal")
@@ -134,7 +141,7 @@ def train_policy(job: Job, events: Events, reward_model: torch.nn.Module, p: Off
     """SAC on the learned reward; every episode logs true and learned return."""
     env = LearnedReward(Monitor(make_env(job.env)), reward_model)
     agent = make_sac(env, p.sac, seed=job.seed + p.eval_seed_offset, device=job.device)
-    logger = EpisodeLogger(events, p.sac.total_steps)
+    logger = EpisodeLogger(events, p.sac.total_steps, p.sac.total_episodes)
     started = time.monotonic()
     agent.learn(total_timesteps=p.sac.total_steps, callback=logger)
     seconds = time.monotonic() - started

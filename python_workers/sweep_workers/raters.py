@@ -2,10 +2,10 @@
 sampling, label noise and class imbalance.
 
 A rater maps a trajectory's true (undiscounted) return to an ordinal class
-0..K-1 through bin edges. The paper's and the reference code's edges are
-below; edges are inclusive on both sides (`lo <= G <= hi`, the reference's
-rule), a return on a shared edge goes to the lower class, and returns
-outside every bin are not rated.
+0..K-1 through bin edges b: class k holds b[k] <= G < b[k+1], the paper's
+rule (the reference code tests `lo <= G <= hi`, which puts a return on a
+shared edge in the lower class; we follow the paper), with the top edge
+included in the last class. Returns outside [b[0], b[-1]] are not rated.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def classify(returns: np.ndarray, edges: list[float]) -> np.ndarray:
     """Class of each return, or -1 outside [edges[0], edges[-1]]."""
     returns = np.asarray(returns, dtype=np.float64)
     inner = np.asarray(edges[1:-1])
-    classes = np.searchsorted(inner, returns, side="left")
+    classes = np.searchsorted(inner, returns, side="right")
     outside = (returns < edges[0]) | (returns > edges[-1])
     return np.where(outside, -1, classes)
 

@@ -39,6 +39,8 @@ class SacParams:
     """Gradient updates per update round."""
     net_arch: list[int] = field(default_factory=lambda: [256, 256])
     """Hidden layer widths of actor and critics."""
+    total_episodes: int = 0
+    """If > 0, stop after this many episodes (the paper counts SAC episodes); `total_steps` still caps the run."""
 
     def gradient_updates(self) -> int:
         """How many gradient updates a run of `total_steps` makes."""
@@ -68,10 +70,11 @@ def make_sac(env: gym.Env, params: SacParams, seed: int, device: str) -> SAC:
 class EpisodeLogger(BaseCallback):
     """Emits an `episode` event per finished episode and `progress` events."""
 
-    def __init__(self, events: Events, total_steps: int):
+    def __init__(self, events: Events, total_steps: int, total_episodes: int = 0):
         super().__init__()
         self.events = events
         self.total_steps = total_steps
+        self.total_episodes = total_episodes
         self.episodes = 0
         self.returns: list[float] = []
         self.learned_returns: list[float] = []
@@ -94,6 +97,9 @@ class EpisodeLogger(BaseCallback):
                     length=int(episode["l"]),
                     **fields,
                 )
+        if self.total_episodes:
+            self.events.progress(self.episodes, self.total_episodes)
+            return self.episodes < self.total_episodes
         self.events.progress(self.num_timesteps, self.total_steps)
         return True
 

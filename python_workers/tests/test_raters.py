@@ -16,10 +16,10 @@ from sweep_workers.raters import (
 )
 
 
-def test_paper_bins_are_inclusive_and_shared_edges_go_down():
+def test_paper_bins_are_half_open_with_the_top_edge_closed():
     edges = PAPER_BINS["reacher"]  # [-100, -40, -25, -10, 0]
-    got = classify(np.array([-100, -40, -39.9, -25, -10, -5, 0, 0.1, -100.1]), edges)
-    assert got.tolist() == [0, 0, 1, 1, 2, 3, 3, -1, -1]
+    got = classify(np.array([-100, -40.1, -40, -39.9, -25, -10, -5, 0, 0.1, -100.1]), edges)
+    assert got.tolist() == [0, 0, 1, 1, 2, 3, 3, 3, -1, -1]
     assert len(PAPER_BINS["half_cheetah"]) - 1 == 6
 
 

@@ -95,6 +95,9 @@ pub struct Stage {
     pub methods: Option<Vec<String>>,
     /// The seed of every job when the stage is not over seeds.
     pub seed: u64,
+    /// Complete runs of this stage may be reused from other stores under
+    /// the same results root (same job id = same spec).
+    pub share: bool,
     pub params: Params,
     pub resources: ResourcesPatch,
 }
@@ -529,6 +532,7 @@ impl<'s> Reader<'s> {
                 needs: Vec::new(),
                 methods: None,
                 seed: 0,
+                share: false,
                 params: Params::new(),
                 resources: ResourcesPatch::default(),
             }],
@@ -756,6 +760,7 @@ impl<'s> Reader<'s> {
                     "needs",
                     "methods",
                     "seed",
+                    "share",
                     "params",
                     "resources",
                 ],
@@ -768,6 +773,7 @@ impl<'s> Reader<'s> {
                 needs: Vec::new(),
                 methods: None,
                 seed: 0,
+                share: false,
                 params: Params::new(),
                 resources: ResourcesPatch::default(),
             };
@@ -814,6 +820,10 @@ impl<'s> Reader<'s> {
                     "needs" => stage.needs = self.names(v, &path),
                     "methods" => stage.methods = Some(self.names(v, &path)),
                     "seed" => stage.seed = self.uint(v, &path).unwrap_or(0),
+                    "share" => match v.value {
+                        Value::Bool(b) => stage.share = b,
+                        _ => self.expected(v, &path, "true or false"),
+                    },
                     "params" => stage.params = self.params(v, &path),
                     "resources" => stage.resources = self.resources(v, &path),
                     _ => {}

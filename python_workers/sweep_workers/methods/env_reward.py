@@ -18,7 +18,7 @@ def run(job: Job, events: Events) -> dict:
     params = parse(SacParams, job.params)
     env = make_env(job.env)
     model = make_sac(env, params, seed=job.seed, device=job.device)
-    logger = EpisodeLogger(events, params.total_steps)
+    logger = EpisodeLogger(events, params.total_steps, params.total_episodes)
     started = time.monotonic()
     model.learn(total_timesteps=params.total_steps, callback=logger)
     seconds = time.monotonic() - started

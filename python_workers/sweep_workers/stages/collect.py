@@ -34,7 +34,7 @@ def run(job: Job, events: Events) -> dict:
     env = Monitor(recorder)
     sac_params = SacParams(**{f.name: getattr(params, f.name) for f in fields(SacParams)})
     model = make_sac(env, sac_params, seed=job.seed, device=job.device)
-    logger = EpisodeLogger(events, params.total_steps)
+    logger = EpisodeLogger(events, params.total_steps, params.total_episodes)
     model.learn(total_timesteps=params.total_steps, callback=logger)
     if not recorder.episodes:
         raise RuntimeError("no episode finished; raise total_steps")
