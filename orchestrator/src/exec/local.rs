@@ -180,25 +180,24 @@ async fn watch_signals(cancel: watch::Sender<Cancel>, events: mpsc::UnboundedSen
                 _ = int.recv() => {}
                 _ = term.recv() => {}
             }
-            let next = if *cancel.borrow() == Cancel::None {
-                Cancel::Graceful
-            } else {
-                Cancel::Now
-            };
-            let _ = events.send(RunEvent::Stopping(next));
-            cancel.send_replace(next);
+            escalate(&cancel, &events);
         }
     }
     #[cfg(not(unix))]
     {
         while tokio::signal::ctrl_c().await.is_ok() {
-            let next = if *cancel.borrow() == Cancel::None {
-                Cancel::Graceful
-            } else {
-                Cancel::Now
-            };
-            let _ = events.send(RunEvent::Stopping(next));
-            cancel.send_replace(next);
+            escalate(&cancel, &events);
         }
     }
+}
+
+/// The first signal stops gracefully, any later one at once.
+fn escalate(cancel: &watch::Sender<Cancel>, events: &mpsc::UnboundedSender<RunEvent>) {
+    let next = if *cancel.borrow() == Cancel::None {
+        Cancel::Graceful
+    } else {
+        Cancel::Now
+    };
+    let _ = events.send(RunEvent::Stopping(next));
+    cancel.send_replace(next);
 }
