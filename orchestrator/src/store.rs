@@ -454,6 +454,17 @@ impl Store {
 }
 
 impl Store {
+    /// The `summary` of a run's `done` event, if it has one.
+    pub fn done_summary(&self, id: &str) -> Option<Json> {
+        let text = fs::read_to_string(self.run_dir(id).join("events.jsonl")).ok()?;
+        text.lines().rev().find_map(|line| {
+            let v: Json = serde_json::from_str(line).ok()?;
+            (v.get("event")?.as_str()? == "done")
+                .then(|| v.get("summary").cloned())
+                .flatten()
+        })
+    }
+
     /// A complete run with this id in another store beside this one (under
     /// the same results root), if any.
     pub fn find_in_siblings(&self, id: &str) -> Option<PathBuf> {

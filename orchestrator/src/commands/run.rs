@@ -308,4 +308,19 @@ fn print_summary(s: &Summary, store: &store::Store, elapsed: Duration) {
     if s.stopped || !s.interrupted.is_empty() {
         eprintln!("  run the same command again to resume");
     }
+    // Reward-learning workers report how well their learned reward ranks the
+    // trajectories SAC played against the true reward (TAC, Kendall's tau-b).
+    let tacs: Vec<(String, f64)> = s
+        .succeeded
+        .iter()
+        .filter_map(|id| Some((id.clone(), store.done_summary(id)?.get("tac")?.as_f64()?)))
+        .collect();
+    if !tacs.is_empty() {
+        eprintln!(
+            "TAC of each learned reward against the true return (Kendall's tau-b over the episodes SAC played):"
+        );
+        for (id, tac) in tacs {
+            eprintln!("  {id}  {tac:+.3}");
+        }
+    }
 }
