@@ -83,3 +83,21 @@ fn paper_offline_matches_the_papers_tables() {
         }
     }
 }
+
+#[test]
+fn paper_human_reads_one_participant_per_run() {
+    let p = plan("experiments/paper/human.yaml");
+    assert_eq!(p["totals"]["jobs"], 30); // 2 envs x 3 methods x 5 seeds
+    for env in ["reacher", "hopper"] {
+        for j in jobs(&p, "train", env, Some("r4")) {
+            assert_eq!(j["params"]["rater"]["source"], "human");
+            assert!(
+                j["needs"].as_array().unwrap().is_empty(),
+                "no collect stage: the data is the human dataset"
+            );
+        }
+        for j in jobs(&p, "train", env, Some("env_reward")) {
+            assert!(j["params"].get("rater").is_none());
+        }
+    }
+}

@@ -27,7 +27,10 @@ fn smoke_experiment_runs_real_workers_end_to_end() {
         .unwrap();
     let err = stderr(&out);
     assert_eq!(out.status.code(), Some(0), "{err}");
-    assert!(err.contains("TAC of each learned reward against the true return"), "{err}");
+    assert!(
+        err.contains("TAC of each learned reward against the true return"),
+        "{err}"
+    );
 
     let plan: Value =
         serde_json::from_slice(&std::fs::read(store.join("plan.json")).unwrap()).unwrap();

@@ -29,7 +29,15 @@ from .wrappers import LearnedReward
 
 @dataclass
 class RaterParams:
-    """The simulated rater."""
+    """Where the ratings come from: a simulated rater on the collected
+    dataset, or a human-ratings folder in the released format."""
+
+    source: str = "simulated"
+    """`simulated` (rate the `collect` dataset) or `human` (read `human_root`)."""
+    human_root: str = ""
+    """Folder holding `<Env_name>_Human/` folders (e.g. `Reacher_Human/`)."""
+    participant: int = 1
+    """Which annotator's ratings to learn from (`pX_*.pkl`)."""
 
     bins: str = "paper"
     """`paper`: the paper's return edges for the env; `equal`: `n_classes` equal-width classes."""
@@ -75,14 +83,6 @@ class OfflineParams:
     """SAC runs on env/agent seed `seed + eval_seed_offset`, unseen by the dataset."""
 
 
-def n_classes_of(job: Job, p: RaterParams) -> int:
-    if p.bins == "paper":
-        if job.env not in PAPER_BINS:
-            raise BadSpec(f"no paper bins for {job.env!r}; use rater.bins: equal")
-        return len(PAPER_BINS[job.env]) - 1
-    return p.n_classes
-
-
 def rate(job: Job, data: datasets.Dataset, p: RaterParams, rng: np.random.Generator) -> tuple[RatedSet, list[float]]:
     if p.bins == "paper":
         if job.env not in PAPER_BINS:
@@ -107,20 +107,20 @@ def rate(job: Job, data: datasets.Dataset, p: RaterParams, rng: np.random.Genera
 
 
 Batch = Callable[[RatedSet, int, np.random.Generator], tuple[np.ndarray, torch.Tensor]]
-Loss = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+Loss = Callable[[torch.Tensor, torch.Tensor, int], torch.Tensor]  # (predicted returns, labels, number of classes)
 
 
 def learn_reward(
     job: Job, events: Events, data: datasets.Dataset, rated: RatedSet, p: RewardParams, sample: Batch, loss_fn: Loss, rng
 ) -> torch.nn.Module:
-    """`p.updates` Adam steps on `loss_fn(predicted returns, labels)`."""
+    """`p.updates` Adam steps on `loss_fn(predicted returns, labels, classes)`."""
     model = make_reward_model(data.obs_act.shape[1], p.model, tanh_output=p.tanh_output)
     opt = torch.optim.Adam(model.parameters(), lr=p.learning_rate)
     gamma = p.gamma if p.discounted else None
     for update in range(1, p.updates + 1):
         episodes, labels = sample(rated, p.batch, rng)
         pred = datasets.predicted_returns(model, data, episodes.reshape(-1), gamma).reshape(labels.shape)
-        loss = loss_fn(pred, labels)
+        loss = loss_fn(pred, labels, rated.n_classes)
         if p.l2:
             if p.l2_form == "returns":
                 loss = loss + p.l2 * (pred**2).mean()
@@ -161,13 +161,45 @@ def tac(true: np.ndarray, learned: np.ndarray) -> float | None:
     return None if np.isnan(value) else float(value)
 
 
+HUMAN_FOLDERS = {"reacher": "Reacher_Human", "hopper": "Hopper_Human"}
+
+
+def human_ratings(job: Job, p: RaterParams) -> tuple[datasets.Dataset, RatedSet]:
+    """One annotator's rated trajectories as a dataset, with their classes."""
+    from .human import load_human
+
+    if job.env not in HUMAN_FOLDERS:
+        raise BadSpec(f"no human ratings for {job.env!r}; the released data has {', '.join(HUMAN_FOLDERS)}")
+    if not p.human_root:
+        raise BadSpec("params.rater.human_root: give the folder holding Reacher_Human/ and Hopper_Human/")
+    folder = (job.run_dir / p.human_root / HUMAN_FOLDERS[job.env]).resolve()
+    annotators = {a.participant: a for a in load_human(folder)}
+    if p.participant not in annotators:
+        raise BadSpec(f"{folder}: no participant p{p.participant}; found {sorted(annotators)}")
+    a = annotators[p.participant]
+    lengths = np.array([len(t) for t in a.trajectories])
+    data = datasets.Dataset(
+        obs_act=torch.from_numpy(np.concatenate(a.trajectories).astype(np.float32)),
+        offsets=np.concatenate([[0], np.cumsum(lengths)]),
+        returns=a.returns,
+        discounted_returns=a.returns,
+    )
+    return data, RatedSet(np.arange(len(a.classes)), a.classes, a.n_classes)
+
+
 def run(job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn: Loss) -> dict:
-    needed = job.needed_artifacts("collect")
-    if len(needed) != 1:
-        raise BadSpec(f"the train stage needs exactly one collect job of its env, got {len(needed)}")
-    data = datasets.load(needed[0])
     rng = np.random.default_rng(job.seed)
-    rated, edges = rate(job, data, params.rater, rng)
+    if params.rater.source == "human":
+        data, rated = human_ratings(job, params.rater)
+        edges: list[float] = []
+    elif params.rater.source == "simulated":
+        needed = job.needed_artifacts("collect")
+        if len(needed) != 1:
+            raise BadSpec(f"the train stage needs exactly one collect job of its env, got {len(needed)}")
+        data = datasets.load(needed[0])
+        rated, edges = rate(job, data, params.rater, rng)
+    else:
+        raise BadSpec(f"params.rater.source: {params.rater.source!r}; use simulated or human")
     reward_started = time.monotonic()
     model = learn_reward(job, events, data, rated, params.reward, sample, loss_fn, rng)
     reward_seconds = time.monotonic() - reward_started

@@ -117,3 +117,23 @@ def test_synthetic_annotators_round_trip(tmp_path):
         means = [a.returns[a.classes == c].mean() for c in range(a.n_classes) if np.any(a.classes == c)]
         assert np.corrcoef(np.arange(len(means)), means)[0, 1] > 0.8
     assert len({a.n_classes for a in annotators}) > 1, "annotators use scales of their own"
+
+
+def test_human_ratings_become_a_rated_dataset(tmp_path):
+    from sweep_workers.offline import RaterParams, human_ratings
+    from sweep_workers.protocol import BadSpec, Job
+
+    rng = np.random.default_rng(5)
+    returns = rng.normal(-15, 9, size=50)
+    trajectories = [rng.normal(size=(int(rng.integers(3, 8)), 12)).astype(np.float32) for _ in returns]
+    write_synthetic_annotators(tmp_path / "human" / "Reacher_Human", returns, trajectories, 2, rng, clips_per_participant=30)
+    run_dir = tmp_path / "store" / "runs" / "train.reacher.r4.s0-x"
+    run_dir.mkdir(parents=True)
+    job = Job(path=run_dir / "job.json", id="x", experiment="t", stage="train", env="reacher", method="r4", seed=0, params={}, threads=1, device="cpu", attempt=1)
+    data, rated = human_ratings(job, RaterParams(source="human", human_root="../../../human", participant=2))
+    annotator = load_human(tmp_path / "human" / "Reacher_Human")[1]
+    assert data.n_episodes == len(annotator.classes) == len(rated.classes)
+    assert rated.n_classes == annotator.n_classes
+    assert data.obs_act.shape == (sum(len(t) for t in annotator.trajectories), 12)
+    with pytest.raises(BadSpec, match="no participant p9"):
+        human_ratings(job, RaterParams(source="human", human_root="../../../human", participant=9))

@@ -35,7 +35,7 @@ def run(job: Job, events: Events) -> dict:
         labels = torch.tensor(present, dtype=torch.float32).repeat(batch, 1)
         return episodes, labels
 
-    def loss(pred: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    def loss(pred: torch.Tensor, labels: torch.Tensor, n_classes: int) -> torch.Tensor:
         return rmse_loss(pred, labels, params.strength)
 
     return offline.run(job, events, params, sample, loss)

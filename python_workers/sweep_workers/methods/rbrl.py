@@ -33,8 +33,6 @@ def run(job: Job, events: Events) -> dict:
         pick = rng.choice(len(rated.indices), size=batch * rated.n_classes)
         return rated.indices[pick], torch.from_numpy(rated.classes[pick])
 
-    def loss(pred: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-        return rbrl_loss(pred, labels, rated_classes, params.k)
-
-    rated_classes = offline.n_classes_of(job, params.rater)
+    def loss(pred: torch.Tensor, labels: torch.Tensor, n_classes: int) -> torch.Tensor:
+        return rbrl_loss(pred, labels, n_classes, params.k)
     return offline.run(job, events, params, sample, loss)
