@@ -197,6 +197,8 @@ pub enum JobState {
     Done,
     /// Never started (and no older version explains why).
     Pending,
+    /// A live sweep is running it now.
+    Running,
     /// Started before but not complete; will run again.
     Rerun(String),
     /// An older version of this cell exists; these fields changed.
@@ -210,6 +212,7 @@ impl JobState {
         match self {
             JobState::Done => "done",
             JobState::Pending => "pending",
+            JobState::Running => "running",
             JobState::Rerun(_) | JobState::Changed(_) => "will rerun",
             JobState::Failed(_) => "failed",
         }
@@ -217,14 +220,17 @@ impl JobState {
 
     pub fn detail(&self) -> String {
         match self {
-            JobState::Done | JobState::Pending => String::new(),
+            JobState::Done | JobState::Pending | JobState::Running => String::new(),
             JobState::Rerun(why) | JobState::Failed(why) => why.clone(),
             JobState::Changed(fields) => format!("spec changed: {}", fields.join("; ")),
         }
     }
 
     pub fn needs_run(&self) -> bool {
-        !matches!(self, JobState::Done | JobState::Failed(_))
+        !matches!(
+            self,
+            JobState::Done | JobState::Failed(_) | JobState::Running
+        )
     }
 }
 
@@ -382,13 +388,16 @@ impl Store {
         Ok(out)
     }
 
-    /// The state of every job of `plan`, in plan order.
-    pub fn job_states(&self, plan: &Plan) -> Result<Vec<JobState>, StoreError> {
+    /// The state of every job of `plan`, in plan order. `live` says whether
+    /// another sweep drives the store now, so that an unfinished attempt is
+    /// running rather than left behind by a sweep that died.
+    pub fn job_states(&self, plan: &Plan, live: bool) -> Result<Vec<JobState>, StoreError> {
         let ids: Vec<&str> = plan.jobs.iter().map(|j| j.id.as_str()).collect();
         let superseded = self.superseded(&ids)?;
         let mut states = Vec::with_capacity(plan.jobs.len());
         for job in &plan.jobs {
             states.push(match self.read_status(&job.id)? {
+                Some(status) if live && status.state == State::Running => JobState::Running,
                 Some(status) => self.state_of(job, &status),
                 None => match self.changed_fields(job, &superseded) {
                     Some(fields) => JobState::Changed(fields),
@@ -513,6 +522,16 @@ impl Store {
             fs::remove_dir_all(&dest).map_err(io_err(&dest))?;
         }
         fs::rename(&tmp, &dest).map_err(io_err(&dest))
+    }
+}
+
+impl Store {
+    /// Whether a `sweep run` in another process holds the store's lock now.
+    pub fn is_locked(&self) -> bool {
+        let Ok(file) = File::open(self.root.join("sweep.lock")) else {
+            return false;
+        };
+        matches!(file.try_lock_shared(), Err(fs::TryLockError::WouldBlock))
     }
 }
 

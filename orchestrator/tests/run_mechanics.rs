@@ -333,6 +333,12 @@ fn a_second_sweep_on_the_same_store_is_refused() {
     let status = sb.run(&["status", "--store", "store", "--json"]);
     let status: Value = serde_json::from_slice(&status.stdout).unwrap();
     assert_eq!(status["sweep_active"], true);
+    // The plan shows the live run as running, not as left behind.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    while plan_json(&sb, "exp.yaml")["totals"]["running"] != 1 {
+        assert!(std::time::Instant::now() < deadline, "the job never showed as running");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
     assert_eq!(first.wait().unwrap().code(), Some(0));
 }
 

@@ -10,7 +10,7 @@ pub fn plan(args: PlanArgs) -> Result<i32, Error> {
     let loaded = load(&args.experiment)?;
     let (plan, store) = (&loaded.plan, &loaded.store);
     store.check_experiment(&loaded.exp.name)?;
-    let states = store.job_states(plan)?;
+    let states = store.job_states(plan, store.is_locked())?;
     let selected: Vec<&str> = plan
         .select(&loaded.only)
         .iter()
@@ -47,6 +47,7 @@ pub fn plan(args: PlanArgs) -> Result<i32, Error> {
             "totals": {
                 "jobs": rows.len(), "done": count("done"), "pending": count("pending"),
                 "will_rerun": count("will rerun"), "failed": count("failed"),
+                "running": count("running"),
             },
             "superseded": superseded,
         });
@@ -96,9 +97,10 @@ pub fn plan(args: PlanArgs) -> Result<i32, Error> {
         );
     }
     println!(
-        "\n{} jobs: {} done, {} pending, {} will rerun, {} failed; store {}",
+        "\n{} jobs: {} done, {} running, {} pending, {} will rerun, {} failed; store {}",
         rows.len(),
         count("done"),
+        count("running"),
         count("pending"),
         count("will rerun"),
         count("failed"),

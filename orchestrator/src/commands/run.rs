@@ -59,7 +59,7 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
     store.check_experiment(&exp.name)?;
     let _lock = StoreLock::acquire(store)?;
     reap_leftovers(store)?;
-    let mut states = store.job_states(plan)?;
+    let mut states = store.job_states(plan, false)?;
     if args.retry_failed {
         for (job, state) in plan.jobs.iter().zip(states.iter_mut()) {
             if let JobState::Failed(why) = state {

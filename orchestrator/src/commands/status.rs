@@ -13,7 +13,7 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
     let plan = store
         .read_plan()?
         .expect("existing_store checked plan.json");
-    let active = sweep_active(&store);
+    let active = store.is_locked();
     let mut counts: BTreeMap<&'static str, usize> = BTreeMap::new();
     let mut failed = Vec::new();
     let mut running = Vec::new();
@@ -111,16 +111,4 @@ fn tail(store: &Store, id: &str, n: usize) -> Vec<String> {
         .iter()
         .map(|s| s.to_string())
         .collect()
-}
-
-/// Whether a `sweep run` holds the store's lock right now.
-fn sweep_active(store: &Store) -> bool {
-    let Ok(file) = std::fs::File::open(store.root.join("sweep.lock")) else {
-        return false;
-    };
-    match file.try_lock_shared() {
-        Ok(()) => false,
-        Err(std::fs::TryLockError::WouldBlock) => true,
-        Err(_) => false,
-    }
 }
