@@ -36,7 +36,22 @@ def main(argv: list[str]) -> int:
 
     from . import __version__
 
-    return run_job_file(argv[1], dispatch, PACKAGES, {"name": "sweep_workers", "version": __version__})
+    worker = {"name": "sweep_workers", "version": __version__, "source_sha256": source_hash()}
+    return run_job_file(argv[1], dispatch, PACKAGES, worker)
+
+
+def source_hash() -> str:
+    """SHA-256 over this package's files as this process loads them: the
+    manifest's git commit is read when the sweep starts, and the code can
+    change while a long sweep runs."""
+    import hashlib
+    from pathlib import Path
+
+    root = Path(__file__).parent
+    h = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".json") and "__pycache__" not in p.parts):
+        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 if __name__ == "__main__":

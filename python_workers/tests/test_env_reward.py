@@ -37,6 +37,8 @@ def test_same_seed_same_run_different_seed_different_run(tmp_path):
     c = run(tmp_path / "c", "inverted_double_pendulum", 2)
     assert episodes(a) and episodes(a) == episodes(b)
     assert episodes(a) != episodes(c)
+    assert a[0]["worker"]["source_sha256"] == b[0]["worker"]["source_sha256"]
+    assert len(a[0]["worker"]["source_sha256"]) == 64
     done = a[-1]
     assert done["event"] == "done" and done["summary"]["gradient_updates"] == 200
 
