@@ -336,7 +336,10 @@ fn a_second_sweep_on_the_same_store_is_refused() {
     // The plan shows the live run as running, not as left behind.
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
     while plan_json(&sb, "exp.yaml")["totals"]["running"] != 1 {
-        assert!(std::time::Instant::now() < deadline, "the job never showed as running");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the job never showed as running"
+        );
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
     assert_eq!(first.wait().unwrap().code(), Some(0));

@@ -97,13 +97,13 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
             }
         }
     }
-    let state_of = |id: &str| {
-        &states[plan
-            .jobs
-            .iter()
-            .position(|j| j.id == id)
-            .expect("job of plan")]
-    };
+    let index: std::collections::HashMap<&str, usize> = plan
+        .jobs
+        .iter()
+        .enumerate()
+        .map(|(i, j)| (j.id.as_str(), i))
+        .collect();
+    let state_of = |id: &str| &states[index[id]];
     let to_run: Vec<String> = selected
         .iter()
         .filter(|j| state_of(&j.id).needs_run())
