@@ -122,7 +122,7 @@ fn stage_dag_errors() {
     rejects(
         "name: t\nenvs: [a]\nmethods: [m]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [colect]}\n{worker}\n",
         &[
-            "key `stages[1].needs`: unknown stage `colect`",
+            "exp.yaml:6:26: key `stages[1].needs`: unknown stage `colect`",
             "did you mean `collect`?",
         ],
     );
@@ -133,6 +133,17 @@ fn stage_dag_errors() {
     rejects(
         "name: t\nenvs: [a]\nmethods: [m]\nstages:\n  - {name: x, over: [env, sed]}\n{worker}\n",
         &["unknown axis `sed`", "did you mean `seed`?"],
+    );
+}
+
+#[test]
+fn unknown_stage_names_for_the_project_workers_point_at_the_name() {
+    rejects(
+        "name: t\nenvs: [reacher]\nmethods: [env_reward]\nstages:\n  - name: trian\n",
+        &[
+            "exp.yaml:5:11: key `stages[0].name`: unknown stage `trian`",
+            "did you mean `train`?",
+        ],
     );
 }
 

@@ -312,7 +312,7 @@ fn timeout_kills_the_whole_process_group() {
 #[test]
 fn a_second_sweep_on_the_same_store_is_refused() {
     let sb = Sandbox::new();
-    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 3}\n{worker}\n");
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 6}\n{worker}\n");
     let mut first = sb
         .cmd(&["run", "exp.yaml", "--store", "store", "--progress", "none"])
         .spawn()

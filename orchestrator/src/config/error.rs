@@ -62,7 +62,7 @@ pub fn did_you_mean<'a>(
     given: &str,
     candidates: impl IntoIterator<Item = &'a str>,
 ) -> Option<&'a str> {
-    let limit = (given.chars().count() / 3).clamp(1, 3);
+    let limit = (given.chars().count().div_ceil(3)).clamp(1, 3);
     candidates
         .into_iter()
         .map(|c| (edit_distance(given, c), c))

@@ -957,7 +957,7 @@ impl<'s> Reader<'s> {
             for need in &stage.needs {
                 if need == &stage.name {
                     self.err(
-                        stages_pos,
+                        stage_pos(root, i, "needs"),
                         &format!("stages[{i}].needs"),
                         format!("stage `{need}` needs itself"),
                         None,
@@ -966,7 +966,7 @@ impl<'s> Reader<'s> {
                     let hint = did_you_mean(need, stage_names.iter().copied())
                         .map(|s| format!("did you mean `{s}`?"));
                     self.err(
-                        stages_pos,
+                        stage_pos(root, i, "needs"),
                         &format!("stages[{i}].needs"),
                         format!("unknown stage `{need}`"),
                         hint,
@@ -978,13 +978,13 @@ impl<'s> Reader<'s> {
                     m,
                     &method_names,
                     "method",
-                    stages_pos,
+                    stage_pos(root, i, "methods"),
                     &format!("stages[{i}].methods"),
                 );
             }
             if stage.methods.as_ref().is_some_and(|m| m.is_empty()) {
                 self.err(
-                    stages_pos,
+                    stage_pos(root, i, "methods"),
                     &format!("stages[{i}].methods"),
                     "no methods: the stage is empty",
                     None,
@@ -1085,9 +1085,8 @@ impl<'s> Reader<'s> {
                 );
             }
         }
-        let stages_node = root.get("stages");
         for (i, stage) in exp.stages.iter().enumerate() {
-            let pos = stages_node.map(|n| n.pos).unwrap_or(root.pos);
+            let pos = stage_pos(root, i, "name");
             if !catalog.stages.iter().any(|s| s == &stage.name) {
                 let hint = did_you_mean(&stage.name, catalog.stages.iter().map(String::as_str))
                     .map(|s| format!("did you mean `{s}`?"))
@@ -1105,6 +1104,21 @@ impl<'s> Reader<'s> {
                 );
             }
         }
+    }
+}
+
+/// Where `stages[i].field` is in the file: the field, else the stage, else
+/// the list, else the document.
+fn stage_pos(root: &Node, i: usize, field: &str) -> Pos {
+    let Some(list) = root.get("stages") else {
+        return root.pos;
+    };
+    let Value::Seq(items) = &list.value else {
+        return list.pos;
+    };
+    match items.get(i) {
+        Some(item) => item.get(field).map(|n| n.pos).unwrap_or(item.pos),
+        None => list.pos,
     }
 }
 
