@@ -111,7 +111,7 @@ Loss = Callable[[torch.Tensor, torch.Tensor, int], torch.Tensor]  # (predicted r
 
 
 def learn_reward(
-    job: Job, events: Events, data: datasets.Dataset, rated: RatedSet, p: RewardParams, sample: Batch, loss_fn: Loss, rng
+    events: Events, data: datasets.Dataset, rated: RatedSet, p: RewardParams, sample: Batch, loss_fn: Loss, rng
 ) -> torch.nn.Module:
     """`p.updates` Adam steps on `loss_fn(predicted returns, labels, classes)`."""
     model = make_reward_model(data.obs_act.shape[1], p.model, tanh_output=p.tanh_output)
@@ -201,7 +201,7 @@ def run(job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn:
     else:
         raise BadSpec(f"params.rater.source: {params.rater.source!r}; use simulated or human")
     reward_started = time.monotonic()
-    model = learn_reward(job, events, data, rated, params.reward, sample, loss_fn, rng)
+    model = learn_reward(events, data, rated, params.reward, sample, loss_fn, rng)
     reward_seconds = time.monotonic() - reward_started
 
     with torch.no_grad():
