@@ -123,3 +123,84 @@ impl Rows {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Resources;
+    use crate::plan::Job;
+
+    fn job() -> Job {
+        Job {
+            id: "train.a.m.s3-0123456789".into(),
+            stage: "train".into(),
+            env: Some("a".into()),
+            method: Some("m".into()),
+            seed: 3,
+            params: Default::default(),
+            resources: Resources {
+                threads: 1,
+                memory_mb: None,
+                time_limit: None,
+                gpus: 0,
+            },
+            retry: Default::default(),
+            needs: Vec::new(),
+            shared: false,
+            spec: serde_json::Value::Null,
+        }
+    }
+
+    #[test]
+    fn one_row_per_episode_eval_and_metric_event() {
+        let dir = tempfile::tempdir().unwrap();
+        let events = dir.path().join("events.jsonl");
+        std::fs::write(
+            &events,
+            concat!(
+                "{\"event\":\"start\",\"t\":1.0}\n",
+                "{\"event\":\"episode\",\"t\":2.0,\"step\":50,\"episode\":1,\"env_return\":-3.5,\"length\":50}\n",
+                "{\"event\":\"episode\",\"t\":3.0,\"step\":100,\"episode\":2,\"env_return\":-2.0,\"learned_return\":0.25,\"length\":50}\n",
+                "{\"event\":\"progress\",\"t\":3.5,\"step\":100}\n",
+                "{\"event\":\"metric\",\"t\":4.0,\"name\":\"tac\",\"value\":0.5}\n",
+                "{\"event\":\"done\",\"t\":5.0}\n",
+            ),
+        )
+        .unwrap();
+        let bytes = metrics_parquet(&job(), &events).unwrap();
+        let df = ParquetReader::new(Cursor::new(bytes)).finish().unwrap();
+        assert_eq!(df.height(), 3);
+        let col = |name: &str| df.column(name).unwrap().as_materialized_series().clone();
+        let strs = |name: &str| {
+            let c = col(name);
+            let ca = c.str().unwrap();
+            (0..ca.len())
+                .map(|i| ca.get(i).map(str::to_string))
+                .collect::<Vec<_>>()
+        };
+        let floats = |name: &str| {
+            let c = col(name);
+            let ca = c.f64().unwrap();
+            (0..ca.len()).map(|i| ca.get(i)).collect::<Vec<_>>()
+        };
+        let some = |s: &str| Some(s.to_string());
+        assert_eq!(
+            strs("event"),
+            [some("episode"), some("episode"), some("metric")]
+        );
+        assert_eq!(floats("env_return"), [Some(-3.5), Some(-2.0), None]);
+        assert_eq!(floats("learned_return"), [None, Some(0.25), None]);
+        assert_eq!(strs("name"), [None, None, some("tac")]);
+        assert_eq!(col("seed").i64().unwrap().get(2), Some(3));
+        assert_eq!(strs("job_id")[0], some("train.a.m.s3-0123456789"));
+    }
+
+    #[test]
+    fn a_bad_line_names_its_number() {
+        let dir = tempfile::tempdir().unwrap();
+        let events = dir.path().join("events.jsonl");
+        std::fs::write(&events, "{\"event\":\"start\"}\n{oops\n").unwrap();
+        let err = metrics_parquet(&job(), &events).unwrap_err();
+        assert!(err.to_string().starts_with("events.jsonl line 2:"), "{err}");
+    }
+}
