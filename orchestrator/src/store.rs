@@ -460,9 +460,7 @@ impl Store {
             .flatten()?;
         Some(spec_diff(old.get("spec")?, &job.spec))
     }
-}
 
-impl Store {
     /// The `summary` of a run's `done` event, if it has one.
     pub fn done_summary(&self, id: &str) -> Option<Json> {
         let text = fs::read_to_string(self.run_dir(id).join("events.jsonl")).ok()?;
@@ -512,6 +510,7 @@ impl Store {
             Ok(())
         }
         let runs = self.runs_dir();
+        fs::create_dir_all(&runs).map_err(io_err(&runs))?;
         let tmp = runs.join(format!(".adopt-{id}-{}", std::process::id()));
         let _ = fs::remove_dir_all(&tmp);
         copy_tree(from, &tmp).map_err(io_err(&tmp))?;
@@ -523,9 +522,7 @@ impl Store {
         }
         fs::rename(&tmp, &dest).map_err(io_err(&dest))
     }
-}
 
-impl Store {
     /// Whether a `sweep run` in another process holds the store's lock now.
     pub fn is_locked(&self) -> bool {
         let Ok(file) = File::open(self.root.join("sweep.lock")) else {

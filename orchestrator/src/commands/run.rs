@@ -89,8 +89,6 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
     for (job, state) in plan.jobs.iter().zip(states.iter_mut()) {
         if job.shared && matches!(state, JobState::Pending | JobState::Changed(_)) {
             if let Some(from) = store.find_in_siblings(&job.id) {
-                std::fs::create_dir_all(store.runs_dir())
-                    .map_err(store::io_err(&store.runs_dir()))?;
                 store.adopt(&job.id, &from)?;
                 eprintln!("sweep: reused {} from {}", job.id, from.display());
                 *state = JobState::Done;
