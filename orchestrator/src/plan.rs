@@ -25,6 +25,10 @@ pub struct Job {
     pub stage: String,
     pub env: Option<String>,
     pub method: Option<String>,
+    /// The worker's env and method these names run (they differ when the
+    /// experiment names a variant with `use:`).
+    pub worker_env: Option<String>,
+    pub worker_method: Option<String>,
     pub seed: u64,
     pub params: Params,
     pub resources: Resources,
@@ -228,7 +232,9 @@ fn make_job(
         Worker::Default => json!("default"),
         Worker::Command(argv) => json!(argv),
     };
-    let spec = json!({
+    let worker_env = env_entry.map(|e| e.implementation().to_string());
+    let worker_method = method_entry.map(|m| m.implementation().to_string());
+    let mut spec = json!({
         "stage": stage.name,
         "env": env,
         "method": method,
@@ -239,6 +245,17 @@ fn make_job(
         "worker": worker,
         "needs": needs,
     });
+    // Only variants carry `use`, so the ids of plain entries stay as they were.
+    let uses: Params = [("env", &env_entry), ("method", &method_entry)]
+        .into_iter()
+        .filter_map(|(axis, entry)| {
+            let used = entry.as_ref()?.uses.as_ref()?;
+            Some((axis.to_string(), json!(used)))
+        })
+        .collect();
+    if !uses.is_empty() {
+        spec["use"] = Json::Object(uses);
+    }
     let mut prefix = vec![stage.name.as_str()];
     prefix.extend(env);
     prefix.extend(method);
@@ -252,6 +269,8 @@ fn make_job(
         stage: stage.name.clone(),
         env: env.map(str::to_string),
         method: method.map(str::to_string),
+        worker_env,
+        worker_method,
         seed,
         params,
         resources,

@@ -34,8 +34,8 @@ pub fn job_file(job: &Job, experiment: &str, attempt: u32, needs: &[(&Job, Strin
             .or_insert_with(|| json!([]));
         list.as_array_mut().expect("array").push(json!({
             "id": dep.id,
-            "env": dep.env,
-            "method": dep.method,
+            "env": dep.worker_env,
+            "method": dep.worker_method,
             "seed": dep.seed,
             "dir": dir,
             "artifacts": format!("{dir}/artifacts"),
@@ -46,8 +46,9 @@ pub fn job_file(job: &Job, experiment: &str, attempt: u32, needs: &[(&Job, Strin
         "id": job.id,
         "experiment": experiment,
         "stage": job.stage,
-        "env": job.env,
-        "method": job.method,
+        "env": job.worker_env,
+        "method": job.worker_method,
+        "names": {"env": job.env, "method": job.method},
         "seed": job.seed,
         "params": job.params,
         "threads": job.resources.threads,

@@ -58,6 +58,21 @@ fn unknown_environment_and_method_names_for_the_project_workers() {
 }
 
 #[test]
+fn a_variant_must_use_a_method_the_workers_implement() {
+    rejects(
+        "name: t\nenvs: [reacher]\nmethods:\n  r4-noisy:\n    use: r5\n    params: {rater: {noise: 0.2}}\n",
+        &[
+            "exp.yaml:5:10: key `methods.r4-noisy.use`: unknown method `r5`",
+            "did you mean `r4`?",
+        ],
+    );
+    rejects(
+        "name: t\nenvs: {long: {use: reacher/x}}\nmethods: [env_reward]\n",
+        &["exp.yaml:2:20: key `envs.long.use`: `reacher/x` would escape"],
+    );
+}
+
+#[test]
 fn wrong_types() {
     rejects(
         "name: t\nseeds: five\nenvs: [a]\nmethods: [m]\nresources: {threads: two, time_limit: soon}\n{worker}\n",

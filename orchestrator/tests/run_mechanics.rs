@@ -103,6 +103,39 @@ fn dag_needs_match_shared_axes() {
 }
 
 #[test]
+fn variants_are_their_own_rows_but_run_the_method_they_use() {
+    let sb = Sandbox::new();
+    let plain = "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\n{worker}\n";
+    sb.experiment_named("plain.yaml", plain);
+    let plain_id = plan_json(&sb, "plain.yaml")["jobs"][0]["id"].clone();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods:\n  m: {}\n  m-hot: {use: m, params: {temp: 2}}\n{worker}\n",
+    );
+    let plan = plan_json(&sb, "exp.yaml");
+    assert_eq!(
+        plan["jobs"][0]["id"], plain_id,
+        "a plain entry's id is unchanged"
+    );
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let dir = sb
+        .run_dirs()
+        .into_iter()
+        .find(|d| {
+            d.file_name()
+                .unwrap()
+                .to_str()
+                .unwrap()
+                .starts_with("train.a.m-hot.s0-")
+        })
+        .expect("the variant's run is named after the variant");
+    let job: Value = serde_json::from_slice(&std::fs::read(dir.join("job.json")).unwrap()).unwrap();
+    assert_eq!(job["method"], "m", "the worker is told what to run");
+    assert_eq!(job["names"]["method"], "m-hot");
+    assert_eq!(job["params"]["temp"], 2);
+}
+
+#[test]
 fn run_writes_the_store_and_resume_skips_done_runs() {
     let sb = Sandbox::new();
     sb.experiment(GRID);

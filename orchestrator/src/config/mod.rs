@@ -59,9 +59,30 @@ pub struct Experiment {
 /// An environment or a method, with what it adds to every job it is in.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Entry {
+    /// The name jobs, ids, stores and reports use.
     pub name: String,
+    /// The worker's env or method this entry runs, when the name is a
+    /// variant of it (`r4-noise20: {use: r4, params: …}`); ablations are
+    /// variants side by side in one file.
+    pub uses: Option<String>,
     pub params: Params,
     pub resources: ResourcesPatch,
+}
+
+impl Entry {
+    fn named(name: String) -> Entry {
+        Entry {
+            name,
+            uses: None,
+            params: Params::new(),
+            resources: ResourcesPatch::default(),
+        }
+    }
+
+    /// What the worker runs for this entry.
+    pub fn implementation(&self) -> &str {
+        self.uses.as_deref().unwrap_or(&self.name)
+    }
 }
 
 /// The grid dimensions a stage can expand over.
@@ -626,14 +647,7 @@ impl<'s> Reader<'s> {
             Value::Seq(items) => {
                 for (i, item) in items.iter().enumerate() {
                     if let Some(name) = self.name(item, &format!("{key}[{i}]")) {
-                        out.push((
-                            Entry {
-                                name,
-                                params: Params::new(),
-                                resources: ResourcesPatch::default(),
-                            },
-                            item.pos,
-                        ));
+                        out.push((Entry::named(name), item.pos));
                     }
                 }
             }
@@ -644,15 +658,12 @@ impl<'s> Reader<'s> {
                         self.err(k.pos, &path, problem, None);
                         continue;
                     }
-                    let mut entry = Entry {
-                        name: k.name.clone(),
-                        params: Params::new(),
-                        resources: ResourcesPatch::default(),
-                    };
+                    let mut entry = Entry::named(k.name.clone());
                     if v.value != Value::Null {
-                        if let Some(fields) = self.map(v, &path, &["params", "resources"]) {
+                        if let Some(fields) = self.map(v, &path, &["use", "params", "resources"]) {
                             for (fk, fv) in fields {
                                 match fk.name.as_str() {
+                                    "use" => entry.uses = self.name(fv, &join(&path, "use")),
                                     "params" => {
                                         entry.params = self.params(fv, &join(&path, "params"))
                                     }
@@ -1051,38 +1062,53 @@ impl<'s> Reader<'s> {
                 _ => list.pos,
             }
         };
+        // A variant's problem is its `use:` value; a plain entry's, its name.
+        let at = |list: &str, entry: &Entry| -> (Pos, String) {
+            match &entry.uses {
+                Some(_) => (
+                    root.get(list)
+                        .and_then(|l| l.get(&entry.name))
+                        .and_then(|e| e.get("use"))
+                        .map(|n| n.pos)
+                        .unwrap_or(root.pos),
+                    format!("{list}.{}.use", entry.name),
+                ),
+                None => (find(root.get(list), &entry.name), list.to_string()),
+            }
+        };
         for (i, env) in exp.envs.iter().enumerate() {
-            if !catalog.envs.iter().any(|e| e == &env.name) {
-                let hint = did_you_mean(&env.name, catalog.envs.iter().map(String::as_str))
+            let name = env.implementation();
+            if !catalog.envs.iter().any(|e| e == name) {
+                let hint = did_you_mean(name, catalog.envs.iter().map(String::as_str))
                     .map(|s| format!("did you mean `{s}`?"))
                     .or_else(|| Some(format!("the workers know: {}", catalog.envs.join(", "))));
-                self.err(
-                    find(root.get("envs"), &env.name),
-                    &format!("envs[{i}]"),
-                    format!("unknown environment `{}`", env.name),
-                    hint,
-                );
+                let (pos, key) = at("envs", env);
+                let key = if env.uses.is_some() {
+                    key
+                } else {
+                    format!("envs[{i}]")
+                };
+                self.err(pos, &key, format!("unknown environment `{name}`"), hint);
             }
         }
         for (i, method) in exp.methods.iter().enumerate() {
-            if !catalog.methods.iter().any(|m| m.name == method.name) {
-                let hint = did_you_mean(
-                    &method.name,
-                    catalog.methods.iter().map(|m| m.name.as_str()),
-                )
-                .map(|s| format!("did you mean `{s}`?"))
-                .or_else(|| {
-                    Some(format!(
-                        "the workers know: {}",
-                        catalog.method_names().join(", ")
-                    ))
-                });
-                self.err(
-                    find(root.get("methods"), &method.name),
-                    &format!("methods[{i}]"),
-                    format!("unknown method `{}`", method.name),
-                    hint,
-                );
+            let name = method.implementation();
+            if !catalog.methods.iter().any(|m| m.name == name) {
+                let hint = did_you_mean(name, catalog.methods.iter().map(|m| m.name.as_str()))
+                    .map(|s| format!("did you mean `{s}`?"))
+                    .or_else(|| {
+                        Some(format!(
+                            "the workers know: {}",
+                            catalog.method_names().join(", ")
+                        ))
+                    });
+                let (pos, key) = at("methods", method);
+                let key = if method.uses.is_some() {
+                    key
+                } else {
+                    format!("methods[{i}]")
+                };
+                self.err(pos, &key, format!("unknown method `{name}`"), hint);
             }
         }
         for (i, stage) in exp.stages.iter().enumerate() {
