@@ -27,7 +27,7 @@ methods:
 overrides:
   - when: {method: [r4, rbrl]}
     params:
-      reward: {batch: 64, discounted: true, l2: 0}
+      reward: {batch: 64, discounted: true, l2: 0, normalize: false}
   - when: {method: r4}
     params: {strength: 1.0}
   - when: {env: reacher, method: [r4, rbrl]}

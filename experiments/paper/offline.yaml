@@ -14,6 +14,8 @@
 # - discounted predicted returns and the paper's L2 form are our defaults;
 #   the reference sums undiscounted returns (reward.discounted: false) and
 #   offline uses no L2 term, as here (reward.l2: 0).
+# - SAC sees the raw learned reward, as in the reference (reward.normalize:
+#   false); our shorter files scale it to unit spread (see offline.py).
 name: paper-offline
 seeds: {count: 5}
 envs: [reacher, inverted_double_pendulum, half_cheetah]
@@ -36,7 +38,7 @@ overrides:
   - when: {stage: train, method: [r4, rbrl]}
     params:
       rater: {bins: paper, trajectories: 1000}
-      reward: {batch: 64, learning_rate: 3.0e-4, discounted: true, gamma: 0.99, l2: 0}
+      reward: {batch: 64, learning_rate: 3.0e-4, discounted: true, gamma: 0.99, l2: 0, normalize: false}
   - when: {stage: train, method: r4}
     params: {strength: 1.0}
   - when: {stage: train, method: rbrl}

@@ -42,6 +42,10 @@ fn every_shipped_experiment_file_validates() {
         "experiments/smoke.yaml",
         "experiments/quickstart.yaml",
         "experiments/paper/offline.yaml",
+        "experiments/offline-mini.yaml",
+        "experiments/ablations/noise.yaml",
+        "experiments/ablations/classes.yaml",
+        "experiments/ablations/strength.yaml",
     ] {
         let p = plan(file);
         assert!(p["totals"]["jobs"].as_u64().unwrap() > 0, "{file}");
@@ -70,6 +74,10 @@ fn paper_offline_matches_the_papers_tables() {
                 assert_eq!(params["reward"]["updates"], updates, "{env} {method}");
                 assert_eq!(params["reward"]["model"], model);
                 assert_eq!(params["reward"]["batch"], 64);
+                assert_eq!(
+                    params["reward"]["normalize"], false,
+                    "the reference's raw r̂"
+                );
                 assert_eq!(params["rater"]["bins"], "paper");
                 assert_eq!(params["sac"]["total_episodes"], episodes);
                 if method == "r4" {
@@ -100,4 +108,75 @@ fn paper_human_reads_one_participant_per_run() {
             assert!(j["params"].get("rater").is_none());
         }
     }
+}
+
+/// (method name, the worker it uses, one parameter's value) per train job.
+fn variants(p: &Value, pointer: &str) -> Vec<(String, String, Value)> {
+    let mut out: Vec<(String, String, Value)> = p["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|j| j["stage"] == "train" && j["seed"] == 0)
+        .map(|j| {
+            (
+                j["method"].as_str().unwrap().to_string(),
+                j["uses"]["method"].as_str().unwrap().to_string(),
+                j["params"].pointer(pointer).cloned().unwrap_or(Value::Null),
+            )
+        })
+        .collect();
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out
+}
+
+#[test]
+fn ablations_sweep_the_papers_axes_and_share_offline_minis_datasets() {
+    let collect_ids = |p: &Value| -> Vec<Value> {
+        p["jobs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|j| j["stage"] == "collect")
+            .map(|j| j["id"].clone())
+            .collect()
+    };
+    let mini = collect_ids(&plan("experiments/offline-mini.yaml"));
+    assert_eq!(mini.len(), 2);
+
+    let noise = plan("experiments/ablations/noise.yaml");
+    assert_eq!(noise["totals"]["jobs"], 18 * 5 + 1);
+    let levels: Vec<f64> = (0..=8).map(|i| i as f64 / 10.0).collect();
+    for method in ["r4", "rbrl"] {
+        let got: Vec<f64> = variants(&noise, "/rater/noise")
+            .into_iter()
+            .filter(|(_, uses, _)| uses == method)
+            .map(|(_, _, v)| v.as_f64().unwrap())
+            .collect();
+        let mut sorted = got.clone();
+        sorted.sort_by(f64::total_cmp);
+        assert_eq!(sorted, levels, "{method}");
+    }
+    assert!(
+        mini.contains(&collect_ids(&noise)[0]),
+        "noise reuses offline-mini's IDP data"
+    );
+
+    let classes = plan("experiments/ablations/classes.yaml");
+    for (name, uses, n) in variants(&classes, "/rater/n_classes") {
+        assert!(name.starts_with(&uses), "{name} uses {uses}");
+        assert!([2, 3, 4, 6, 8].contains(&n.as_u64().unwrap()), "{name}");
+    }
+    assert!(mini.contains(&collect_ids(&classes)[0]));
+
+    let strength = plan("experiments/ablations/strength.yaml");
+    let eps: Vec<f64> = variants(&strength, "/strength")
+        .into_iter()
+        .map(|(_, uses, v)| {
+            assert_eq!(uses, "r4");
+            v.as_f64().unwrap()
+        })
+        .collect();
+    assert_eq!(eps.len(), 5);
+    assert_eq!(eps.iter().cloned().fold(f64::INFINITY, f64::min), 0.065);
+    assert_eq!(eps.iter().cloned().fold(0.0, f64::max), 1.0);
 }

@@ -22,7 +22,7 @@ from . import datasets
 from .envs import make_env
 from .protocol import BadSpec, Events, Job
 from .raters import PAPER_BINS, RatedSet, add_label_noise, balanced_sample, classify, equal_width_edges
-from .reward_models import make_reward_model
+from .reward_models import Scaled, make_reward_model
 from .sac import EpisodeLogger, SacParams, describe, make_sac
 from .wrappers import LearnedReward
 
@@ -60,6 +60,8 @@ class RewardParams:
     model: str = "large"
     """`medium` (1 hidden layer of 10) or `large` (1 of 100)."""
     tanh_output: bool = False
+    members: int = 1
+    """Ensemble size; each member draws its own batches, r̂ is their mean."""
     updates: int = 1000
     """Gradient updates of the reward model."""
     batch: int = 64
@@ -72,6 +74,13 @@ class RewardParams:
     """β of the L2 term."""
     l2_form: str = "returns"
     """`returns`: β·mean(Ĝ²) (the paper); `params`: β·Σ‖θ‖ (the reference code)."""
+    normalize: bool = True
+    """SAC sees r̂ divided by its standard deviation over the dataset's steps.
+    Ranking losses fix r̂ only up to scale, and a reward whose per-step spread
+    is small against SAC's entropy bonus barely moves a short run's policy.
+    A positive factor changes no ranking (TAC) and no optimal policy. Our
+    choice: the paper is silent and the reference code uses the raw r̂,
+    which its 5,000-episode SAC runs tolerate (`false` there)."""
 
 
 @dataclass
@@ -113,21 +122,29 @@ Loss = Callable[[torch.Tensor, torch.Tensor, int], torch.Tensor]  # (predicted r
 def learn_reward(
     events: Events, data: datasets.Dataset, rated: RatedSet, p: RewardParams, sample: Batch, loss_fn: Loss, rng
 ) -> torch.nn.Module:
-    """`p.updates` Adam steps on `loss_fn(predicted returns, labels, classes)`."""
-    model = make_reward_model(data.obs_act.shape[1], p.model, tanh_output=p.tanh_output)
+    """`p.updates` Adam steps on `loss_fn(predicted returns, labels, classes)`.
+
+    Ensemble members share one Adam but not their losses' terms, so each
+    is trained as if alone, on batches of its own."""
+    if p.l2_form not in ("returns", "params"):
+        raise BadSpec(f"params.reward.l2_form: {p.l2_form!r}; use returns or params")
+    if p.members < 1:
+        raise BadSpec(f"params.reward.members: {p.members}; use at least 1")
+    model = make_reward_model(data.obs_act.shape[1], p.model, members=p.members, tanh_output=p.tanh_output)
+    members = list(model.members) if p.members > 1 else [model]
     opt = torch.optim.Adam(model.parameters(), lr=p.learning_rate)
     gamma = p.gamma if p.discounted else None
     for update in range(1, p.updates + 1):
-        episodes, labels = sample(rated, p.batch, rng)
-        pred = datasets.predicted_returns(model, data, episodes.reshape(-1), gamma).reshape(labels.shape)
-        loss = loss_fn(pred, labels, rated.n_classes)
-        if p.l2:
-            if p.l2_form == "returns":
+        loss = torch.zeros(())
+        for member in members:
+            episodes, labels = sample(rated, p.batch, rng)
+            pred = datasets.predicted_returns(member, data, episodes.reshape(-1), gamma).reshape(labels.shape)
+            loss = loss + loss_fn(pred, labels, rated.n_classes)
+            if p.l2 and p.l2_form == "returns":
                 loss = loss + p.l2 * (pred**2).mean()
-            elif p.l2_form == "params":
-                loss = loss + p.l2 * sum(w.norm() for w in model.parameters())
-            else:
-                raise BadSpec(f"params.reward.l2_form: {p.l2_form!r}; use returns or params")
+            elif p.l2:
+                loss = loss + p.l2 * sum(w.norm() for w in member.parameters())
+        loss = loss / len(members)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -208,6 +225,12 @@ def run(job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn:
         on_dataset = datasets.predicted_returns(model, data, np.arange(data.n_episodes), None).numpy()
     tac_dataset = tac(data.returns, on_dataset)
     events.metric("tac_dataset", tac_dataset if tac_dataset is not None else 0.0)
+    scale = 1.0
+    if params.reward.normalize:
+        with torch.no_grad():
+            spread = float(model(data.obs_act).std())
+        scale = 1.0 / spread if spread > 0 else 1.0
+        model = Scaled(model, scale)
 
     policy = train_policy(job, events, model, params)
     true, learned = np.array(policy["returns"]), np.array(policy["learned_returns"])
@@ -224,6 +247,7 @@ def run(job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn:
         "rated": int(len(rated.indices)),
         "classes": int(rated.n_classes),
         "reward_seconds": reward_seconds,
+        "reward_scale": scale,
         "episodes": int(len(true)),
         "mean_return_last_10": float(last.mean()) if len(last) else None,
         "steps_per_second": policy["steps_per_second"],

@@ -39,6 +39,21 @@ class Ensemble(nn.Module):
         return torch.stack([m(obs_act) for m in self.members]).mean(0)
 
 
+class Scaled(nn.Module):
+    """r̂ times a fixed positive factor: the same rankings and optimal
+    policies, a different magnitude (kept as a buffer, so it is saved)."""
+
+    def __init__(self, model: nn.Module, scale: float):
+        super().__init__()
+        if not scale > 0:
+            raise ValueError(f"scale must be positive, got {scale}")
+        self.model = model
+        self.register_buffer("scale", torch.tensor(float(scale)))
+
+    def forward(self, obs_act: torch.Tensor) -> torch.Tensor:
+        return self.model(obs_act) * self.scale
+
+
 def make_reward_model(in_dim: int, size: str = "large", members: int = 1, tanh_output: bool = False) -> nn.Module:
     if size not in SIZES:
         raise ValueError(f"unknown reward model size {size!r}; known: {', '.join(SIZES)}")

@@ -32,6 +32,7 @@ pub fn plan(args: PlanArgs) -> Result<i32, Error> {
             .map(|(j, s)| {
                 json!({
                     "id": j.id, "stage": j.stage, "env": j.env, "method": j.method, "seed": j.seed,
+                    "uses": {"env": j.worker_env, "method": j.worker_method},
                     "state": s.word(), "detail": s.detail(), "needs": j.needs,
                     "threads": j.resources.threads, "gpus": j.resources.gpus,
                     "memory_mb": j.resources.memory_mb,

@@ -1,0 +1,42 @@
+# The paper's offline comparison in miniature: R4 vs RbRL vs SAC on the
+# true reward, on Reacher and InvertedDoublePendulum, 5 seeds, sized to
+# finish within 2 hours on 2 cores (about 85 min measured; README). It
+# aims to show the direction of the paper's result, not its numbers:
+# SAC runs are 25k steps against the paper's 250k-650k.
+#
+# What differs from experiments/paper/offline.yaml, and why:
+# - collect: 30k SAC steps per env, enough to span the paper's bins.
+# - rated trajectories: 1000 (as the paper), oversampled from a smaller
+#   dataset where a class is short.
+# - reward model: Large for both envs with 3000 updates (the paper: Medium
+#   with 15000 / 3000); a short SAC run exploits a small model sooner.
+# - reward.normalize (default): SAC sees r̂ scaled to unit spread over the
+#   dataset (see RewardParams.normalize in python_workers/sweep_workers/offline.py).
+# The ablation files in experiments/ablations/ use the same collect jobs,
+# so they reuse these datasets when run under the same results root.
+name: offline-mini
+seeds: {count: 5}
+envs: [reacher, inverted_double_pendulum]
+methods: [r4, rbrl, env_reward]
+stages:
+  - name: collect
+    over: [env]
+    share: true
+    seed: 0
+    params: {total_steps: 30000, learning_starts: 1000, buffer_size: 100000}
+  - name: train
+    needs: [collect]
+overrides:
+  - when: {stage: train, method: [r4, rbrl]}
+    params:
+      rater: {bins: paper, trajectories: 1000}
+      reward: {model: large, updates: 3000}
+      sac: {total_steps: 25000, learning_starts: 1000, buffer_size: 100000}
+  - when: {stage: train, method: env_reward}
+    params: {total_steps: 25000, learning_starts: 1000, buffer_size: 100000}
+resources:
+  threads: 1
+  memory: 4G
+  time_limit: 1h
+retry:
+  retries: 1

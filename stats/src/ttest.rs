@@ -1,0 +1,157 @@
+//! Two-sample t-tests: Welch's (the paper's) and Student's.
+
+use statrs::distribution::{ContinuousCDF, StudentsT};
+
+use crate::describe::{mean, sample_sd};
+
+/// Which variance assumption the test makes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Variance {
+    /// Welch: unequal variances, Welch–Satterthwaite degrees of freedom.
+    Unequal,
+    /// Student: one pooled variance, n₁ + n₂ − 2 degrees of freedom.
+    Pooled,
+}
+
+/// The result of comparing group a against group b (difference = a − b).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TTest {
+    /// x̄_a − x̄_b.
+    pub diff: f64,
+    /// The t statistic.
+    pub t: f64,
+    /// Degrees of freedom.
+    pub df: f64,
+    /// Two-sided p-value.
+    pub p: f64,
+    /// One-sided p-value for H₁: mean a > mean b.
+    pub p_greater: f64,
+    /// One-sided p-value for H₁: mean a < mean b.
+    pub p_less: f64,
+    /// Lower end of the 95% interval of the difference.
+    pub ci_low: f64,
+    /// Upper end of the 95% interval of the difference.
+    pub ci_high: f64,
+}
+
+impl TTest {
+    fn undefined(diff: f64) -> TTest {
+        TTest {
+            diff,
+            t: f64::NAN,
+            df: f64::NAN,
+            p: f64::NAN,
+            p_greater: f64::NAN,
+            p_less: f64::NAN,
+            ci_low: f64::NAN,
+            ci_high: f64::NAN,
+        }
+    }
+}
+
+/// Welch's t-test of a against b (scipy's `ttest_ind(a, b, equal_var=False)`).
+pub fn welch(a: &[f64], b: &[f64]) -> TTest {
+    t_test(a, b, Variance::Unequal)
+}
+
+/// A two-sample t-test of a against b.
+///
+/// Welch: se² = s_a²/n_a + s_b²/n_b, t = (x̄_a − x̄_b)/se,
+/// ν = se⁴ / ((s_a²/n_a)²/(n_a−1) + (s_b²/n_b)²/(n_b−1)).
+/// Student: s_p² = ((n_a−1)s_a² + (n_b−1)s_b²)/(n_a+n_b−2),
+/// se = s_p √(1/n_a + 1/n_b), ν = n_a + n_b − 2.
+///
+/// Defined edge cases: fewer than two values in a group or any `NaN`
+/// value → every field `NaN` (the difference too, if it is undefined).
+/// Both groups constant: the difference is exact, so the interval is the
+/// difference itself and t = ±∞, p = 0 when the means differ; when they
+/// are equal, t and p are `NaN` (no evidence either way).
+pub fn t_test(a: &[f64], b: &[f64], variance: Variance) -> TTest {
+    let diff = mean(a) - mean(b);
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    if a.len() < 2 || b.len() < 2 || diff.is_nan() {
+        return TTest::undefined(diff);
+    }
+    let (va, vb) = (sample_sd(a).powi(2), sample_sd(b).powi(2));
+    let (se, df) = match variance {
+        Variance::Unequal => {
+            let (qa, qb) = (va / na, vb / nb);
+            let se2 = qa + qb;
+            (
+                se2.sqrt(),
+                se2 * se2 / (qa * qa / (na - 1.0) + qb * qb / (nb - 1.0)),
+            )
+        }
+        Variance::Pooled => {
+            let df = na + nb - 2.0;
+            let sp2 = ((na - 1.0) * va + (nb - 1.0) * vb) / df;
+            ((sp2 * (1.0 / na + 1.0 / nb)).sqrt(), df)
+        }
+    };
+    if se == 0.0 {
+        let (t, p, greater, less) = if diff == 0.0 {
+            (f64::NAN, f64::NAN, f64::NAN, f64::NAN)
+        } else if diff > 0.0 {
+            (f64::INFINITY, 0.0, 0.0, 1.0)
+        } else {
+            (f64::NEG_INFINITY, 0.0, 1.0, 0.0)
+        };
+        return TTest {
+            diff,
+            t,
+            df: if variance == Variance::Pooled {
+                df
+            } else {
+                f64::NAN
+            },
+            p,
+            p_greater: greater,
+            p_less: less,
+            ci_low: diff,
+            ci_high: diff,
+        };
+    }
+    let t = diff / se;
+    let dist = StudentsT::new(0.0, 1.0, df).expect("df > 0");
+    let half = dist.inverse_cdf(0.975) * se;
+    TTest {
+        diff,
+        t,
+        df,
+        p: (2.0 * dist.sf(t.abs())).min(1.0),
+        p_greater: dist.sf(t),
+        p_less: dist.cdf(t),
+        ci_low: diff - half,
+        ci_high: diff + half,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn edge_cases_are_defined() {
+        let small = welch(&[1.0], &[1.0, 2.0]);
+        assert!(small.t.is_nan() && small.p.is_nan());
+        let nan = welch(&[1.0, f64::NAN], &[1.0, 2.0]);
+        assert!(nan.p.is_nan());
+        let exact = welch(&[2.0, 2.0], &[1.0, 1.0, 1.0]);
+        assert_eq!(
+            (exact.t, exact.p, exact.ci_low, exact.ci_high),
+            (f64::INFINITY, 0.0, 1.0, 1.0)
+        );
+        let same = t_test(&[2.0, 2.0], &[2.0, 2.0], Variance::Pooled);
+        assert!(same.p.is_nan());
+        assert_eq!(same.df, 2.0);
+    }
+
+    #[test]
+    fn welch_and_student_agree_for_equal_sizes_and_variances() {
+        let a = [1.0, 2.0, 3.0, 4.0];
+        let b = [2.0, 3.0, 4.0, 5.0];
+        let (w, s) = (welch(&a, &b), t_test(&a, &b, Variance::Pooled));
+        assert!((w.t - s.t).abs() < 1e-12 && (w.df - s.df).abs() < 1e-12);
+        assert!((w.p_greater + w.p_less - 1.0).abs() < 1e-12);
+    }
+}
