@@ -8,8 +8,9 @@
 # - collect: 30k SAC steps per env, enough to span the paper's bins.
 # - rated trajectories: 1000 (as the paper), oversampled from a smaller
 #   dataset where a class is short.
-# - reward model: Large for both envs with 3000 updates (the paper: Medium
-#   with 15000 / 3000); a short SAC run exploits a small model sooner.
+# - reward model: an ensemble of 3 Large models, 3000 updates (the paper:
+#   one Medium model, 15000 / 3000 updates); a short SAC run exploits a
+#   single small model away from the data (see quickstart.yaml).
 # - reward.normalize (default): SAC sees r̂ scaled to unit spread over the
 #   dataset (see RewardParams.normalize in python_workers/sweep_workers/offline.py).
 # The ablation files in experiments/ablations/ use the same collect jobs,
@@ -30,7 +31,7 @@ overrides:
   - when: {stage: train, method: [r4, rbrl]}
     params:
       rater: {bins: paper, trajectories: 1000}
-      reward: {model: large, updates: 3000}
+      reward: {model: large, members: 3, updates: 3000}
       sac: {total_steps: 25000, learning_starts: 1000, buffer_size: 100000}
   - when: {stage: train, method: env_reward}
     params: {total_steps: 25000, learning_starts: 1000, buffer_size: 100000}

@@ -20,13 +20,18 @@ stages:
   - name: train
     needs: [collect]
 overrides:
+  # An ensemble of 3 Large models: a single small model trained on 240
+  # episodes is exploited by SAC away from the data; the mean of three is
+  # exploited far less (TAC over SAC's episodes 0.66-0.79 against 0.33-0.65
+  # for one model, measured on seeds 0-2). SAC sees r-hat scaled to unit
+  # spread over the dataset (reward.normalize, the default).
   - when: {stage: train, method: [r4, rbrl]}
     params:
       rater: {bins: paper, trajectories: 200}
-      reward: {model: medium, updates: 1500}
-      sac: {total_steps: 5000, learning_starts: 500, buffer_size: 50000}
+      reward: {model: large, members: 3, updates: 3000}
+      sac: {total_steps: 8000, learning_starts: 500, buffer_size: 50000}
   - when: {stage: train, method: env_reward}
-    params: {total_steps: 5000, learning_starts: 500, buffer_size: 50000}
+    params: {total_steps: 8000, learning_starts: 500, buffer_size: 50000}
 resources:
   threads: 1
   time_limit: 30m

@@ -40,7 +40,7 @@ overrides:
   - when: {stage: train}
     params:
       rater: {bins: paper, trajectories: 1000}
-      reward: {model: large, updates: 3000}
+      reward: {model: large, members: 3, updates: 3000}
       sac: {total_steps: 25000, learning_starts: 1000, buffer_size: 100000}
 resources:
   threads: 1

@@ -24,6 +24,9 @@ pub enum Cmd {
     Plan(PlanArgs),
     /// Summarize a store: counts per state, failures, superseded runs.
     Status(StatusArgs),
+    /// Tables, tests and figures of a store: Welch + Bonferroni/Holm, AUC,
+    /// final return, TAC, effect sizes and intervals.
+    Report(ReportArgs),
     /// Remove runs from a store.
     Clean(CleanArgs),
     /// Create (if needed) the workers' Python environment and print its
@@ -106,4 +109,65 @@ pub struct CleanArgs {
     /// List what would be removed, remove nothing.
     #[arg(long)]
     pub dry_run: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// The run store.
+    #[arg(value_name = "STORE")]
+    pub store_pos: Option<PathBuf>,
+    #[arg(long, value_name = "DIR", conflicts_with = "store_pos")]
+    pub store: Option<PathBuf>,
+    /// The method every other is tested against.
+    #[arg(long, default_value = "r4", value_name = "METHOD")]
+    pub baseline: String,
+    /// The true-reward method: shown, outside the correction family.
+    #[arg(long, default_value = "env_reward", value_name = "METHOD")]
+    pub oracle: String,
+    /// Count the oracle's comparison in the correction family too.
+    #[arg(long)]
+    pub oracle_in_family: bool,
+    /// Which metric to test: final, auc or both.
+    #[arg(long, default_value = "both")]
+    pub metric: String,
+    /// Significance level before correction.
+    #[arg(long, default_value = "0.05")]
+    pub alpha: f64,
+    /// bonferroni, holm or none.
+    #[arg(long, default_value = "bonferroni")]
+    pub correction: String,
+    /// welch or student.
+    #[arg(long, default_value = "welch")]
+    pub test: String,
+    /// K: the final return is the mean of the last K episodes.
+    #[arg(long, default_value = "100", value_name = "K")]
+    pub last: usize,
+    /// AUC over episodes, env steps, or auto (episodes when every run of an
+    /// environment has as many, else steps).
+    #[arg(long, default_value = "auto")]
+    pub auc_axis: String,
+    /// The stage to report [default: train, else the last stage with methods].
+    #[arg(long)]
+    pub stage: Option<String>,
+    /// Where to write [default: STORE/report].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Files to write, comma-separated: md, tex, csv, json.
+    #[arg(long, default_value = "md,tex,csv,json")]
+    pub format: String,
+    /// Skip the figures.
+    #[arg(long)]
+    pub no_figures: bool,
+    /// Episodes of the moving average in learning-curve figures.
+    #[arg(long, default_value = "10", value_name = "EPISODES")]
+    pub smooth: usize,
+    /// Bootstrap resamples per interval.
+    #[arg(long, default_value = "10000", value_name = "N")]
+    pub bootstrap: usize,
+    /// Seed of the bootstrap.
+    #[arg(long, default_value = "0")]
+    pub seed: u64,
+    /// Print nothing but the files written.
+    #[arg(long, short)]
+    pub quiet: bool,
 }

@@ -136,6 +136,8 @@ mod tests {
             stage: "train".into(),
             env: Some("a".into()),
             method: Some("m".into()),
+            worker_env: Some("a".into()),
+            worker_method: Some("m".into()),
             seed: 3,
             params: Default::default(),
             resources: Resources {

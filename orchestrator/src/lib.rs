@@ -7,7 +7,8 @@
 //! [`exec`] runs them (local slots; the per-job [`exec::runner`]) as
 //! [`worker`]-protocol processes →
 //! [`store`] keeps their status, events and logs →
-//! [`ingest`] turns events into `metrics.parquet`.
+//! [`ingest`] turns events into `metrics.parquet` →
+//! [`report`] turns a store into tables, tests and figures.
 //! [`commands`] holds the subcommands; `main.rs` only dispatches.
 
 pub mod catalog;
@@ -21,5 +22,6 @@ pub mod progress;
 pub mod project;
 pub mod provenance;
 pub mod python_env;
+pub mod report;
 pub mod store;
 pub mod worker;

@@ -8,6 +8,7 @@ fn main() {
         Cmd::Run(args) => commands::run(args),
         Cmd::Plan(args) => commands::plan(args),
         Cmd::Status(args) => commands::status(args),
+        Cmd::Report(args) => commands::report(args),
         Cmd::Clean(args) => commands::clean(args),
         Cmd::Setup => commands::setup(),
     };

@@ -356,6 +356,23 @@ impl Store {
             })
     }
 
+    /// One word for where a run stands: done, running, interrupted, failed,
+    /// pending, or incomplete (succeeded, but its outputs are not as
+    /// recorded). `live`: a sweep holds the store's lock.
+    pub fn condition(&self, id: &str, status: Option<&Status>, live: bool) -> &'static str {
+        match status {
+            None => "pending",
+            Some(s) if self.is_complete(id, s) => "done",
+            Some(s) => match s.state {
+                State::Running if live => "running",
+                State::Running | State::Interrupted => "interrupted",
+                State::Failed => "failed",
+                State::Pending => "pending",
+                State::Succeeded => "incomplete",
+            },
+        }
+    }
+
     /// Runs on disk that are not in `plan`, with their coordinates.
     pub fn superseded(&self, plan_ids: &[&str]) -> Result<Vec<Superseded>, StoreError> {
         let mut out = Vec::new();

@@ -74,6 +74,17 @@ class RewardParams:
     """β of the L2 term."""
     l2_form: str = "returns"
     """`returns`: β·mean(Ĝ²) (the paper); `params`: β·Σ‖θ‖ (the reference code)."""
+    ood: float = 0.0
+    """Weight w of the out-of-distribution term w·(mean r̂ on uniform random
+    (s, a) − mean r̂ on the batch's steps): it lowers r̂ where the data is
+    not, so a policy gains nothing by leaving it. The random points fill the
+    box of the dataset's per-dimension ranges (the reference code, which
+    uses it for LunarLander and HungryThirsty only, takes the env's bounds
+    with w = 0.1; MuJoCo observations are unbounded). The term is linear in
+    r̂, so without `tanh_output` nothing stops r̂ off the data from falling
+    without bound (on Reacher it did, and ranking got worse)."""
+    ood_samples: int = 1024
+    """Random (s, a) per update for the OOD term."""
     normalize: bool = True
     """SAC sees r̂ divided by its standard deviation over the dataset's steps.
     Ranking losses fix r̂ only up to scale, and a reward whose per-step spread
@@ -134,12 +145,18 @@ def learn_reward(
     members = list(model.members) if p.members > 1 else [model]
     opt = torch.optim.Adam(model.parameters(), lr=p.learning_rate)
     gamma = p.gamma if p.discounted else None
+    low, high = data.obs_act.min(0).values, data.obs_act.max(0).values
+    noise = torch.Generator().manual_seed(int(rng.integers(2**63)))
     for update in range(1, p.updates + 1):
         loss = torch.zeros(())
         for member in members:
             episodes, labels = sample(rated, p.batch, rng)
             pred = datasets.predicted_returns(member, data, episodes.reshape(-1), gamma).reshape(labels.shape)
             loss = loss + loss_fn(pred, labels, rated.n_classes)
+            if p.ood:
+                steps, _, _ = data.steps_of(episodes.reshape(-1))
+                box = low + (high - low) * torch.rand(p.ood_samples, len(low), generator=noise)
+                loss = loss + p.ood * (member(box).mean() - member(data.obs_act[steps]).mean())
             if p.l2 and p.l2_form == "returns":
                 loss = loss + p.l2 * (pred**2).mean()
             elif p.l2:

@@ -8,6 +8,7 @@
 
 mod clean;
 mod plan;
+mod report;
 mod run;
 mod status;
 
@@ -15,6 +16,7 @@ use std::path::{Path, PathBuf};
 
 pub use clean::clean;
 pub use plan::plan;
+pub use report::report;
 pub use run::run;
 pub use status::status;
 

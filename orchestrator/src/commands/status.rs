@@ -6,7 +6,7 @@ use serde_json::json;
 
 use super::{EXIT_OK, Error, existing_store};
 use crate::cli::StatusArgs;
-use crate::store::{State, Store};
+use crate::store::Store;
 
 pub fn status(args: StatusArgs) -> Result<i32, Error> {
     let store = existing_store(args.store_pos.as_deref(), args.store.as_deref())?;
@@ -19,17 +19,7 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
     let mut running = Vec::new();
     for job in &plan.jobs {
         let status = store.read_status(&job.id)?;
-        let word = match &status {
-            None => "pending",
-            Some(s) if store.is_complete(&job.id, s) => "done",
-            Some(s) => match s.state {
-                State::Running if active => "running",
-                State::Running | State::Interrupted => "interrupted",
-                State::Failed => "failed",
-                State::Pending => "pending",
-                State::Succeeded => "incomplete",
-            },
-        };
+        let word = store.condition(&job.id, status.as_ref(), active);
         *counts.entry(word).or_default() += 1;
         if word == "running" {
             running.push(job.id.clone());

@@ -1,0 +1,121 @@
+//! `sweep report STORE`: tables, tests and figures of a store's current plan.
+
+use super::{EXIT_OK, Error, existing_store};
+use crate::cli::ReportArgs;
+use crate::report::{self, AucAxis, Format, Metric, Options, analysis, load};
+
+pub fn report(args: ReportArgs) -> Result<i32, Error> {
+    let store = existing_store(args.store_pos.as_deref(), args.store.as_deref())?;
+    if !(args.alpha > 0.0 && args.alpha < 1.0) {
+        return Err(Error::Usage(format!(
+            "--alpha {}: must be between 0 and 1",
+            args.alpha
+        )));
+    }
+    if args.last == 0 {
+        return Err(Error::Usage("--last 0: need at least one episode".into()));
+    }
+    let formats = parse_formats(&args.format)?;
+    let loaded = load::load(&store, args.stage.as_deref()).map_err(|e| match e {
+        load::LoadError::Store(s) => Error::Store(s),
+        other => Error::Usage(other.to_string()),
+    })?;
+    let methods: Vec<&str> = loaded.runs.iter().map(|r| r.method.as_str()).collect();
+    if !methods.contains(&args.baseline.as_str()) {
+        let mut known: Vec<&str> = methods.clone();
+        known.sort();
+        known.dedup();
+        return Err(Error::Usage(format!(
+            "--baseline {}: no such method in stage `{}`; its methods: {}",
+            args.baseline,
+            loaded.stage,
+            known.join(", ")
+        )));
+    }
+    let opts = Options {
+        baseline: args.baseline.clone(),
+        oracle: args.oracle.clone(),
+        oracle_in_family: args.oracle_in_family,
+        metrics: match args.metric.as_str() {
+            "final" => vec![Metric::Final],
+            "auc" => vec![Metric::Auc],
+            "both" => vec![Metric::Final, Metric::Auc],
+            other => {
+                return Err(Error::Usage(format!(
+                    "--metric {other}: use final, auc or both"
+                )));
+            }
+        },
+        alpha: args.alpha,
+        correction: match args.correction.as_str() {
+            "bonferroni" => stats::Correction::Bonferroni,
+            "holm" => stats::Correction::Holm,
+            "none" => stats::Correction::None,
+            other => {
+                return Err(Error::Usage(format!(
+                    "--correction {other}: use bonferroni, holm or none"
+                )));
+            }
+        },
+        test: match args.test.as_str() {
+            "welch" => stats::Variance::Unequal,
+            "student" => stats::Variance::Pooled,
+            other => {
+                return Err(Error::Usage(format!(
+                    "--test {other}: use welch or student"
+                )));
+            }
+        },
+        last: args.last,
+        auc_axis: match args.auc_axis.as_str() {
+            "auto" => AucAxis::Auto,
+            "episode" => AucAxis::Episode,
+            "step" => AucAxis::Step,
+            other => {
+                return Err(Error::Usage(format!(
+                    "--auc-axis {other}: use auto, episode or step"
+                )));
+            }
+        },
+        bootstrap_resamples: args.bootstrap,
+        seed: args.seed,
+    };
+    let analysis = analysis::analyze(&loaded, &opts);
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| store.root.join("report"));
+    let files = report::write(
+        &loaded,
+        &analysis,
+        &opts,
+        &out,
+        &formats,
+        !args.no_figures,
+        args.smooth,
+    )?;
+    if !args.quiet {
+        for env in &analysis.envs {
+            println!("{}", report::tables::markdown_env(env, &opts));
+        }
+        if !analysis.failed.is_empty() {
+            println!("{} failed run(s): see report.md", analysis.failed.len());
+        }
+    }
+    eprintln!("sweep: wrote {} files under {}", files.len(), out.display());
+    Ok(EXIT_OK)
+}
+
+fn parse_formats(list: &str) -> Result<Vec<Format>, Error> {
+    list.split(',')
+        .map(|f| match f.trim() {
+            "md" => Ok(Format::Md),
+            "tex" => Ok(Format::Tex),
+            "csv" => Ok(Format::Csv),
+            "json" => Ok(Format::Json),
+            other => Err(Error::Usage(format!(
+                "--format {other}: use md, tex, csv, json (comma-separated)"
+            ))),
+        })
+        .collect()
+}

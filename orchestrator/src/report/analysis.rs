@@ -1,0 +1,486 @@
+//! The numbers of a report, computed from loaded runs with the `stats`
+//! crate: per-run metrics, per-method summaries, the baseline against
+//! every other method with the correction family stated, TAC, and the
+//! metric against a swept parameter for ablations.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+use serde_json::Value as Json;
+use stats::{Correction, Variance};
+
+use super::load::{Loaded, Run};
+
+/// What to compute, from the command line.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub baseline: String,
+    /// The true-reward method: shown, but outside the correction family
+    /// unless `oracle_in_family`.
+    pub oracle: String,
+    pub oracle_in_family: bool,
+    pub metrics: Vec<Metric>,
+    pub alpha: f64,
+    pub correction: Correction,
+    pub test: Variance,
+    /// K of "mean of the last K episodes".
+    pub last: usize,
+    pub auc_axis: AucAxis,
+    pub bootstrap_resamples: usize,
+    pub seed: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Metric {
+    Final,
+    Auc,
+}
+
+impl Metric {
+    pub fn name(self) -> &'static str {
+        match self {
+            Metric::Final => "final",
+            Metric::Auc => "auc",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AucAxis {
+    /// Episodes when every run of the env has as many, else env steps.
+    Auto,
+    Episode,
+    Step,
+}
+
+/// One run's numbers.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunNumbers {
+    pub id: String,
+    pub seed: u64,
+    pub episodes: usize,
+    pub final_return: f64,
+    pub auc: f64,
+    pub tac: Option<f64>,
+}
+
+/// A group summary (see `stats::Summary`), with a bootstrap interval.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Summary {
+    pub n: usize,
+    pub mean: f64,
+    /// Sample SD, ddof = 1.
+    pub sd: f64,
+    pub se: f64,
+    pub median: f64,
+    pub iqm: f64,
+    pub ci_low: f64,
+    pub ci_high: f64,
+    pub boot_low: f64,
+    pub boot_high: f64,
+}
+
+/// How many of a cell's planned runs are in each condition.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Counts {
+    pub planned: usize,
+    pub done: usize,
+    pub failed: usize,
+    pub running: usize,
+    /// pending, interrupted or incomplete.
+    pub missing: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodRow {
+    pub method: String,
+    pub counts: Counts,
+    pub final_return: Summary,
+    pub auc: Summary,
+    /// Over the runs that logged learned returns.
+    pub tac: Option<Summary>,
+    pub runs: Vec<RunNumbers>,
+}
+
+/// The baseline against one other method on one metric.
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    pub metric: Metric,
+    pub baseline: String,
+    pub method: String,
+    pub diff: f64,
+    pub t: f64,
+    pub df: f64,
+    pub p: f64,
+    /// `None` for comparisons outside the correction family.
+    pub p_adjusted: Option<f64>,
+    /// The family's size m (0 outside it).
+    pub family: usize,
+    pub significant: bool,
+    pub ci_low: f64,
+    pub ci_high: f64,
+    pub hedges_g: f64,
+    pub g_low: f64,
+    pub g_high: f64,
+    /// P(a baseline run beats a run of the method).
+    pub p_improvement: f64,
+    /// In pooled SDs, at this n, α/m and 80% power.
+    pub min_detectable_effect: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EnvReport {
+    pub env: String,
+    /// "episode" or "step".
+    pub auc_axis: &'static str,
+    pub methods: Vec<MethodRow>,
+    pub comparisons: Vec<Comparison>,
+    pub notes: Vec<String>,
+}
+
+/// A metric against a parameter that differs between variants of one
+/// worker method (e.g. `rater.noise` across `r4-noise0` … `r4-noise80`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Ablation {
+    pub env: String,
+    pub worker_method: String,
+    pub parameter: String,
+    /// (value, method name, final return summary), by value.
+    pub points: Vec<(f64, String, Summary)>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Analysis {
+    pub envs: Vec<EnvReport>,
+    pub ablations: Vec<Ablation>,
+    /// (run id, why) for every failed run of the plan.
+    pub failed: Vec<(String, String)>,
+}
+
+pub fn analyze(loaded: &Loaded, opts: &Options) -> Analysis {
+    let mut envs: Vec<String> = Vec::new();
+    for r in &loaded.runs {
+        if !envs.contains(&r.env) {
+            envs.push(r.env.clone());
+        }
+    }
+    let env_reports: Vec<EnvReport> = envs
+        .iter()
+        .map(|env| {
+            let runs: Vec<&Run> = loaded.runs.iter().filter(|r| &r.env == env).collect();
+            analyze_env(env, &runs, opts)
+        })
+        .collect();
+    let ablations = envs
+        .iter()
+        .flat_map(|env| {
+            let runs: Vec<&Run> = loaded.runs.iter().filter(|r| &r.env == env).collect();
+            let report = env_reports
+                .iter()
+                .find(|e| &e.env == env)
+                .expect("same envs");
+            ablations(env, &runs, report)
+        })
+        .collect();
+    let failed = loaded
+        .runs
+        .iter()
+        .filter(|r| r.condition == "failed")
+        .map(|r| (r.id.clone(), r.failure.clone().unwrap_or_default()))
+        .collect();
+    Analysis {
+        envs: env_reports,
+        ablations,
+        failed,
+    }
+}
+
+fn summary(xs: &[f64], opts: &Options, salt: &str) -> Summary {
+    let s = stats::summarize(xs);
+    let (boot_low, boot_high) =
+        stats::bootstrap_mean_interval(xs, 0.95, opts.bootstrap_resamples, opts.seed ^ fnv(salt));
+    Summary {
+        n: s.n,
+        mean: s.mean,
+        sd: s.sd,
+        se: s.se,
+        median: s.median,
+        iqm: s.iqm,
+        ci_low: s.ci_low,
+        ci_high: s.ci_high,
+        boot_low,
+        boot_high,
+    }
+}
+
+/// FNV-1a, to give every bootstrap its own stable seed.
+fn fnv(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+    })
+}
+
+fn analyze_env(env: &str, runs: &[&Run], opts: &Options) -> EnvReport {
+    let mut notes = Vec::new();
+    let done: Vec<&&Run> = runs.iter().filter(|r| r.is_done()).collect();
+    let lengths: Vec<usize> = done.iter().map(|r| r.episodes.len()).collect();
+    let same_length = lengths.windows(2).all(|w| w[0] == w[1]);
+    let have_steps = done
+        .iter()
+        .all(|r| r.episodes.iter().all(|e| e.step.is_some()));
+    let axis = match opts.auc_axis {
+        AucAxis::Episode => "episode",
+        AucAxis::Step if have_steps => "step",
+        AucAxis::Auto if same_length || !have_steps => "episode",
+        AucAxis::Auto => "step",
+        AucAxis::Step => {
+            notes.push("AUC on episodes: some runs logged no env steps".into());
+            "episode"
+        }
+    };
+    if axis == "episode" && !same_length {
+        notes.push(format!(
+            "runs have {}–{} episodes: AUC on the episode axis compares unequal lengths",
+            lengths.iter().min().unwrap_or(&0),
+            lengths.iter().max().unwrap_or(&0)
+        ));
+    }
+
+    let mut methods: Vec<String> = Vec::new();
+    for r in runs {
+        if !methods.contains(&r.method) {
+            methods.push(r.method.clone());
+        }
+    }
+    let rows: Vec<MethodRow> = methods
+        .iter()
+        .map(|m| {
+            let cell: Vec<&&Run> = runs.iter().filter(|r| &r.method == m).collect();
+            let mut counts = Counts {
+                planned: cell.len(),
+                ..Counts::default()
+            };
+            for r in &cell {
+                match r.condition {
+                    "done" => counts.done += 1,
+                    "failed" => counts.failed += 1,
+                    "running" => counts.running += 1,
+                    _ => counts.missing += 1,
+                }
+            }
+            let numbers: Vec<RunNumbers> = cell
+                .iter()
+                .filter(|r| r.is_done())
+                .map(|r| run_numbers(r, axis, opts.last))
+                .collect();
+            let finals: Vec<f64> = numbers.iter().map(|n| n.final_return).collect();
+            let aucs: Vec<f64> = numbers.iter().map(|n| n.auc).collect();
+            let tacs: Vec<f64> = numbers.iter().filter_map(|n| n.tac).collect();
+            MethodRow {
+                method: m.clone(),
+                final_return: summary(&finals, opts, &format!("{env}/{m}/final")),
+                auc: summary(&aucs, opts, &format!("{env}/{m}/auc")),
+                tac: (!tacs.is_empty()).then(|| summary(&tacs, opts, &format!("{env}/{m}/tac"))),
+                counts,
+                runs: numbers,
+            }
+        })
+        .collect();
+
+    let mut comparisons = Vec::new();
+    match rows.iter().find(|r| r.method == opts.baseline) {
+        None => notes.push(format!(
+            "no baseline `{}` in this environment: no tests",
+            opts.baseline
+        )),
+        Some(base) => {
+            for &metric in &opts.metrics {
+                comparisons.extend(compare(base, &rows, metric, opts));
+            }
+        }
+    }
+    EnvReport {
+        env: env.to_string(),
+        auc_axis: axis,
+        methods: rows,
+        comparisons,
+        notes,
+    }
+}
+
+fn run_numbers(run: &Run, axis: &str, last: usize) -> RunNumbers {
+    let returns: Vec<f64> = run.episodes.iter().map(|e| e.env_return).collect();
+    let auc = if axis == "step" {
+        let x: Vec<f64> = run
+            .episodes
+            .iter()
+            .map(|e| e.step.unwrap_or(f64::NAN))
+            .collect();
+        stats::auc(&x, &returns)
+    } else {
+        stats::auc_episodes(&returns)
+    };
+    let (t, l): (Vec<f64>, Vec<f64>) = run
+        .episodes
+        .iter()
+        .filter_map(|e| e.learned_return.map(|l| (e.env_return, l)))
+        .unzip();
+    let tac = stats::tau_b(&t, &l);
+    RunNumbers {
+        id: run.id.clone(),
+        seed: run.seed,
+        episodes: returns.len(),
+        final_return: stats::final_return(&returns, last),
+        auc,
+        tac: (!tac.is_nan()).then_some(tac),
+    }
+}
+
+fn values(row: &MethodRow, metric: Metric) -> Vec<f64> {
+    row.runs
+        .iter()
+        .map(|r| match metric {
+            Metric::Final => r.final_return,
+            Metric::Auc => r.auc,
+        })
+        .collect()
+}
+
+/// The baseline against every other method on `metric`; the family is
+/// every competitor but the oracle (unless asked), as in the paper.
+fn compare(
+    base: &MethodRow,
+    rows: &[MethodRow],
+    metric: Metric,
+    opts: &Options,
+) -> Vec<Comparison> {
+    let a = values(base, metric);
+    let others: Vec<&MethodRow> = rows.iter().filter(|r| r.method != base.method).collect();
+    let in_family = |r: &MethodRow| opts.oracle_in_family || r.method != opts.oracle;
+    let tests: Vec<_> = others
+        .iter()
+        .map(|r| stats::t_test(&a, &values(r, metric), opts.test))
+        .collect();
+    let family_p: Vec<f64> = others
+        .iter()
+        .zip(&tests)
+        .filter(|(r, _)| in_family(r))
+        .map(|(_, t)| t.p)
+        .collect();
+    let m = family_p.len();
+    let mut adjusted = stats::adjust(&family_p, opts.correction).into_iter();
+    others
+        .iter()
+        .zip(tests)
+        .map(|(r, test)| {
+            let b = values(r, metric);
+            let member = in_family(r);
+            let p_adjusted = if member { adjusted.next() } else { None };
+            let g = stats::hedges_g(&a, &b);
+            let alpha_m = if member && m > 0 {
+                opts.alpha / m as f64
+            } else {
+                opts.alpha
+            };
+            Comparison {
+                metric,
+                baseline: base.method.clone(),
+                method: r.method.clone(),
+                diff: test.diff,
+                t: test.t,
+                df: test.df,
+                p: test.p,
+                significant: p_adjusted.unwrap_or(test.p) < opts.alpha,
+                p_adjusted,
+                family: if member { m } else { 0 },
+                ci_low: test.ci_low,
+                ci_high: test.ci_high,
+                hedges_g: g.value,
+                g_low: g.ci_low,
+                g_high: g.ci_high,
+                p_improvement: stats::probability_of_improvement(&a, &b),
+                min_detectable_effect: stats::min_detectable_effect(a.len(), b.len(), alpha_m, 0.8),
+            }
+        })
+        .collect()
+}
+
+/// Leaf values of nested params, keyed by their dotted path.
+fn leaves(prefix: &str, v: &Json, out: &mut BTreeMap<String, Json>) {
+    match v {
+        Json::Object(map) => {
+            for (k, v) in map {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                leaves(&key, v, out);
+            }
+        }
+        other => {
+            out.insert(prefix.to_string(), other.clone());
+        }
+    }
+}
+
+/// Variants of one worker method that differ in exactly one numeric param.
+fn ablations(env: &str, runs: &[&Run], report: &EnvReport) -> Vec<Ablation> {
+    let mut by_worker: BTreeMap<&str, Vec<&MethodRow>> = BTreeMap::new();
+    for row in &report.methods {
+        let worker = runs
+            .iter()
+            .find(|r| r.method == row.method)
+            .and_then(|r| r.worker_method.as_deref())
+            .unwrap_or(&row.method);
+        by_worker.entry(worker).or_default().push(row);
+    }
+    let mut out = Vec::new();
+    for (worker, rows) in by_worker {
+        if rows.len() < 3 {
+            continue; // two points make a comparison, not a sweep
+        }
+        let params: Vec<BTreeMap<String, Json>> = rows
+            .iter()
+            .map(|row| {
+                let mut m = BTreeMap::new();
+                if let Some(r) = runs.iter().find(|r| r.method == row.method) {
+                    leaves("", &r.params, &mut m);
+                }
+                m
+            })
+            .collect();
+        let keys: std::collections::BTreeSet<&String> =
+            params.iter().flat_map(|p| p.keys()).collect();
+        let differing: Vec<&String> = keys
+            .into_iter()
+            .filter(|k| params.iter().any(|p| p.get(*k) != params[0].get(*k)))
+            .collect();
+        let [parameter] = differing.as_slice() else {
+            continue;
+        };
+        let Some(mut points) = rows
+            .iter()
+            .zip(&params)
+            .map(|(row, p)| {
+                Some((
+                    p.get(*parameter)?.as_f64()?,
+                    row.method.clone(),
+                    row.final_return,
+                ))
+            })
+            .collect::<Option<Vec<_>>>()
+        else {
+            continue;
+        };
+        points.sort_by(|a, b| a.0.total_cmp(&b.0));
+        out.push(Ablation {
+            env: env.to_string(),
+            worker_method: worker.to_string(),
+            parameter: (*parameter).clone(),
+            points,
+        });
+    }
+    out
+}

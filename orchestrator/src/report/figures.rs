@@ -1,0 +1,516 @@
+//! Figures, each as PNG and SVG, drawn with plotters and a bundled font
+//! (DejaVu Sans), so they render the same on a headless node.
+
+use std::error::Error;
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use super::analysis::{Ablation, Analysis, EnvReport};
+use super::load::{Loaded, Run};
+
+type Result<T> = std::result::Result<T, Box<dyn Error>>;
+
+const FONT: &str = "sans-serif";
+const SIZE: (u32, u32) = (960, 600);
+
+/// The paper's colours for its three methods; other names take the
+/// remaining tab10 colours in order of appearance.
+pub fn colour(method: &str, index: usize) -> RGBColor {
+    match method {
+        "r4" => RGBColor(0x1f, 0x77, 0xb4),
+        "rbrl" => RGBColor(0xe3, 0x77, 0xc2),
+        "env_reward" => RGBColor(0xbc, 0xbd, 0x22),
+        _ => {
+            const REST: [RGBColor; 7] = [
+                RGBColor(0xff, 0x7f, 0x0e),
+                RGBColor(0x2c, 0xa0, 0x2c),
+                RGBColor(0xd6, 0x27, 0x28),
+                RGBColor(0x94, 0x67, 0xbd),
+                RGBColor(0x8c, 0x56, 0x4b),
+                RGBColor(0x7f, 0x7f, 0x7f),
+                RGBColor(0x17, 0xbe, 0xcf),
+            ];
+            REST[index % REST.len()]
+        }
+    }
+}
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular())
+            .unwrap_or_else(|_| panic!("the bundled DejaVu Sans is a valid font"));
+    });
+}
+
+/// What one figure function needs, generic over the backend.
+trait Figure {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static;
+}
+
+fn render(stem: &Path, fig: &impl Figure) -> Result<Vec<PathBuf>> {
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    {
+        let root = BitMapBackend::new(&png, SIZE).into_drawing_area();
+        root.fill(&WHITE)?;
+        fig.draw(&root)?;
+        root.present()?;
+    }
+    {
+        let root = SVGBackend::new(&svg, SIZE).into_drawing_area();
+        root.fill(&WHITE)?;
+        fig.draw(&root)?;
+        root.present()?;
+    }
+    Ok(vec![png, svg])
+}
+
+fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = if hi > lo {
+        (hi - lo) * 0.05
+    } else {
+        lo.abs().max(1.0) * 0.05
+    };
+    (lo - pad, hi + pad)
+}
+
+/// Trailing moving average over `window` episodes.
+fn smooth(y: &[f64], window: usize) -> Vec<f64> {
+    let w = window.max(1);
+    let mut out = Vec::with_capacity(y.len());
+    let mut sum = 0.0;
+    for i in 0..y.len() {
+        sum += y[i];
+        if i >= w {
+            sum -= y[i - w];
+        }
+        out.push(sum / (i + 1).min(w) as f64);
+    }
+    out
+}
+
+/// A run's smoothed curve on a shared x grid: on the episode axis the
+/// episode numbers, on the step axis the last episode finished by x.
+fn on_grid(run: &Run, axis: &str, grid: &[f64], window: usize) -> Vec<Option<f64>> {
+    let y = smooth(
+        &run.episodes
+            .iter()
+            .map(|e| e.env_return)
+            .collect::<Vec<_>>(),
+        window,
+    );
+    if axis == "episode" {
+        return grid
+            .iter()
+            .map(|x| y.get((*x as usize).wrapping_sub(1)).copied())
+            .collect();
+    }
+    let steps: Vec<f64> = run
+        .episodes
+        .iter()
+        .map(|e| e.step.unwrap_or(f64::NAN))
+        .collect();
+    grid.iter()
+        .map(|x| {
+            let k = steps.partition_point(|s| s <= x);
+            (k > 0 && *x <= *steps.last()?).then(|| y[k - 1])
+        })
+        .collect()
+}
+
+struct Curves<'a> {
+    env: &'a EnvReport,
+    runs: Vec<&'a Run>,
+    window: usize,
+}
+
+impl Figure for Curves<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        let axis = self.env.auc_axis;
+        let x_max = self
+            .runs
+            .iter()
+            .map(|r| {
+                if axis == "episode" {
+                    r.episodes.len() as f64
+                } else {
+                    r.episodes.last().and_then(|e| e.step).unwrap_or(0.0)
+                }
+            })
+            .fold(1.0, f64::max);
+        let points = 200usize;
+        let grid: Vec<f64> = if axis == "episode" {
+            let step = (x_max / points as f64).ceil().max(1.0);
+            (1..)
+                .map(|i| i as f64 * step)
+                .take_while(|x| *x <= x_max)
+                .collect()
+        } else {
+            (1..=points)
+                .map(|i| x_max * i as f64 / points as f64)
+                .collect()
+        };
+        let grid_ref = &grid;
+        let curves: Vec<(usize, &str, Vec<Option<f64>>)> = self
+            .env
+            .methods
+            .iter()
+            .enumerate()
+            .flat_map(|(i, m)| {
+                self.runs
+                    .iter()
+                    .filter(move |r| r.method == m.method)
+                    .map(move |r| {
+                        (
+                            i,
+                            m.method.as_str(),
+                            on_grid(r, axis, grid_ref, self.window),
+                        )
+                    })
+            })
+            .collect();
+        let (y_lo, y_hi) = bounds(curves.iter().flat_map(|c| c.2.iter().flatten().copied()));
+        let mut chart = ChartBuilder::on(root)
+            .caption(
+                format!(
+                    "{}: return per {} (moving average of {} episodes)",
+                    self.env.env, axis, self.window
+                ),
+                (FONT, 22),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..x_max, y_lo..y_hi)?;
+        chart
+            .configure_mesh()
+            .x_desc(if axis == "episode" {
+                "episode"
+            } else {
+                "environment steps"
+            })
+            .y_desc("true return")
+            .label_style((FONT, 14))
+            .draw()?;
+        for (i, m) in self.env.methods.iter().enumerate() {
+            let c = colour(&m.method, i);
+            let mine: Vec<&Vec<Option<f64>>> =
+                curves.iter().filter(|x| x.0 == i).map(|x| &x.2).collect();
+            for curve in &mine {
+                chart.draw_series(LineSeries::new(
+                    grid.iter()
+                        .zip(curve.iter())
+                        .filter_map(|(x, y)| Some((*x, (*y)?))),
+                    c.mix(0.25).stroke_width(1),
+                ))?;
+            }
+            let mean: Vec<(f64, f64)> = grid
+                .iter()
+                .enumerate()
+                .filter_map(|(k, x)| {
+                    let ys: Vec<f64> = mine.iter().filter_map(|cv| cv[k]).collect();
+                    (!ys.is_empty()).then(|| (*x, stats::mean(&ys)))
+                })
+                .collect();
+            chart
+                .draw_series(LineSeries::new(mean, c.stroke_width(3)))?
+                .label(format!("{} (n = {})", m.method, m.counts.done))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FONT, 14))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()?;
+        Ok(())
+    }
+}
+
+struct Scatter<'a> {
+    env: &'a EnvReport,
+    runs: Vec<&'a Run>,
+}
+
+impl Figure for Scatter<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        // At most 3,000 points a method: a denser cloud shows nothing more.
+        let pairs: Vec<(usize, Vec<(f64, f64)>)> = self
+            .env
+            .methods
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let all: Vec<(f64, f64)> = self
+                    .runs
+                    .iter()
+                    .filter(|r| r.method == m.method)
+                    .flat_map(|r| {
+                        r.episodes
+                            .iter()
+                            .filter_map(|e| Some((e.env_return, e.learned_return?)))
+                    })
+                    .collect();
+                let stride = all.len().div_ceil(3000).max(1);
+                (i, all.into_iter().step_by(stride).collect::<Vec<_>>())
+            })
+            .filter(|(_, p)| !p.is_empty())
+            .collect();
+        let (x_lo, x_hi) = bounds(pairs.iter().flat_map(|p| p.1.iter().map(|q| q.0)));
+        let (y_lo, y_hi) = bounds(pairs.iter().flat_map(|p| p.1.iter().map(|q| q.1)));
+        let mut chart = ChartBuilder::on(root)
+            .caption(
+                format!("{}: learned vs true return per episode", self.env.env),
+                (FONT, 22),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)?;
+        chart
+            .configure_mesh()
+            .x_desc("true return")
+            .y_desc("learned return")
+            .label_style((FONT, 14))
+            .draw()?;
+        for (i, points) in &pairs {
+            let m = &self.env.methods[*i];
+            let c = colour(&m.method, *i);
+            let tac = m
+                .tac
+                .map(|t| format!(", TAC {:.3}", t.mean))
+                .unwrap_or_default();
+            chart
+                .draw_series(
+                    points
+                        .iter()
+                        .map(|p| Circle::new(*p, 2, c.mix(0.5).filled())),
+                )?
+                .label(format!("{}{tac}", m.method))
+                .legend(move |(x, y)| Circle::new((x + 10, y), 4, c.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FONT, 14))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()?;
+        Ok(())
+    }
+}
+
+struct Finals<'a> {
+    env: &'a EnvReport,
+    last: usize,
+}
+
+impl Figure for Finals<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        let methods = &self.env.methods;
+        let (y_lo, y_hi) = bounds(methods.iter().flat_map(|m| {
+            m.runs
+                .iter()
+                .map(|r| r.final_return)
+                .chain([m.final_return.ci_low, m.final_return.ci_high])
+        }));
+        let n = methods.len().max(1) as f64;
+        let mut chart = ChartBuilder::on(root)
+            .caption(
+                format!(
+                    "{}: final return per run (mean of last {} episodes), mean and 95% t-interval",
+                    self.env.env, self.last
+                ),
+                (FONT, 20),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(-0.5..n - 0.5, y_lo..y_hi)?;
+        let names: Vec<String> = methods.iter().map(|m| m.method.clone()).collect();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(methods.len())
+            .x_label_formatter(&|x| {
+                let i = x.round();
+                if (x - i).abs() < 1e-6 && i >= 0.0 {
+                    names.get(i as usize).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc("final return")
+            .label_style((FONT, 14))
+            .draw()?;
+        for (i, m) in methods.iter().enumerate() {
+            let c = colour(&m.method, i);
+            let x = i as f64;
+            let k = m.runs.len().max(1) as f64;
+            chart.draw_series(m.runs.iter().enumerate().map(|(j, r)| {
+                // Spread the points sideways so equal values stay visible.
+                let dx = if k > 1.0 {
+                    -0.15 + 0.3 * j as f64 / (k - 1.0)
+                } else {
+                    0.0
+                };
+                Circle::new((x + dx, r.final_return), 5, c.filled())
+            }))?;
+            let s = &m.final_return;
+            if s.n >= 2 {
+                chart.draw_series([
+                    PathElement::new(
+                        vec![(x + 0.25, s.ci_low), (x + 0.25, s.ci_high)],
+                        BLACK.stroke_width(2),
+                    ),
+                    PathElement::new(
+                        vec![(x + 0.2, s.mean), (x + 0.3, s.mean)],
+                        BLACK.stroke_width(3),
+                    ),
+                ])?;
+            }
+        }
+        Ok(())
+    }
+}
+
+struct Sweep<'a> {
+    ablation: &'a Ablation,
+    last: usize,
+}
+
+impl Figure for Sweep<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        let a = self.ablation;
+        let (x_lo, x_hi) = bounds(a.points.iter().map(|p| p.0));
+        let (y_lo, y_hi) = bounds(
+            a.points
+                .iter()
+                .flat_map(|p| [p.2.ci_low, p.2.ci_high, p.2.mean]),
+        );
+        let mut chart = ChartBuilder::on(root)
+            .caption(
+                format!(
+                    "{} {}: final return (last {} episodes) vs {}",
+                    a.env, a.worker_method, self.last, a.parameter
+                ),
+                (FONT, 20),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)?;
+        chart
+            .configure_mesh()
+            .x_desc(a.parameter.as_str())
+            .y_desc("final return, mean and 95% t-interval")
+            .label_style((FONT, 14))
+            .draw()?;
+        let c = colour(&a.worker_method, 0);
+        chart.draw_series(LineSeries::new(
+            a.points.iter().map(|p| (p.0, p.2.mean)),
+            c.stroke_width(2),
+        ))?;
+        for p in &a.points {
+            chart.draw_series([Circle::new((p.0, p.2.mean), 5, c.filled())])?;
+            if p.2.n >= 2 {
+                chart.draw_series([PathElement::new(
+                    vec![(p.0, p.2.ci_low), (p.0, p.2.ci_high)],
+                    c.stroke_width(2),
+                )])?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Every figure of the report under `dir`; returns the files written.
+pub fn draw_all(
+    loaded: &Loaded,
+    analysis: &Analysis,
+    dir: &Path,
+    last: usize,
+    window: usize,
+) -> Result<Vec<PathBuf>> {
+    register_font();
+    std::fs::create_dir_all(dir)?;
+    let mut files = Vec::new();
+    for env in &analysis.envs {
+        let runs: Vec<&Run> = loaded
+            .runs
+            .iter()
+            .filter(|r| r.env == env.env && r.is_done())
+            .collect();
+        if runs.is_empty() {
+            continue;
+        }
+        files.extend(render(
+            &dir.join(format!("curves-{}", env.env)),
+            &Curves {
+                env,
+                runs: runs.clone(),
+                window,
+            },
+        )?);
+        files.extend(render(
+            &dir.join(format!("final-{}", env.env)),
+            &Finals { env, last },
+        )?);
+        if runs
+            .iter()
+            .any(|r| r.episodes.iter().any(|e| e.learned_return.is_some()))
+        {
+            files.extend(render(
+                &dir.join(format!("learned-vs-true-{}", env.env)),
+                &Scatter { env, runs },
+            )?);
+        }
+    }
+    for a in &analysis.ablations {
+        files.extend(render(
+            &dir.join(format!("sweep-{}-{}", a.env, a.worker_method)),
+            &Sweep { ablation: a, last },
+        )?);
+    }
+    Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn moving_average_warms_up() {
+        assert_eq!(smooth(&[1.0, 3.0, 5.0, 7.0], 2), vec![1.0, 2.0, 4.0, 6.0]);
+    }
+}

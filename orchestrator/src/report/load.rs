@@ -1,0 +1,270 @@
+//! Reading what a report needs from a store: the current plan's runs of
+//! one stage, their state, their per-episode curves (one lazy polars scan
+//! over every complete run's `metrics.parquet`), the worker and params of
+//! each run, and the provenance recorded in the manifests.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use polars::prelude::*;
+use serde_json::Value as Json;
+
+use crate::store::{PlanEntry, Store, StoreError, Superseded, read_json};
+
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("{0}: no plan.json; is this a store `sweep run` wrote?")]
+    NoPlan(PathBuf),
+    #[error("the plan has no stage `{stage}` with methods; its stages: {known}")]
+    NoStage { stage: String, known: String },
+    #[error("reading metrics.parquet: {0}")]
+    Polars(#[from] PolarsError),
+}
+
+/// One episode of a run's learning curve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Episode {
+    /// The env steps done when the episode ended (if the worker said).
+    pub step: Option<f64>,
+    pub env_return: f64,
+    /// The learned reward's return of the same episode, for reward-learning methods.
+    pub learned_return: Option<f64>,
+}
+
+/// A job of the plan, with what the store holds for it.
+#[derive(Debug, Clone)]
+pub struct Run {
+    pub id: String,
+    pub env: String,
+    pub method: String,
+    pub seed: u64,
+    /// done, running, interrupted, failed, pending or incomplete.
+    pub condition: &'static str,
+    /// Why the last attempt of a failed run ended.
+    pub failure: Option<String>,
+    /// In episode order; empty unless the run is done.
+    pub episodes: Vec<Episode>,
+    /// The worker method it ran and its resolved params (from `job.json`).
+    pub worker_method: Option<String>,
+    pub params: Json,
+}
+
+impl Run {
+    pub fn is_done(&self) -> bool {
+        self.condition == "done"
+    }
+}
+
+/// What the manifests of the loaded runs say produced them.
+#[derive(Debug, Clone, Default)]
+pub struct Provenance {
+    /// Commit → number of runs (with `-dirty` when the tree was).
+    pub commits: BTreeMap<String, usize>,
+    pub lock_hashes: BTreeMap<String, usize>,
+    pub sweep_versions: BTreeMap<String, usize>,
+    pub hosts: BTreeMap<String, usize>,
+    /// `package version` → runs, from the workers' start events.
+    pub packages: BTreeMap<String, usize>,
+    pub threads: BTreeMap<String, usize>,
+}
+
+pub struct Loaded {
+    pub experiment: String,
+    pub stage: String,
+    pub sweep_active: bool,
+    pub runs: Vec<Run>,
+    pub superseded: Vec<Superseded>,
+    pub provenance: Provenance,
+}
+
+/// The stage a report is about: `wanted`, else `train` if it has methods,
+/// else the last stage of the plan with methods.
+fn pick_stage(jobs: &[PlanEntry], wanted: Option<&str>) -> Result<String, LoadError> {
+    let mut with_methods: Vec<&str> = Vec::new();
+    for j in jobs.iter().filter(|j| j.method.is_some()) {
+        if !with_methods.contains(&j.stage.as_str()) {
+            with_methods.push(&j.stage);
+        }
+    }
+    let choice = match wanted {
+        Some(w) => with_methods.iter().find(|s| **s == w).copied(),
+        None if with_methods.contains(&"train") => Some("train"),
+        None => with_methods.last().copied(),
+    };
+    choice
+        .map(str::to_string)
+        .ok_or_else(|| LoadError::NoStage {
+            stage: wanted.unwrap_or("train").to_string(),
+            known: with_methods.join(", "),
+        })
+}
+
+pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
+    let plan = store
+        .read_plan()?
+        .ok_or_else(|| LoadError::NoPlan(store.root.clone()))?;
+    let stage = pick_stage(&plan.jobs, stage)?;
+    let live = store.is_locked();
+    let mut runs = Vec::new();
+    let mut provenance = Provenance::default();
+    for job in plan.jobs.iter().filter(|j| j.stage == stage) {
+        let (Some(env), Some(method)) = (&job.env, &job.method) else {
+            continue;
+        };
+        let status = store.read_status(&job.id)?;
+        let condition = store.condition(&job.id, status.as_ref(), live);
+        let failure = (condition == "failed")
+            .then(|| status.as_ref().and_then(|s| s.last_attempt()))
+            .flatten()
+            .map(|a| {
+                let reason = a.reason.map(|r| format!("{r:?}").to_lowercase());
+                match (&a.message, reason) {
+                    (Some(m), Some(r)) => format!("{r}: {m}"),
+                    (None, Some(r)) => r,
+                    (m, None) => m.clone().unwrap_or_default(),
+                }
+            });
+        let dir = store.run_dir(&job.id);
+        let spec: Option<Json> = read_json(&dir.join("job.json")).ok().flatten();
+        if condition == "done" {
+            if let Some(m) = read_json::<Json>(&dir.join("manifest.json")).ok().flatten() {
+                provenance.add(&m);
+            }
+        }
+        runs.push(Run {
+            id: job.id.clone(),
+            env: env.clone(),
+            method: method.clone(),
+            seed: job.seed,
+            condition,
+            failure,
+            episodes: Vec::new(),
+            worker_method: spec
+                .as_ref()
+                .and_then(|s| s.get("method"))
+                .and_then(Json::as_str)
+                .map(str::to_string),
+            params: spec
+                .as_ref()
+                .and_then(|s| s.get("params"))
+                .cloned()
+                .unwrap_or(Json::Null),
+        });
+    }
+    read_curves(store, &mut runs)?;
+    let ids: Vec<&str> = plan.jobs.iter().map(|j| j.id.as_str()).collect();
+    Ok(Loaded {
+        experiment: plan.experiment,
+        stage,
+        sweep_active: live,
+        runs,
+        superseded: store.superseded(&ids)?,
+        provenance,
+    })
+}
+
+/// Fills the episodes of every done run from one lazy scan of all their
+/// `metrics.parquet` files.
+fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
+    let paths: Vec<PlRefPath> = runs
+        .iter()
+        .filter(|r| r.is_done())
+        .map(|r| {
+            let p = store.run_dir(&r.id).join("metrics.parquet");
+            PlRefPath::new(p.to_string_lossy().as_ref())
+        })
+        .collect();
+    if paths.is_empty() {
+        return Ok(());
+    }
+    let df =
+        LazyFrame::scan_parquet_files(paths.into_iter().collect(), ScanArgsParquet::default())?
+            .filter(col("event").eq(lit("episode")))
+            .select([
+                col("job_id"),
+                col("episode"),
+                col("step").cast(DataType::Float64),
+                col("env_return"),
+                col("learned_return"),
+            ])
+            .sort(["job_id", "episode"], SortMultipleOptions::default())
+            .collect()?;
+    let ids = df.column("job_id")?.str()?;
+    let steps = df.column("step")?.f64()?;
+    let env_returns = df.column("env_return")?.f64()?;
+    let learned = df.column("learned_return")?.f64()?;
+    let index: BTreeMap<&str, usize> = runs
+        .iter()
+        .enumerate()
+        .map(|(i, r)| (r.id.as_str(), i))
+        .collect();
+    let mut curves: Vec<Vec<Episode>> = vec![Vec::new(); runs.len()];
+    for (((id, step), ret), l) in ids
+        .iter()
+        .zip(steps.iter())
+        .zip(env_returns.iter())
+        .zip(learned.iter())
+    {
+        let (Some(id), Some(ret)) = (id, ret) else {
+            continue;
+        };
+        if let Some(&i) = index.get(id) {
+            curves[i].push(Episode {
+                step,
+                env_return: ret,
+                learned_return: l,
+            });
+        }
+    }
+    for (run, curve) in runs.iter_mut().zip(curves) {
+        run.episodes = curve;
+    }
+    Ok(())
+}
+
+impl Provenance {
+    fn add(&mut self, m: &Json) {
+        let s = |v: Option<&Json>| v.and_then(Json::as_str).map(str::to_string);
+        let sweep = m.get("sweep");
+        let git = sweep.and_then(|s| s.get("git"));
+        let commit = s(git.and_then(|g| g.get("commit"))).unwrap_or_else(|| "unknown".into());
+        let dirty = git.and_then(|g| g.get("dirty")).and_then(Json::as_bool) == Some(true);
+        let short: String = commit.chars().take(12).collect();
+        *self
+            .commits
+            .entry(if dirty {
+                format!("{short}-dirty")
+            } else {
+                short
+            })
+            .or_default() += 1;
+        let lock =
+            s(sweep.and_then(|s| s.get("lock_file_sha256"))).unwrap_or_else(|| "unknown".into());
+        *self
+            .lock_hashes
+            .entry(lock.chars().take(12).collect())
+            .or_default() += 1;
+        if let Some(v) = s(sweep.and_then(|s| s.get("sweep_version"))) {
+            *self.sweep_versions.entry(v).or_default() += 1;
+        }
+        if let Some(h) = s(sweep.and_then(|s| s.get("host"))) {
+            *self.hosts.entry(h).or_default() += 1;
+        }
+        if let Some(t) = m.get("threads").and_then(Json::as_u64) {
+            *self.threads.entry(t.to_string()).or_default() += 1;
+        }
+        let worker = m.get("worker");
+        if let Some(py) = s(worker.and_then(|w| w.get("python"))) {
+            *self.packages.entry(format!("python {py}")).or_default() += 1;
+        }
+        if let Some(Json::Object(pkgs)) = worker.and_then(|w| w.get("packages")) {
+            for (name, version) in pkgs {
+                if let Some(v) = version.as_str() {
+                    *self.packages.entry(format!("{name} {v}")).or_default() += 1;
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,315 @@
+//! Tables in Markdown, LaTeX (booktabs) and CSV, from an [`Analysis`].
+
+use std::fmt::Write;
+
+use super::analysis::{Analysis, Comparison, EnvReport, Metric, Options, Summary};
+
+/// A number for a table: 4 significant digits, `—` when undefined.
+pub fn num(x: f64) -> String {
+    if !x.is_finite() {
+        return if x.is_nan() {
+            "—".into()
+        } else if x > 0.0 {
+            "∞".into()
+        } else {
+            "−∞".into()
+        };
+    }
+    let magnitude = x.abs();
+    if magnitude != 0.0 && !(1e-3..1e6).contains(&magnitude) {
+        return format!("{x:.3e}");
+    }
+    let decimals = if magnitude == 0.0 {
+        0
+    } else {
+        (3 - magnitude.log10().floor() as i32).clamp(0, 6)
+    };
+    format!("{x:.*}", decimals as usize)
+}
+
+/// A p-value: at least 3 significant digits, `< 1e-16` below what a
+/// double can tell from 0.
+pub fn pval(p: f64) -> String {
+    if p.is_nan() {
+        "—".into()
+    } else if p < 1e-16 {
+        "< 1e-16".into()
+    } else if p < 1e-3 {
+        format!("{p:.2e}")
+    } else {
+        format!("{p:.4}")
+    }
+}
+
+fn mean_sd(s: &Summary) -> String {
+    if s.n == 0 {
+        "—".into()
+    } else {
+        format!("{} ± {}", num(s.mean), num(s.sd))
+    }
+}
+
+fn interval(lo: f64, hi: f64) -> String {
+    format!("[{}, {}]", num(lo), num(hi))
+}
+
+pub fn metric_label(metric: Metric, env: &EnvReport, opts: &Options) -> String {
+    match metric {
+        Metric::Final => format!("final return (mean of last {} episodes)", opts.last),
+        Metric::Auc => format!("AUC ({} axis, trapezoid)", env.auc_axis),
+    }
+}
+
+fn cell_note(env: &EnvReport) -> String {
+    let mut parts = Vec::new();
+    for m in &env.methods {
+        let c = &m.counts;
+        if c.done < c.planned {
+            parts.push(format!(
+                "{}: {} of {} runs done ({} failed, {} running, {} not run)",
+                m.method, c.done, c.planned, c.failed, c.running, c.missing
+            ));
+        }
+    }
+    parts.join("; ")
+}
+
+pub fn markdown_env(env: &EnvReport, opts: &Options) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "## {}\n", env.env);
+    for note in &env.notes {
+        let _ = writeln!(s, "> {note}\n");
+    }
+    let incomplete = cell_note(env);
+    if !incomplete.is_empty() {
+        let _ = writeln!(s, "> **Incomplete cells.** {incomplete}\n");
+    }
+    let _ = writeln!(
+        s,
+        "| method | n | final return (mean ± SD) | 95% CI (t) | 95% CI (bootstrap) | IQM | AUC (mean ± SD) | AUC 95% CI (t) | TAC (mean ± SD) |"
+    );
+    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for m in &env.methods {
+        let f = &m.final_return;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            m.method,
+            m.counts.done,
+            mean_sd(f),
+            interval(f.ci_low, f.ci_high),
+            interval(f.boot_low, f.boot_high),
+            num(f.iqm),
+            mean_sd(&m.auc),
+            interval(m.auc.ci_low, m.auc.ci_high),
+            m.tac.as_ref().map(mean_sd).unwrap_or_else(|| "—".into()),
+        );
+    }
+    for &metric in &opts.metrics {
+        let rows: Vec<&Comparison> = env
+            .comparisons
+            .iter()
+            .filter(|c| c.metric == metric)
+            .collect();
+        if rows.is_empty() {
+            continue;
+        }
+        let _ = writeln!(
+            s,
+            "\n**{} vs each method: {}.** {} t-test, two-sided, α = {}; {} correction over the m comparisons in the family.\n",
+            opts.baseline,
+            metric_label(metric, env, opts),
+            test_name(opts),
+            opts.alpha,
+            opts.correction.name(),
+        );
+        let _ = writeln!(
+            s,
+            "| method | difference | 95% CI | t | df | p | adjusted p (m) | significant | Hedges' g [95% CI] | P(baseline > method) | MDE (SD units) |"
+        );
+        let _ = writeln!(
+            s,
+            "|---|---:|---:|---:|---:|---:|---:|:---:|---:|---:|---:|"
+        );
+        for c in rows {
+            let adjusted = match c.p_adjusted {
+                Some(p) => format!("{} (m = {})", pval(p), c.family),
+                None => "not in family".into(),
+            };
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} {} | {} | {} |",
+                c.method,
+                num(c.diff),
+                interval(c.ci_low, c.ci_high),
+                num(c.t),
+                num(c.df),
+                pval(c.p),
+                adjusted,
+                if c.significant { "yes" } else { "no" },
+                num(c.hedges_g),
+                interval(c.g_low, c.g_high),
+                num(c.p_improvement),
+                num(c.min_detectable_effect),
+            );
+        }
+    }
+    s
+}
+
+pub fn test_name(opts: &Options) -> &'static str {
+    match opts.test {
+        stats::Variance::Unequal => "Welch's",
+        stats::Variance::Pooled => "Student's",
+    }
+}
+
+fn tex_escape(s: &str) -> String {
+    s.replace('\\', "\\textbackslash{}")
+        .replace('_', "\\_")
+        .replace('%', "\\%")
+        .replace('&', "\\&")
+        .replace('#', "\\#")
+}
+
+fn tex_num(x: f64) -> String {
+    num(x)
+        .replace('—', "--")
+        .replace('−', "-")
+        .replace('∞', "\\infty")
+}
+
+/// One booktabs table per environment: mean ± SD of each metric, the
+/// baseline's row in bold, a dagger where the baseline differs
+/// significantly after correction.
+pub fn latex(analysis: &Analysis, opts: &Options) -> String {
+    let mut s = String::from("% Generated by `sweep report`. Needs \\usepackage{booktabs}.\n");
+    for env in &analysis.envs {
+        let _ = writeln!(
+            s,
+            "\\begin{{table}}[t]\n\\centering\n\\begin{{tabular}}{{lrrrr}}\n\\toprule"
+        );
+        let _ = writeln!(s, "Method & $n$ & Final return & AUC & TAC \\\\\n\\midrule");
+        for m in &env.methods {
+            let mark = |metric: Metric| {
+                let sig = env
+                    .comparisons
+                    .iter()
+                    .any(|c| c.metric == metric && c.method == m.method && c.significant);
+                if sig { "$^\\dagger$" } else { "" }
+            };
+            let cell = |s: &Summary| {
+                if s.n == 0 {
+                    "--".to_string()
+                } else {
+                    format!("${} \\pm {}$", tex_num(s.mean), tex_num(s.sd))
+                }
+            };
+            let bold = |x: String| {
+                if m.method == opts.baseline {
+                    format!("\\textbf{{{x}}}")
+                } else {
+                    x
+                }
+            };
+            let _ = writeln!(
+                s,
+                "{} & {} & {}{} & {}{} & {} \\\\",
+                bold(tex_escape(&m.method)),
+                m.counts.done,
+                cell(&m.final_return),
+                mark(Metric::Final),
+                cell(&m.auc),
+                mark(Metric::Auc),
+                m.tac.as_ref().map(cell).unwrap_or_else(|| "--".into()),
+            );
+        }
+        let _ = writeln!(
+            s,
+            "\\bottomrule\n\\end{{tabular}}\n\\caption{{{}: mean $\\pm$ sample SD over seeds. Final return: mean of the last {} episodes; AUC on the {} axis. $^\\dagger$: differs from {} ({} t-test, {} over $m = {}$ comparisons, $\\alpha = {}$).}}\n\\end{{table}}\n",
+            tex_escape(&env.env),
+            opts.last,
+            env.auc_axis,
+            tex_escape(&opts.baseline),
+            test_name(opts),
+            opts.correction.name(),
+            env.comparisons.iter().map(|c| c.family).max().unwrap_or(0),
+            opts.alpha,
+        );
+    }
+    s
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// Long format, one row per (env, method, metric), then one per comparison.
+pub fn csv(analysis: &Analysis) -> String {
+    let mut s = String::from(
+        "kind,env,method,metric,n,mean,sd,se,median,iqm,ci_low,ci_high,boot_low,boot_high,baseline,diff,t,df,p,p_adjusted,family,significant,hedges_g,p_improvement,mde\n",
+    );
+    let f = |x: f64| {
+        if x.is_nan() {
+            String::new()
+        } else {
+            format!("{x}")
+        }
+    };
+    for env in &analysis.envs {
+        for m in &env.methods {
+            let metrics = [
+                ("final", Some(&m.final_return)),
+                ("auc", Some(&m.auc)),
+                ("tac", m.tac.as_ref()),
+            ];
+            for (name, summary) in metrics {
+                let Some(x) = summary else { continue };
+                let _ = writeln!(
+                    s,
+                    "summary,{},{},{},{},{},{},{},{},{},{},{},{},{},,,,,,,,,,,",
+                    csv_field(&env.env),
+                    csv_field(&m.method),
+                    name,
+                    x.n,
+                    f(x.mean),
+                    f(x.sd),
+                    f(x.se),
+                    f(x.median),
+                    f(x.iqm),
+                    f(x.ci_low),
+                    f(x.ci_high),
+                    f(x.boot_low),
+                    f(x.boot_high)
+                );
+            }
+        }
+        for c in &env.comparisons {
+            let _ = writeln!(
+                s,
+                "comparison,{},{},{},,,,,,,{},{},,,{},{},{},{},{},{},{},{},{},{},{}",
+                csv_field(&env.env),
+                csv_field(&c.method),
+                c.metric.name(),
+                f(c.ci_low),
+                f(c.ci_high),
+                csv_field(&c.baseline),
+                f(c.diff),
+                f(c.t),
+                f(c.df),
+                f(c.p),
+                c.p_adjusted.map(f).unwrap_or_default(),
+                c.family,
+                c.significant,
+                f(c.hedges_g),
+                f(c.p_improvement),
+                f(c.min_detectable_effect)
+            );
+        }
+    }
+    s
+}

@@ -1,0 +1,235 @@
+//! `sweep report` on stores the tests build with the fixture worker, whose
+//! episode returns are given in the experiment file. The expected numbers
+//! were computed with scipy 1.17 (`stats.ttest_ind(..., equal_var=False)`,
+//! `stats.kendalltau`, `numpy.trapezoid`) from the same returns.
+
+mod common;
+use common::*;
+use serde_json::Value;
+
+/// r4, rbrl and env_reward × seeds 0–2, four episodes each.
+const EXPERIMENT: &str = "name: rep
+seeds: [0, 1, 2]
+envs: [a]
+methods: [r4, rbrl, env_reward]
+retry: {retries: 0}
+overrides:
+  - {when: {method: r4, seed: 0}, params: {returns: [0, 1, 2, 4], learned: [3, 2, 1, 0]}}
+  - {when: {method: r4, seed: 1}, params: {returns: [0, 2, 3, 5], learned: [0, 1, 2, 3]}}
+  - {when: {method: r4, seed: 2}, params: {returns: [1, 1, 4, 4], learned: [0, 1, 2, 3]}}
+  - {when: {method: rbrl, seed: 0}, params: {returns: [0, 0, 1, 1]}}
+  - {when: {method: rbrl, seed: 1}, params: {returns: [0, 1, 1, 2]}}
+  - {when: {method: rbrl, seed: 2}, params: {returns: [1, 0, 2, 2]}}
+  - {when: {method: env_reward, seed: 0}, params: {returns: [2, 4, 6, 8]}}
+  - {when: {method: env_reward, seed: 1}, params: {returns: [3, 5, 7, 9]}}
+  - {when: {method: env_reward, seed: 2}, params: {returns: [1, 5, 6, 9]}}
+{extra}
+{worker}
+";
+
+fn store_with(extra: &str) -> Sandbox {
+    let sb = Sandbox::new();
+    sb.experiment(&EXPERIMENT.replace("{extra}", extra));
+    let out = sb.sweep_run(&["--jobs", "2"]);
+    assert!(out.status.code().is_some(), "{}", stderr(&out));
+    sb
+}
+
+fn report(sb: &Sandbox, extra: &[&str]) -> (std::process::Output, Value) {
+    let store = sb.store();
+    let mut args = vec!["report", store.to_str().unwrap(), "--last", "2", "--quiet"];
+    args.extend_from_slice(extra);
+    let out = sb.run(&args);
+    let summary = std::fs::read(store.join("report/summary.json"))
+        .ok()
+        .map(|b| serde_json::from_slice(&b).unwrap())
+        .unwrap_or(Value::Null);
+    (out, summary)
+}
+
+fn method<'a>(summary: &'a Value, name: &str) -> &'a Value {
+    summary["envs"][0]["methods"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["method"] == name)
+        .unwrap()
+}
+
+fn comparison<'a>(summary: &'a Value, metric: &str, name: &str) -> &'a Value {
+    summary["envs"][0]["comparisons"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["metric"] == metric && c["method"] == name)
+        .unwrap()
+}
+
+fn close(v: &Value, want: f64) {
+    let got = v.as_f64().unwrap_or(f64::NAN);
+    assert!(
+        (got - want).abs() < 1e-9 * want.abs().max(1.0),
+        "got {got}, want {want}"
+    );
+}
+
+#[test]
+fn a_complete_store_gives_the_scipy_numbers_tables_and_figures() {
+    let sb = store_with("");
+    let (out, s) = report(&sb, &[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+
+    let r4 = method(&s, "r4");
+    assert_eq!(r4["counts"]["done"], 3);
+    close(&r4["final_return"]["mean"], 3.6666666666666665);
+    close(&r4["final_return"]["sd"], 0.5773502691896258);
+    close(&r4["auc"]["mean"], 6.666666666666667);
+    close(&r4["tac"]["mean"], (-1.0 + 1.0 + 0.8164965809277261) / 3.0);
+    assert!(
+        method(&s, "rbrl")["tac"].is_null(),
+        "no learned returns logged"
+    );
+    assert_eq!(s["envs"][0]["auc_axis"], "episode");
+
+    let final_rbrl = comparison(&s, "final", "rbrl");
+    close(&final_rbrl["t"], 4.913538149119954);
+    close(&final_rbrl["df"], 3.9199999999999995);
+    close(&final_rbrl["p"], 0.008388273377536658);
+    // The family is r4 against rbrl only: the oracle is outside it.
+    assert_eq!(final_rbrl["family"], 1);
+    close(&final_rbrl["p_adjusted"], 0.008388273377536658);
+    assert_eq!(final_rbrl["significant"], true);
+    let oracle = comparison(&s, "final", "env_reward");
+    close(&oracle["t"], -8.693182879212227);
+    assert!(oracle["p_adjusted"].is_null());
+    let auc_rbrl = comparison(&s, "auc", "rbrl");
+    close(&auc_rbrl["t"], 3.8933141071383015);
+    close(&auc_rbrl["df"], 3.6372795969773297);
+    close(&auc_rbrl["p"], 0.021100828849131347);
+
+    let dir = sb.store().join("report");
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("| r4 | 3 | 3.667 ± 0.5774 |"), "{md}");
+    assert!(md.contains("0.0084 (m = 1)"), "{md}");
+    assert!(md.contains("not in family"));
+    assert!(md.contains("sample SD (ddof = 1)"));
+    assert!(md.contains("## Provenance"));
+    let tex = std::fs::read_to_string(dir.join("tables.tex")).unwrap();
+    assert!(tex.contains("\\toprule") && tex.contains("\\textbf{r4}"));
+    assert!(tex.contains("env\\_reward"));
+    let csv = std::fs::read_to_string(dir.join("results.csv")).unwrap();
+    let width = csv.lines().next().unwrap().split(',').count();
+    assert!(csv.lines().all(|l| l.split(',').count() == width), "{csv}");
+    assert!(csv.contains("comparison,a,rbrl,final,"));
+
+    for name in ["curves-a", "final-a", "learned-vs-true-a"] {
+        let png = std::fs::read(dir.join(format!("figures/{name}.png"))).unwrap();
+        assert!(
+            png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 5000,
+            "{name}.png"
+        );
+        let svg = std::fs::read_to_string(dir.join(format!("figures/{name}.svg"))).unwrap();
+        assert!(
+            svg.contains("<svg") && svg.contains("</svg>") && svg.contains("<text"),
+            "{name}.svg"
+        );
+        assert!(md.contains(&format!("figures/{name}.png")));
+    }
+}
+
+#[test]
+fn holm_over_a_family_with_the_oracle() {
+    let sb = store_with("");
+    let (out, s) = report(
+        &sb,
+        &[
+            "--oracle-in-family",
+            "--correction",
+            "holm",
+            "--metric",
+            "final",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    // p = 0.008388 (rbrl), 0.001055 (env_reward): Holm gives 2·0.001055
+    // and max(that, 1·0.008388).
+    let rbrl = comparison(&s, "final", "rbrl");
+    let oracle = comparison(&s, "final", "env_reward");
+    assert_eq!(rbrl["family"], 2);
+    close(&oracle["p_adjusted"], 2.0 * 0.001055178140450592);
+    close(&rbrl["p_adjusted"], 0.008388273377536658);
+    assert!(
+        s["envs"][0]["comparisons"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["metric"] == "final")
+    );
+}
+
+#[test]
+fn failed_runs_are_counted_and_listed_not_dropped() {
+    let sb = store_with("  - {when: {method: rbrl, seed: 2}, params: {fail: [2]}}");
+    let (out, s) = report(&sb, &[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let rbrl = method(&s, "rbrl");
+    assert_eq!(rbrl["counts"]["planned"], 3);
+    assert_eq!(rbrl["counts"]["done"], 2);
+    assert_eq!(rbrl["counts"]["failed"], 1);
+    let c = comparison(&s, "final", "rbrl");
+    close(&c["t"], 5.8);
+    close(&c["df"], 2.9904306220095696);
+    close(&c["p"], 0.010289387863814363);
+    let md = std::fs::read_to_string(sb.store().join("report/report.md")).unwrap();
+    assert!(md.contains("rbrl: 2 of 3 runs done (1 failed"), "{md}");
+    assert!(md.contains("train.a.rbrl.s2-"), "{md}");
+    assert_eq!(s["failed"].as_array().unwrap().len(), 1);
+}
+
+#[test]
+fn superseded_runs_are_listed_and_never_mixed_in() {
+    let sb = store_with("");
+    // Change r4 seed 0: its old run is superseded, the new one not yet run.
+    sb.experiment(
+        &EXPERIMENT
+            .replace("{extra}", "")
+            .replace("returns: [0, 1, 2, 4]", "returns: [9, 9, 9, 9]"),
+    );
+    let out = sb.sweep_run(&["--only", "method=rbrl"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let (out, s) = report(&sb, &[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let r4 = method(&s, "r4");
+    assert_eq!(r4["counts"]["done"], 2);
+    assert_eq!(r4["counts"]["missing"], 1);
+    close(&r4["final_return"]["mean"], 4.0); // seeds 1 and 2 only
+    let superseded = s["superseded"].as_array().unwrap();
+    assert_eq!(superseded.len(), 1);
+    assert!(
+        superseded[0]["id"]
+            .as_str()
+            .unwrap()
+            .starts_with("train.a.r4.s0-")
+    );
+}
+
+#[test]
+fn bad_options_are_clear_errors_and_write_nothing() {
+    let sb = store_with("");
+    for (args, msg) in [
+        (vec!["--baseline", "r5"], "--baseline r5: no such method"),
+        (vec!["--alpha", "1.5"], "--alpha 1.5"),
+        (vec!["--format", "md,pdf"], "--format pdf"),
+        (vec!["--correction", "sidak"], "--correction sidak"),
+    ] {
+        let (out, _) = report(&sb, &args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&out).contains(msg), "{args:?}: {}", stderr(&out));
+        assert!(
+            !sb.store().join("report").exists(),
+            "{args:?} wrote a report"
+        );
+    }
+    let out = sb.run(&["report", sb.path().join("nowhere").to_str().unwrap()]);
+    assert_ne!(out.status.code(), Some(0));
+}
