@@ -233,3 +233,37 @@ fn bad_options_are_clear_errors_and_write_nothing() {
     let out = sb.run(&["report", sb.path().join("nowhere").to_str().unwrap()]);
     assert_ne!(out.status.code(), Some(0));
 }
+
+#[test]
+fn a_sweep_of_variants_gets_its_table_and_figure() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: abl
+seeds: [0, 1]
+envs: [a]
+methods:
+  r4-x1: {use: r4, params: {x: 0.1}}
+  r4-x2: {use: r4, params: {x: 0.2}}
+  r4-x4: {use: r4, params: {x: 0.4}}
+{worker}
+",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let (out, s) = report(&sb, &["--baseline", "r4-x1"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let a = &s["ablations"][0];
+    assert_eq!(a["parameter"], "x");
+    assert_eq!(a["worker_method"], "r4");
+    let points: Vec<(f64, f64)> = a["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p[0].as_f64().unwrap(), p[2]["mean"].as_f64().unwrap()))
+        .collect();
+    // The fixture's default returns: seed·100 + episode, the same for every variant.
+    assert_eq!(points, vec![(0.1, 51.5), (0.2, 51.5), (0.4, 51.5)]);
+    let png = sb.store().join("report/figures/sweep-a-r4.png");
+    assert!(std::fs::read(png).unwrap().starts_with(b"\x89PNG"));
+    let md = std::fs::read_to_string(sb.store().join("report/report.md")).unwrap();
+    assert!(md.contains("## Sweep: r4 `x` in a"), "{md}");
+}
