@@ -1,14 +1,15 @@
 # The paper's offline comparison in miniature: R4 vs RbRL vs SAC on the
 # true reward, on Reacher and InvertedDoublePendulum, 5 seeds, sized to
-# finish within 2 hours on 2 cores (about 85 min measured; README). It
+# finish within 2 hours on 2 cores (about 80 min estimated; the README
+# has the measured time). It
 # aims to show the direction of the paper's result, not its numbers:
-# SAC runs are 25k steps against the paper's 250k-650k.
+# SAC runs are 20k steps against the paper's 250k-650k.
 #
 # What differs from experiments/paper/offline.yaml, and why:
 # - collect: 30k SAC steps per env, enough to span the paper's bins.
 # - rated trajectories: 1000 (as the paper), oversampled from a smaller
 #   dataset where a class is short.
-# - reward model: an ensemble of 3 Large models, 3000 updates (the paper:
+# - reward model: an ensemble of 3 Large models, 2000 updates (the paper:
 #   one Medium model, 15000 / 3000 updates); a short SAC run exploits a
 #   single small model away from the data (see quickstart.yaml).
 # - reward.normalize (default): SAC sees r̂ scaled to unit spread over the
@@ -31,10 +32,10 @@ overrides:
   - when: {stage: train, method: [r4, rbrl]}
     params:
       rater: {bins: paper, trajectories: 1000}
-      reward: {model: large, members: 3, updates: 3000}
-      sac: {total_steps: 25000, learning_starts: 1000, buffer_size: 100000}
+      reward: {model: large, members: 3, updates: 2000}
+      sac: {total_steps: 20000, learning_starts: 1000, buffer_size: 100000}
   - when: {stage: train, method: env_reward}
-    params: {total_steps: 25000, learning_starts: 1000, buffer_size: 100000}
+    params: {total_steps: 20000, learning_starts: 1000, buffer_size: 100000}
 resources:
   threads: 1
   memory: 4G

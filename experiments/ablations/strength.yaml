@@ -26,8 +26,8 @@ overrides:
   - when: {stage: train}
     params:
       rater: {bins: paper, trajectories: 1000}
-      reward: {model: large, members: 3, updates: 3000}
-      sac: {total_steps: 25000, learning_starts: 1000, buffer_size: 100000}
+      reward: {model: large, members: 3, updates: 2000}
+      sac: {total_steps: 20000, learning_starts: 1000, buffer_size: 100000}
 resources:
   threads: 1
   memory: 4G

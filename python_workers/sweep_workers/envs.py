@@ -16,4 +16,8 @@ def make_env(name: str) -> gym.Env:
         raise BadSpec(f"unknown environment {name!r}") from None
     if spec["suite"] == "gymnasium":
         return gym.make(spec["id"])
+    if spec["suite"] == "dm_control":
+        from . import dmc
+
+        return dmc.make(spec["id"])
     raise BadSpec(f"environment {name!r}: suite {spec['suite']!r} is not implemented")
