@@ -115,7 +115,8 @@ pub fn min_detectable_effect(na: usize, nb: usize, alpha: f64, target_power: f64
             return f64::INFINITY;
         }
     }
-    for _ in 0..60 {
+    // 50 halvings of a bracket below 2^20 leave it under 1e-9 wide.
+    for _ in 0..50 {
         let mid = (lo + hi) / 2.0;
         if power(mid, na, nb, alpha) < target_power {
             lo = mid;

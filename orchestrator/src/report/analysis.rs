@@ -400,10 +400,27 @@ fn compare(
                 g_low: g.ci_low,
                 g_high: g.ci_high,
                 p_improvement: stats::probability_of_improvement(&a, &b),
-                min_detectable_effect: stats::min_detectable_effect(a.len(), b.len(), alpha_m, 0.8),
+                min_detectable_effect: min_detectable_effect(a.len(), b.len(), alpha_m),
             }
         })
         .collect()
+}
+
+/// `stats::min_detectable_effect` at 80% power, remembered: every
+/// comparison of a balanced grid asks the same few (n_a, n_b, α/m), and
+/// each answer costs a root search over the noncentral t.
+fn min_detectable_effect(na: usize, nb: usize, alpha: f64) -> f64 {
+    use std::collections::HashMap;
+    use std::sync::{Mutex, OnceLock};
+    static SEEN: OnceLock<Mutex<HashMap<(usize, usize, u64), f64>>> = OnceLock::new();
+    let seen = SEEN.get_or_init(Default::default);
+    let key = (na, nb, alpha.to_bits());
+    if let Some(d) = seen.lock().expect("not poisoned").get(&key) {
+        return *d;
+    }
+    let d = stats::min_detectable_effect(na, nb, alpha, 0.8);
+    seen.lock().expect("not poisoned").insert(key, d);
+    d
 }
 
 /// Leaf values of nested params, keyed by their dotted path.

@@ -189,9 +189,12 @@ fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
                 col("env_return"),
                 col("learned_return"),
             ])
-            .sort(["job_id", "episode"], SortMultipleOptions::default())
             .collect()?;
+    // No sort: a scan keeps its files' order and each file is in event
+    // order, so a run's rows come together and in episode order; a run
+    // whose rows are not (a hand-made file) is sorted on its own below.
     let ids = df.column("job_id")?.str()?;
+    let numbers = df.column("episode")?.i64()?;
     let steps = df.column("step")?.f64()?;
     let env_returns = df.column("env_return")?.f64()?;
     let learned = df.column("learned_return")?.f64()?;
@@ -200,26 +203,35 @@ fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
         .enumerate()
         .map(|(i, r)| (r.id.as_str(), i))
         .collect();
-    let mut curves: Vec<Vec<Episode>> = vec![Vec::new(); runs.len()];
-    for (((id, step), ret), l) in ids
+    let mut curves: Vec<Vec<(i64, Episode)>> = vec![Vec::new(); runs.len()];
+    let mut current: (Option<&str>, Option<usize>) = (None, None);
+    let rows = ids
         .iter()
+        .zip(numbers.iter())
         .zip(steps.iter())
         .zip(env_returns.iter())
-        .zip(learned.iter())
-    {
+        .zip(learned.iter());
+    for ((((id, number), step), ret), l) in rows {
         let (Some(id), Some(ret)) = (id, ret) else {
             continue;
         };
-        if let Some(&i) = index.get(id) {
-            curves[i].push(Episode {
+        if current.0 != Some(id) {
+            current = (Some(id), index.get(id).copied());
+        }
+        if let Some(i) = current.1 {
+            let episode = Episode {
                 step,
                 env_return: ret,
                 learned_return: l,
-            });
+            };
+            curves[i].push((number.unwrap_or(0), episode));
         }
     }
-    for (run, curve) in runs.iter_mut().zip(curves) {
-        run.episodes = curve;
+    for (run, mut curve) in runs.iter_mut().zip(curves) {
+        if !curve.is_sorted_by_key(|(n, _)| *n) {
+            curve.sort_by_key(|(n, _)| *n);
+        }
+        run.episodes = curve.into_iter().map(|(_, e)| e).collect();
     }
     Ok(())
 }
