@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -70,6 +71,42 @@ fn render(stem: &Path, fig: &impl Figure) -> Result<Vec<PathBuf>> {
         root.present()?;
     }
     Ok(vec![png, svg])
+}
+
+/// The axes every figure shares: a caption, margins, label areas.
+fn frame<'a, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, Shift>,
+    caption: String,
+    caption_size: u32,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+) -> Result<ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>>
+where
+    DB::ErrorType: 'static,
+{
+    Ok(ChartBuilder::on(root)
+        .caption(caption, (FONT, caption_size))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x, y)?)
+}
+
+fn legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    position: SeriesLabelPosition,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 14))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(position)
+        .draw()?;
+    Ok(())
 }
 
 fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -188,18 +225,16 @@ impl Figure for Curves<'_> {
             })
             .collect();
         let (y_lo, y_hi) = bounds(curves.iter().flat_map(|c| c.2.iter().flatten().copied()));
-        let mut chart = ChartBuilder::on(root)
-            .caption(
-                format!(
-                    "{}: return per {} (moving average of {} episodes)",
-                    self.env.env, axis, self.window
-                ),
-                (FONT, 22),
-            )
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..x_max, y_lo..y_hi)?;
+        let mut chart = frame(
+            root,
+            format!(
+                "{}: return per {} (moving average of {} episodes)",
+                self.env.env, axis, self.window
+            ),
+            22,
+            0.0..x_max,
+            y_lo..y_hi,
+        )?;
         chart
             .configure_mesh()
             .x_desc(if axis == "episode" {
@@ -237,13 +272,7 @@ impl Figure for Curves<'_> {
                     PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3))
                 });
         }
-        chart
-            .configure_series_labels()
-            .label_font((FONT, 14))
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::LowerRight)
-            .draw()?;
+        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     }
 }
@@ -282,15 +311,13 @@ impl Figure for Scatter<'_> {
             .collect();
         let (x_lo, x_hi) = bounds(pairs.iter().flat_map(|p| p.1.iter().map(|q| q.0)));
         let (y_lo, y_hi) = bounds(pairs.iter().flat_map(|p| p.1.iter().map(|q| q.1)));
-        let mut chart = ChartBuilder::on(root)
-            .caption(
-                format!("{}: learned vs true return per episode", self.env.env),
-                (FONT, 22),
-            )
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)?;
+        let mut chart = frame(
+            root,
+            format!("{}: learned vs true return per episode", self.env.env),
+            22,
+            x_lo..x_hi,
+            y_lo..y_hi,
+        )?;
         chart
             .configure_mesh()
             .x_desc("true return")
@@ -313,13 +340,7 @@ impl Figure for Scatter<'_> {
                 .label(format!("{}{tac}", m.method))
                 .legend(move |(x, y)| Circle::new((x + 10, y), 4, c.filled()));
         }
-        chart
-            .configure_series_labels()
-            .label_font((FONT, 14))
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()?;
+        legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         Ok(())
     }
 }
@@ -342,18 +363,16 @@ impl Figure for Finals<'_> {
                 .chain([m.final_return.ci_low, m.final_return.ci_high])
         }));
         let n = methods.len().max(1) as f64;
-        let mut chart = ChartBuilder::on(root)
-            .caption(
-                format!(
-                    "{}: final return per run (mean of last {} episodes), mean and 95% t-interval",
-                    self.env.env, self.last
-                ),
-                (FONT, 20),
-            )
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(-0.5..n - 0.5, y_lo..y_hi)?;
+        let mut chart = frame(
+            root,
+            format!(
+                "{}: final return per run (mean of last {} episodes), mean and 95% t-interval",
+                self.env.env, self.last
+            ),
+            20,
+            -0.5..n - 0.5,
+            y_lo..y_hi,
+        )?;
         let names: Vec<String> = methods.iter().map(|m| m.method.clone()).collect();
         chart
             .configure_mesh()
@@ -418,18 +437,16 @@ impl Figure for Sweep<'_> {
                 .iter()
                 .flat_map(|p| [p.2.ci_low, p.2.ci_high, p.2.mean]),
         );
-        let mut chart = ChartBuilder::on(root)
-            .caption(
-                format!(
-                    "{} {}: final return (last {} episodes) vs {}",
-                    a.env, a.worker_method, self.last, a.parameter
-                ),
-                (FONT, 20),
-            )
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)?;
+        let mut chart = frame(
+            root,
+            format!(
+                "{} {}: final return (last {} episodes) vs {}",
+                a.env, a.worker_method, self.last, a.parameter
+            ),
+            20,
+            x_lo..x_hi,
+            y_lo..y_hi,
+        )?;
         chart
             .configure_mesh()
             .x_desc(a.parameter.as_str())
