@@ -28,10 +28,10 @@ overrides:
   - when: {stage: train, method: [r4, rbrl]}
     params:
       rater: {bins: paper, trajectories: 200}
-      reward: {model: large, members: 3, updates: 1500}
-      sac: {total_steps: 8000, learning_starts: 500, buffer_size: 50000}
+      reward: {model: large, members: 3, updates: 1000}
+      sac: {total_steps: 7000, learning_starts: 500, buffer_size: 50000}
   - when: {stage: train, method: env_reward}
-    params: {total_steps: 8000, learning_starts: 500, buffer_size: 50000}
+    params: {total_steps: 7000, learning_starts: 500, buffer_size: 50000}
 resources:
   threads: 1
   time_limit: 30m
