@@ -158,6 +158,9 @@ pub struct ReportArgs {
     /// Skip the figures.
     #[arg(long)]
     pub no_figures: bool,
+    /// Draw learning curves without the shaded mean ± 1 SE band.
+    #[arg(long)]
+    pub no_band: bool,
     /// Episodes of the moving average in learning-curve figures.
     #[arg(long, default_value = "10", value_name = "EPISODES")]
     pub smooth: usize,

@@ -121,6 +121,7 @@ fn a_complete_store_gives_the_scipy_numbers_tables_and_figures() {
     let width = csv.lines().next().unwrap().split(',').count();
     assert!(csv.lines().all(|l| l.split(',').count() == width), "{csv}");
     assert!(csv.contains("comparison,a,rbrl,final,"));
+    assert!(csv.contains("summary,a,r4,auc_episode,3,"), "{csv}");
 
     for name in ["curves-a", "final-a", "learned-vs-true-a"] {
         let png = std::fs::read(dir.join(format!("figures/{name}.png"))).unwrap();

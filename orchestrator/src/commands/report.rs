@@ -93,6 +93,7 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
         &formats,
         !args.no_figures,
         args.smooth,
+        !args.no_band,
     )?;
     if !args.quiet {
         for env in &analysis.envs {

@@ -174,6 +174,8 @@ struct Curves<'a> {
     env: &'a EnvReport,
     runs: Vec<&'a Run>,
     window: usize,
+    /// Shade mean ± 1 SE across seeds.
+    band: bool,
 }
 
 impl Figure for Curves<'_> {
@@ -228,8 +230,11 @@ impl Figure for Curves<'_> {
         let mut chart = frame(
             root,
             format!(
-                "{}: return per {} (moving average of {} episodes)",
-                self.env.env, axis, self.window
+                "{}: return per {} (moving average of {} episodes){}",
+                self.env.env,
+                axis,
+                self.window,
+                if self.band { ", mean ± 1 SE" } else { "" }
             ),
             22,
             0.0..x_max,
@@ -257,14 +262,25 @@ impl Figure for Curves<'_> {
                     c.mix(0.25).stroke_width(1),
                 ))?;
             }
-            let mean: Vec<(f64, f64)> = grid
+            // (x, mean, SE) where at least one seed has a value.
+            let across: Vec<(f64, f64, f64)> = grid
                 .iter()
                 .enumerate()
                 .filter_map(|(k, x)| {
                     let ys: Vec<f64> = mine.iter().filter_map(|cv| cv[k]).collect();
-                    (!ys.is_empty()).then(|| (*x, stats::mean(&ys)))
+                    let se = stats::sample_sd(&ys) / (ys.len() as f64).sqrt();
+                    (!ys.is_empty()).then(|| (*x, stats::mean(&ys), se))
                 })
                 .collect();
+            if self.band && across.iter().any(|p| p.2.is_finite()) {
+                let upper = across.iter().map(|p| (p.0, p.1 + p.2.max(0.0)));
+                let lower = across.iter().rev().map(|p| (p.0, p.1 - p.2.max(0.0)));
+                chart.draw_series([Polygon::new(
+                    upper.chain(lower).collect::<Vec<_>>(),
+                    c.mix(0.15).filled(),
+                )])?;
+            }
+            let mean: Vec<(f64, f64)> = across.iter().map(|p| (p.0, p.1)).collect();
             chart
                 .draw_series(LineSeries::new(mean, c.stroke_width(3)))?
                 .label(format!("{} (n = {})", m.method, m.counts.done))
@@ -478,6 +494,7 @@ pub fn draw_all(
     dir: &Path,
     last: usize,
     window: usize,
+    band: bool,
 ) -> Result<Vec<PathBuf>> {
     register_font();
     std::fs::create_dir_all(dir)?;
@@ -497,6 +514,7 @@ pub fn draw_all(
                 env,
                 runs: runs.clone(),
                 window,
+                band,
             },
         )?);
         files.extend(render(

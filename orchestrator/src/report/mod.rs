@@ -38,18 +38,17 @@ pub fn write(
     formats: &[Format],
     figures: bool,
     smoothing: usize,
+    band: bool,
 ) -> Result<Vec<PathBuf>, StoreError> {
     std::fs::create_dir_all(out).map_err(crate::store::io_err(out))?;
     let mut files = Vec::new();
     let mut figure_files = Vec::new();
     if figures {
         let dir = out.join("figures");
-        figure_files =
-            figures::draw_all(loaded, analysis, &dir, opts.last, smoothing).map_err(|e| {
-                StoreError::Io {
-                    path: dir.clone(),
-                    source: std::io::Error::other(e.to_string()),
-                }
+        figure_files = figures::draw_all(loaded, analysis, &dir, opts.last, smoothing, band)
+            .map_err(|e| StoreError::Io {
+                path: dir.clone(),
+                source: std::io::Error::other(e.to_string()),
             })?;
         files.extend(figure_files.iter().cloned());
     }

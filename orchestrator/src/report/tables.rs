@@ -248,7 +248,8 @@ fn csv_field(s: &str) -> String {
     }
 }
 
-/// Long format, one row per (env, method, metric), then one per comparison.
+/// Long format, one row per (env, method, metric), then one per
+/// comparison; the AUC's metric names its axis (`auc_episode`, `auc_step`).
 pub fn csv(analysis: &Analysis) -> String {
     let mut s = String::from(
         "kind,env,method,metric,n,mean,sd,se,median,iqm,ci_low,ci_high,boot_low,boot_high,baseline,diff,t,df,p,p_adjusted,family,significant,hedges_g,p_improvement,mde\n",
@@ -261,10 +262,15 @@ pub fn csv(analysis: &Analysis) -> String {
         }
     };
     for env in &analysis.envs {
+        let auc = format!("auc_{}", env.auc_axis);
+        let metric_name = |metric: Metric| match metric {
+            Metric::Final => "final",
+            Metric::Auc => auc.as_str(),
+        };
         for m in &env.methods {
             let metrics = [
                 ("final", Some(&m.final_return)),
-                ("auc", Some(&m.auc)),
+                (auc.as_str(), Some(&m.auc)),
                 ("tac", m.tac.as_ref()),
             ];
             for (name, summary) in metrics {
@@ -294,7 +300,7 @@ pub fn csv(analysis: &Analysis) -> String {
                 "comparison,{},{},{},,,,,,,{},{},,,{},{},{},{},{},{},{},{},{},{},{}",
                 csv_field(&env.env),
                 csv_field(&c.method),
-                c.metric.name(),
+                metric_name(c.metric),
                 f(c.ci_low),
                 f(c.ci_high),
                 csv_field(&c.baseline),
