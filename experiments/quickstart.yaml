@@ -20,11 +20,14 @@ stages:
   - name: train
     needs: [collect]
 overrides:
-  # An ensemble of 3 Large models: a single small model trained on 240
-  # episodes is exploited by SAC away from the data; the mean of three is
-  # exploited far less (TAC over SAC's episodes 0.66-0.79 against 0.33-0.65
-  # for one model, measured on seeds 0-2). SAC sees r-hat scaled to unit
-  # spread over the dataset (reward.normalize, the default).
+  # An ensemble of 3 Large models: a single model trained on 240 episodes
+  # is exploited by SAC away from the data; the mean of three is exploited
+  # far less (during development, with 3000 updates and 8000 SAC steps:
+  # TAC over SAC's episodes 0.66-0.79 for the ensemble against 0.33-0.65
+  # for one Large model, seeds 0-2). SAC sees r-hat scaled to unit spread
+  # over the dataset (reward.normalize, the default); with the raw r-hat,
+  # SAC's entropy bonus dominated and the true return did not improve.
+  # This scale: 13.9 min on 2 cores, R4 TAC 0.64-0.71 (README).
   - when: {stage: train, method: [r4, rbrl]}
     params:
       rater: {bins: paper, trajectories: 200}
