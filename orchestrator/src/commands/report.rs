@@ -18,6 +18,11 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
     let formats = parse_formats(&args.format)?;
     let loaded = load::load(&store, args.stage.as_deref()).map_err(|e| match e {
         load::LoadError::Store(s) => Error::Store(s),
+        // An unreadable metrics file is a damaged store, not bad input.
+        load::LoadError::Polars(p) => Error::Store(crate::store::StoreError::Io {
+            path: store.root.join("runs"),
+            source: std::io::Error::other(format!("reading metrics.parquet: {p}")),
+        }),
         other => Error::Usage(other.to_string()),
     })?;
     let methods: Vec<&str> = loaded.runs.iter().map(|r| r.method.as_str()).collect();
