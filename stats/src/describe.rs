@@ -70,6 +70,7 @@ pub fn t_interval(xs: &[f64], level: f64) -> (f64, f64) {
 
 /// What a report prints for one group of runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Summary {
     /// Number of values (runs).
     pub n: usize,

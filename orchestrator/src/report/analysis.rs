@@ -65,20 +65,22 @@ pub struct RunNumbers {
     pub tac: Option<f64>,
 }
 
-/// A group summary (see `stats::Summary`), with a bootstrap interval.
+/// A group summary, `stats::Summary`'s fields (reached through `Deref`)
+/// plus a bootstrap interval.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct Summary {
-    pub n: usize,
-    pub mean: f64,
-    /// Sample SD, ddof = 1.
-    pub sd: f64,
-    pub se: f64,
-    pub median: f64,
-    pub iqm: f64,
-    pub ci_low: f64,
-    pub ci_high: f64,
+    #[serde(flatten)]
+    pub stats: stats::Summary,
     pub boot_low: f64,
     pub boot_high: f64,
+}
+
+impl std::ops::Deref for Summary {
+    type Target = stats::Summary;
+
+    fn deref(&self) -> &stats::Summary {
+        &self.stats
+    }
 }
 
 /// How many of a cell's planned runs are in each condition.
@@ -197,18 +199,10 @@ pub fn analyze(loaded: &Loaded, opts: &Options) -> Analysis {
 }
 
 fn summary(xs: &[f64], opts: &Options, salt: &str) -> Summary {
-    let s = stats::summarize(xs);
     let (boot_low, boot_high) =
         stats::bootstrap_mean_interval(xs, 0.95, opts.bootstrap_resamples, opts.seed ^ fnv(salt));
     Summary {
-        n: s.n,
-        mean: s.mean,
-        sd: s.sd,
-        se: s.se,
-        median: s.median,
-        iqm: s.iqm,
-        ci_low: s.ci_low,
-        ci_high: s.ci_high,
+        stats: stats::summarize(xs),
         boot_low,
         boot_high,
     }
