@@ -37,15 +37,6 @@ pub enum Metric {
     Auc,
 }
 
-impl Metric {
-    pub fn name(self) -> &'static str {
-        match self {
-            Metric::Final => "final",
-            Metric::Auc => "auc",
-        }
-    }
-}
-
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum AucAxis {
     /// Episodes when every run of the env has as many, else env steps.
