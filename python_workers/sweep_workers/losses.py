@@ -1,8 +1,9 @@
 """Reward-learning losses on predicted returns.
 
 `rmse_loss` is R4's ranking mean squared error; `rbrl_loss` is RbRL's
-rating cross-entropy (White et al., AAAI 2024). Both take predicted
-(segment or trajectory) returns, so they work offline and online alike.
+rating cross-entropy (White et al., AAAI 2024); `bradley_terry_loss` is the
+preference loss of PEBBLE, SURF and QPA. All take predicted (segment or
+trajectory) returns, so they work offline and online alike.
 """
 
 from __future__ import annotations
@@ -63,11 +64,30 @@ def rbrl_loss(
     the labels. `boundaries` fixes the B_i instead of deriving them from the
     label counts.
     """
+    return F.cross_entropy(rbrl_scores(pred_returns, labels, n_classes, k, boundaries), labels)
+
+
+def rbrl_scores(
+    pred_returns: torch.Tensor,
+    labels: torch.Tensor,
+    n_classes: int,
+    k: float = 30.0,
+    boundaries: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """The (N, K) class scores Q_i of `rbrl_loss`; their argmax is the
+    predicted rating."""
     span = pred_returns.max() - pred_returns.min()
     # The reference divides by the span unguarded; equal predictions (a
     # fresh model on a tiny batch) would give NaN.
     x = (pred_returns - pred_returns.min()) / span.clamp_min(1e-12)
     upper = boundaries if boundaries is not None else rbrl_boundaries(x, labels, n_classes)
     lower = torch.cat([torch.zeros(1, dtype=upper.dtype), upper[:-1]])
-    q = -k * (x[:, None] - lower[None, :]) * (x[:, None] - upper[None, :])
-    return F.cross_entropy(q, labels)
+    return -k * (x[:, None] - lower[None, :]) * (x[:, None] - upper[None, :])
+
+
+def bradley_terry_loss(first: torch.Tensor, second: torch.Tensor, p_first: torch.Tensor, reduction: str = "mean") -> torch.Tensor:
+    """Cross-entropy of P(first ≻ second) = σ(R̂_1 − R̂_2) (Bradley–Terry)
+    against soft targets `p_first` (1, 0, or ½ for "equally good")."""
+    logit = first - second
+    loss = F.binary_cross_entropy_with_logits(logit, p_first.to(logit.dtype), reduction="none")
+    return loss.mean() if reduction == "mean" else loss

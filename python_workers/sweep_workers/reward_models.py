@@ -5,19 +5,21 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-# The paper's offline sizes (Appendix "Hyperparameters"): one hidden layer.
-SIZES = {"medium": [10], "large": [100]}
+# The paper's sizes (Appendix "Hyperparameters"): one hidden layer; and
+# B-Pref's reward network (PEBBLE, SURF, QPA): three of 256, LeakyReLU.
+SIZES = {"medium": [10], "large": [100], "bpref": [256, 256, 256]}
+ACTIVATIONS = {"bpref": nn.LeakyReLU}
 
 
 class RewardMLP(nn.Module):
-    """r̂(s, a) = MLP([s, a]); ReLU hidden layers, optional tanh output."""
+    """r̂(s, a) = MLP([s, a]); ReLU (or LeakyReLU) hidden layers, optional tanh output."""
 
-    def __init__(self, in_dim: int, hidden: list[int], tanh_output: bool = False):
+    def __init__(self, in_dim: int, hidden: list[int], tanh_output: bool = False, activation=nn.ReLU):
         super().__init__()
         layers: list[nn.Module] = []
         width = in_dim
         for h in hidden:
-            layers += [nn.Linear(width, h), nn.ReLU()]
+            layers += [nn.Linear(width, h), activation()]
             width = h
         layers.append(nn.Linear(width, 1))
         if tanh_output:
@@ -57,7 +59,8 @@ class Scaled(nn.Module):
 def make_reward_model(in_dim: int, size: str = "large", members: int = 1, tanh_output: bool = False) -> nn.Module:
     if size not in SIZES:
         raise ValueError(f"unknown reward model size {size!r}; known: {', '.join(SIZES)}")
-    nets = [RewardMLP(in_dim, SIZES[size], tanh_output) for _ in range(members)]
+    activation = ACTIVATIONS.get(size, nn.ReLU)
+    nets = [RewardMLP(in_dim, SIZES[size], tanh_output, activation) for _ in range(members)]
     return nets[0] if members == 1 else Ensemble(nets)
 
 

@@ -41,6 +41,12 @@ class SacParams:
     """Hidden layer widths of actor and critics."""
     total_episodes: int = 0
     """If > 0, stop after this many episodes (the paper counts SAC episodes); `total_steps` still caps the run."""
+    init_temperature: float = 0.0
+    """Initial entropy coefficient α, learned from there; 0 keeps SB3's 1.0 (PEBBLE: 0.1)."""
+    alpha_learning_rate: float = 0.0
+    """Adam learning rate of α; 0 uses `learning_rate` (SB3; PEBBLE: 1e-4)."""
+    target_update_interval: int = 1
+    """Gradient updates between Polyak updates of the target critics (PEBBLE: 2)."""
 
     def gradient_updates(self) -> int:
         """How many gradient updates a run of `total_steps` makes."""
@@ -48,8 +54,21 @@ class SacParams:
         return rounds * self.gradient_steps
 
 
-def make_sac(env: gym.Env, params: SacParams, seed: int, device: str) -> SAC:
-    return SAC(
+class _SAC(SAC):
+    """SB3's SAC with α's own learning rate: SB3 sets one schedule on all
+    three optimizers at every update, so α's is reset after it."""
+
+    alpha_learning_rate: float = 0.0
+
+    def _update_learning_rate(self, optimizers) -> None:
+        super()._update_learning_rate(optimizers)
+        if self.alpha_learning_rate and self.ent_coef_optimizer is not None:
+            for group in self.ent_coef_optimizer.param_groups:
+                group["lr"] = self.alpha_learning_rate
+
+
+def make_sac(env: gym.Env, params: SacParams, seed: int, device: str, replay_buffer_class=None) -> SAC:
+    agent = _SAC(
         "MlpPolicy",
         env,
         learning_rate=params.learning_rate,
@@ -61,10 +80,15 @@ def make_sac(env: gym.Env, params: SacParams, seed: int, device: str) -> SAC:
         train_freq=params.train_freq,
         gradient_steps=params.gradient_steps,
         policy_kwargs={"net_arch": list(params.net_arch)},
+        ent_coef=f"auto_{params.init_temperature}" if params.init_temperature > 0 else "auto",
+        target_update_interval=params.target_update_interval,
+        replay_buffer_class=replay_buffer_class,
         seed=seed,
         device=device,
         verbose=0,
     )
+    agent.alpha_learning_rate = params.alpha_learning_rate
+    return agent
 
 
 class EpisodeLogger(BaseCallback):
@@ -89,6 +113,7 @@ class EpisodeLogger(BaseCallback):
                 if "learned_return" in info:
                     self.learned_returns.append(float(info["learned_return"]))
                 fields = {"learned_return": info["learned_return"]} if "learned_return" in info else {}
+                fields.update(self.episode_fields())
                 self.events.emit(
                     "episode",
                     step=int(self.num_timesteps),
@@ -102,6 +127,10 @@ class EpisodeLogger(BaseCallback):
             return self.episodes < self.total_episodes
         self.events.progress(self.num_timesteps, self.total_steps)
         return True
+
+    def episode_fields(self) -> dict:
+        """Extra fields for each `episode` event (subclasses add their own)."""
+        return {}
 
 
 def describe(params: SacParams) -> dict:

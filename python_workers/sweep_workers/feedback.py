@@ -1,0 +1,106 @@
+"""The two kinds of online feedback, as the shared loop (`online.py`) calls
+them: choose segments, ask the simulated teacher, hand the answers to the
+reward learner.
+
+`PreferenceFeedback` counts compared pairs against the budget (answered or
+skipped, as B-Pref does); `RatingFeedback` counts rated segments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .learners import PreferenceLearner
+from .segments import Episode, gather, random_windows, select_pairs, select_segments
+from .teachers import PreferenceTeacher, RatingTeacher
+
+
+PAIR_SELECTIONS = ("uniform", "disagreement", "entropy")
+SEGMENT_SELECTIONS = ("uniform", "disagreement", "stratified")
+
+
+class PreferenceFeedback:
+    def __init__(
+        self,
+        learner: PreferenceLearner,
+        teacher: PreferenceTeacher,
+        selection: str,
+        rng: np.random.Generator,
+        candidates: int = 10,
+        newest: int = 0,
+        unlabelled_per_query: int = 0,
+    ):
+        if selection not in PAIR_SELECTIONS:
+            raise ValueError(f"selection: {selection!r}; use {', '.join(PAIR_SELECTIONS)}")
+        self.learner, self.teacher, self.selection, self.rng = learner, teacher, selection, rng
+        self.candidates, self.newest = candidates, newest
+        self.unlabelled_per_query = unlabelled_per_query
+        self.queries = 0
+
+    def query(self, pool: list[Episode], n: int, recent_returns: list[float]) -> dict:
+        learner = self.learner
+        # B-Pref's first query is uniform whatever the selection: an
+        # untrained ensemble's disagreement means nothing yet.
+        how = "uniform" if self.queries == 0 else self.selection
+        self.queries += 1
+        first, second = select_pairs(how, pool, learner.members, n, learner.stored, self.rng, self.candidates, self.newest)
+        seg1, rewards1 = gather(pool, first, learner.stored)
+        seg2, rewards2 = gather(pool, second, learner.stored)
+        judged = slice(learner.window, learner.window + learner.length)
+        self.teacher.set_margin(recent_returns, len(pool[-1].rewards), learner.length)
+        keep, labels = self.teacher.label(rewards1[:, judged], rewards2[:, judged], self.rng)
+        keep_t = torch.from_numpy(keep)
+        learner.add(seg1[keep_t], seg2[keep_t], labels[keep])
+        if self.unlabelled_per_query:
+            u1 = random_windows(pool, self.unlabelled_per_query, learner.stored, self.rng)
+            u2 = random_windows(pool, self.unlabelled_per_query, learner.stored, self.rng)
+            learner.add_unlabelled(gather(pool, u1, learner.stored)[0], gather(pool, u2, learner.stored)[0])
+        return {"asked": n, "answered": int(keep.sum()), "selection": how}
+
+    def train(self) -> dict:
+        if len(self.learner) == 0:
+            return {"loss": None, "gradient_steps": 0, "labelled": 0}
+        return self.learner.train()
+
+
+@dataclass
+class SegmentSelection:
+    how: str = "stratified"
+    """`stratified` (R4), `disagreement` (RbRL's default) or `uniform`."""
+    candidates: int = 10
+    """Disagreement: random segments scored per segment asked."""
+    top_fraction: float = 0.3
+    """Stratified: the share of the pool's episodes, by predicted return, in the top stratum."""
+    top_share: float = 1 / 3
+    """Stratified: the share of the segments drawn from the top stratum."""
+    best_window: float = 0.5
+    """Stratified: probability a segment is its episode's highest-predicted window."""
+
+
+class RatingFeedback:
+    def __init__(self, learner, teacher: RatingTeacher, selection: SegmentSelection, segment: int, rng: np.random.Generator):
+        if selection.how not in SEGMENT_SELECTIONS:
+            raise ValueError(f"selection.how: {selection.how!r}; use {', '.join(SEGMENT_SELECTIONS)}")
+        self.learner, self.teacher, self.selection = learner, teacher, selection
+        self.segment, self.rng = segment, rng
+
+    def query(self, pool: list[Episode], n: int, recent_returns: list[float]) -> dict:
+        s = self.selection
+        windows = select_segments(
+            s.how, pool, self.learner.members, n, self.segment, self.rng, s.candidates, s.top_fraction, s.top_share, s.best_window
+        )
+        segments, rewards = gather(pool, windows, self.segment)
+        classes, remap = self.teacher.rate(rewards, len(pool[-1].rewards))
+        if remap is not None:
+            self.learner.remap(remap)
+        keep = classes >= 0
+        self.learner.add(segments[torch.from_numpy(keep)], classes[keep])
+        return {"asked": n, "answered": int(keep.sum()), "classes": self.teacher.n_classes}
+
+    def train(self) -> dict:
+        if len(self.learner) == 0:
+            return {"loss": None, "gradient_steps": 0, "labelled": 0}
+        return self.learner.train()

@@ -1,0 +1,310 @@
+"""Reward learners for online feedback: they hold the labelled segments
+gathered so far and train the reward ensemble on them after each query.
+
+- `PreferenceLearner`: Bradley–Terry on pairs (PEBBLE), with SURF's
+  pseudo-labelled unlabelled pairs and temporal crops, or QPA's crops.
+- `RatingLearner`: RbRL's rating cross-entropy on rated segments.
+- `RankingLearner`: R4's rMSE on stacks of one rated segment per class.
+
+Every member is trained on batches of its own, as if alone; their mean is
+the reward the agent sees.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .losses import bradley_terry_loss, rbrl_scores, rmse_loss
+
+
+@dataclass
+class TrainParams:
+    """How each reward update trains."""
+
+    learning_rate: float = 3e-4
+    batch: int = 128
+    """Labelled items (pairs, rated segments or R4 stacks) per gradient step."""
+    epochs: float = 50.0
+    """Epochs per update (B-Pref's `reward_update`), counted as `counting` says."""
+    counting: str = "passes"
+    """`passes`: epochs × ceil(N/batch) steps, a pass over all N labels
+    each (B-Pref, RbRL); `samples`: ceil(epochs·N/batch) steps, epochs × N
+    labels drawn in all (SURF, QPA). With fewer labels than a batch, a
+    pass is one step, so the two differ by a factor of batch/N."""
+    stop_accuracy: float = 0.97
+    """Stop an update once a pass's training accuracy exceeds this (B-Pref: 0.97; > 1 never)."""
+    l2: float = 0.0
+    """β of the L2 term."""
+    l2_form: str = "returns"
+    """`returns`: β·mean(R̂²) (the paper); `params`: β·Σ‖θ‖ (the reference code)."""
+    fresh_optimizer: bool = False
+    """A new Adam at every update (the R4 reference) instead of one kept across updates (B-Pref)."""
+
+
+class _Learner:
+    def __init__(self, members: list[torch.nn.Module], p: TrainParams):
+        if p.l2_form not in ("returns", "params"):
+            raise ValueError(f"l2_form: {p.l2_form!r}; use returns or params")
+        if p.counting not in ("passes", "samples"):
+            raise ValueError(f"counting: {p.counting!r}; use passes or samples")
+        self.members = members
+        self.p = p
+        self.optimizer = self._new_optimizer()
+        self.updates = 0
+
+    def _new_optimizer(self) -> torch.optim.Optimizer:
+        params = [w for m in self.members for w in m.parameters()]
+        return torch.optim.Adam(params, lr=self.p.learning_rate)
+
+    def _l2(self, member: torch.nn.Module, pred: torch.Tensor) -> torch.Tensor:
+        if not self.p.l2:
+            return torch.zeros(())
+        if self.p.l2_form == "returns":
+            return self.p.l2 * (pred**2).mean()
+        return self.p.l2 * sum(w.norm() for w in member.parameters())
+
+    def _step(self, loss: torch.Tensor) -> None:
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        self.updates += 1
+
+    def _begin(self) -> None:
+        if self.p.fresh_optimizer:
+            self.optimizer = self._new_optimizer()
+
+    def _steps(self, n: int) -> int:
+        if self.p.counting == "passes":
+            return int(math.ceil(self.p.epochs) * math.ceil(n / self.p.batch))
+        return math.ceil(self.p.epochs * n / self.p.batch)
+
+
+def window_sums(member: torch.nn.Module, segments: torch.Tensor, start: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
+    """Σ r̂ over steps [start, start + length) of each (S, D) segment."""
+    steps = torch.arange(segments.shape[1])
+    mask = (steps[None, :] >= start[:, None]) & (steps[None, :] < (start + length)[:, None])
+    return (member(segments) * mask).sum(1)
+
+
+@dataclass
+class Crops:
+    """Temporal cropping: each time a pair is drawn, each side is summed over
+    a window of uniform length in [min_length, max_length] at a uniform
+    start. SURF stores segments wider than the labelled window and crops
+    around it; QPA crops inside it. (The reference QPA draws 20 fixed crops
+    per pair per update; a fresh draw each time has the same distribution.)"""
+
+    min_length: int
+    max_length: int
+
+    def draw(self, n: int, stored: int, rng: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        length = torch.randint(self.min_length, self.max_length + 1, (n,), generator=rng)
+        start = (torch.rand(n, generator=rng) * (stored - length + 1)).long()
+        return start, length
+
+
+@dataclass
+class SemiSupervised:
+    """SURF's pseudo-labels: unlabelled pairs whose predicted preference on
+    the central windows is at least `threshold` confident join the loss with
+    that preference as label, weighted by `weight`."""
+
+    threshold: float = 0.99
+    weight: float = 1.0
+    ratio: int = 4
+    """Unlabelled pairs per labelled pair in a batch (SURF's μ)."""
+
+
+class PreferenceLearner(_Learner):
+    """Pairs of segments with P(first preferred) labels.
+
+    Segments are stored `stored` steps long; the teacher judged the central
+    `length` steps (SURF keeps `window` steps either side for cropping)."""
+
+    def __init__(
+        self,
+        members: list[torch.nn.Module],
+        p: TrainParams,
+        length: int,
+        window: int = 0,
+        crops: Crops | None = None,
+        semi: SemiSupervised | None = None,
+        unlabelled_capacity: int = 10_000,
+        seed: int = 0,
+    ):
+        super().__init__(members, p)
+        self.length, self.window = length, window
+        self.stored = length + 2 * window
+        self.crops, self.semi = crops, semi
+        self.unlabelled_capacity = unlabelled_capacity
+        self.first: torch.Tensor | None = None
+        self.second: torch.Tensor | None = None
+        self.labels = torch.zeros(0)
+        self.u_first: torch.Tensor | None = None
+        self.u_second: torch.Tensor | None = None
+        self.rng = torch.Generator().manual_seed(seed)
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def add(self, first: torch.Tensor, second: torch.Tensor, labels: np.ndarray) -> None:
+        self.first = first if self.first is None else torch.cat([self.first, first])
+        self.second = second if self.second is None else torch.cat([self.second, second])
+        self.labels = torch.cat([self.labels, torch.as_tensor(labels, dtype=torch.float32)])
+
+    def add_unlabelled(self, first: torch.Tensor, second: torch.Tensor) -> None:
+        """Keep the newest `unlabelled_capacity` pairs."""
+        if self.u_first is not None:
+            first, second = torch.cat([self.u_first, first]), torch.cat([self.u_second, second])
+        self.u_first, self.u_second = first[-self.unlabelled_capacity :], second[-self.unlabelled_capacity :]
+
+    def _sums(self, member, segments: torch.Tensor, crop: bool) -> torch.Tensor:
+        n = len(segments)
+        if crop and self.crops is not None:
+            start, length = self.crops.draw(n, self.stored, self.rng)
+        else:
+            start, length = torch.full((n,), self.window), torch.full((n,), self.length)
+        return window_sums(member, segments, start, length)
+
+    def pseudo_labels(self, member, first: torch.Tensor, second: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Confident-enough mask and hard labels on the central windows."""
+        with torch.no_grad():
+            p_first = torch.sigmoid(self._sums(member, first, False) - self._sums(member, second, False))
+        confident = torch.maximum(p_first, 1 - p_first) >= self.semi.threshold
+        return confident, (p_first >= 0.5).float()
+
+    def train(self) -> dict:
+        self._begin()
+        n = len(self)
+        per_pass = math.ceil(n / self.p.batch)
+        steps = self._steps(n)
+        orders = [torch.randperm(n, generator=self.rng) for _ in self.members]
+        correct = counted = 0
+        loss = torch.zeros(())
+        for step in range(steps):
+            at = (step % per_pass) * self.p.batch
+            if at == 0 and step:
+                orders = [torch.randperm(n, generator=self.rng) for _ in self.members]
+            loss = torch.zeros(())
+            for member, order in zip(self.members, orders):
+                idx = order[at : at + self.p.batch]
+                s1, s2 = self._sums(member, self.first[idx], True), self._sums(member, self.second[idx], True)
+                y = self.labels[idx]
+                loss = loss + bradley_terry_loss(s1, s2, y) + self._l2(member, torch.cat([s1, s2]))
+                decided = y != 0.5
+                correct += int(((s1 > s2).float() == y)[decided].sum())
+                counted += int(decided.sum())
+                if self.semi is not None and self.u_first is not None:
+                    u = torch.randint(0, len(self.u_first), (self.semi.ratio * len(idx),), generator=self.rng)
+                    confident, pseudo = self.pseudo_labels(member, self.u_first[u], self.u_second[u])
+                    u1, u2 = self._sums(member, self.u_first[u], True), self._sums(member, self.u_second[u], True)
+                    # As SURF: the mean over the whole unlabelled batch, the
+                    # unconfident pairs counting zero.
+                    unlabelled = (bradley_terry_loss(u1, u2, pseudo, reduction="none") * confident).mean()
+                    loss = loss + self.semi.weight * unlabelled
+            self._step(loss)
+            if (step + 1) % per_pass == 0:
+                accuracy = correct / counted if counted else 1.0
+                correct = counted = 0
+                if accuracy > self.p.stop_accuracy:
+                    steps = step + 1
+                    break
+        return {"loss": float(loss.detach()), "gradient_steps": steps, "labelled": n}
+
+
+class _RatedSegments(_Learner):
+    def __init__(self, members: list[torch.nn.Module], p: TrainParams, seed: int = 0):
+        super().__init__(members, p)
+        self.segments: torch.Tensor | None = None
+        self.classes = torch.zeros(0, dtype=torch.long)
+        self.rng = torch.Generator().manual_seed(seed)
+
+    def __len__(self) -> int:
+        return len(self.classes)
+
+    def add(self, segments: torch.Tensor, classes: np.ndarray) -> None:
+        self.segments = segments if self.segments is None else torch.cat([self.segments, segments])
+        self.classes = torch.cat([self.classes, torch.as_tensor(classes, dtype=torch.long)])
+
+    def remap(self, mapping: np.ndarray) -> None:
+        """The teacher's classes changed (merged or extended): relabel what we hold."""
+        self.classes = torch.as_tensor(mapping, dtype=torch.long)[self.classes]
+
+
+class RatingLearner(_RatedSegments):
+    """RbRL: the rating cross-entropy on batches of rated segments."""
+
+    def __init__(self, members, p: TrainParams, n_classes_fn, k: float = 30.0, seed: int = 0):
+        super().__init__(members, p, seed)
+        self.n_classes_fn = n_classes_fn
+        self.k = k
+
+    def train(self) -> dict:
+        self._begin()
+        n, n_classes = len(self), self.n_classes_fn()
+        per_pass = math.ceil(n / self.p.batch)
+        steps = self._steps(n)
+        orders = [torch.randperm(n, generator=self.rng) for _ in self.members]
+        correct = 0
+        loss = torch.zeros(())
+        for step in range(steps):
+            at = (step % per_pass) * self.p.batch
+            if at == 0 and step:
+                orders = [torch.randperm(n, generator=self.rng) for _ in self.members]
+            loss = torch.zeros(())
+            for member, order in zip(self.members, orders):
+                idx = order[at : at + self.p.batch]
+                pred = member(self.segments[idx]).sum(-1)
+                labels = self.classes[idx]
+                q = rbrl_scores(pred, labels, n_classes, self.k)
+                loss = loss + torch.nn.functional.cross_entropy(q, labels) + self._l2(member, pred)
+                correct += int((q.argmax(1) == labels).sum())
+            self._step(loss)
+            if (step + 1) % per_pass == 0:
+                accuracy = correct / (n * len(self.members))
+                correct = 0
+                if accuracy > self.p.stop_accuracy:
+                    steps = step + 1
+                    break
+        return {"loss": float(loss.detach()), "gradient_steps": steps, "labelled": n}
+
+
+class RankingLearner(_RatedSegments):
+    """R4: each step draws `batch` stacks of one rated segment per class
+    present, soft-ranks the stack's predicted returns and regresses them on
+    the ranks of the classes (rMSE). An update takes
+    max(1, ⌊max_steps · feedback / budget⌋) steps, growing with the feedback
+    held, as the R4 reference does."""
+
+    def __init__(self, members, p: TrainParams, max_steps: int, budget: int, strength: float = 1.0, seed: int = 0):
+        super().__init__(members, p, seed)
+        self.max_steps, self.budget, self.strength = max_steps, budget, strength
+
+    def stacks(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(batch, K) indices of segments, one per present class per row,
+        drawn with replacement within each class; and the (batch, K) classes."""
+        present = torch.unique(self.classes)
+        columns = []
+        for c in present:
+            members_of_c = torch.nonzero(self.classes == c).squeeze(1)
+            columns.append(members_of_c[torch.randint(0, len(members_of_c), (batch,), generator=self.rng)])
+        return torch.stack(columns, 1), present.float().repeat(batch, 1)
+
+    def train(self) -> dict:
+        self._begin()
+        if len(torch.unique(self.classes)) < 2:
+            return {"loss": None, "gradient_steps": 0, "labelled": len(self)}
+        steps = max(1, int(self.max_steps * len(self) / self.budget))
+        loss = torch.zeros(())
+        for _ in range(steps):
+            loss = torch.zeros(())
+            for member in self.members:
+                idx, classes = self.stacks(self.p.batch)
+                pred = member(self.segments[idx.reshape(-1)]).sum(-1).reshape(idx.shape)
+                loss = loss + rmse_loss(pred, classes, self.strength) + self._l2(member, pred)
+            self._step(loss)
+        return {"loss": float(loss.detach()), "gradient_steps": steps, "labelled": len(self)}

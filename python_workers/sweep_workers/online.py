@@ -1,0 +1,311 @@
+"""The online loop every online method shares (paper, "Online Feedback
+Experiments"): SAC acts on the mean of a reward ensemble; on a schedule,
+segments of recent episodes go to a simulated teacher, the ensemble trains
+on all feedback so far, and every stored transition is relabelled with it.
+
+A method supplies only its `Feedback`: which segments it asks about, what
+the teacher answers, and how the ensemble learns from the answers
+(`methods/pebble.py`, `surf.py`, `qpa.py`, `r4_online.py`, `rbrl_online.py`).
+
+Per episode the `episode` event carries the true return, the learned
+return (under the model of that moment) and the feedback used so far; each
+query, reward update and relabelling is an event too.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from typing import Protocol
+
+import gymnasium as gym
+import numpy as np
+import torch
+from scipy.stats import kendalltau
+from stable_baselines3.common.monitor import Monitor
+
+from .envs import make_env
+from .protocol import BadSpec, Events, Job
+from .replay import OnlineReplayBuffer, StateEntropy
+from .reward_models import Ensemble, make_reward_model
+from .sac import EpisodeLogger, SacParams, make_sac
+from .segments import Episode
+
+
+@dataclass
+class ScheduleParams:
+    """When to ask for feedback and how much."""
+
+    kind: str = "uniform"
+    """`uniform`: every `interval` steps (the baselines); `dynamic`: after
+    the waits in `intervals` (R4), frequent at first and then sparser."""
+    first: int = 0
+    """Env step of the first query; 0: right after the seed and
+    unsupervised steps (uniform) or after `intervals[0]` steps (dynamic)."""
+    interval: int = 20_000
+    intervals: list[int] = field(default_factory=lambda: [10_000, 10_000, 20_000, 30_000, 30_000, 30_000, 40_000, 40_000, 40_000, 50_000])
+    """Dynamic: the wait after the first query is `intervals[1]`, and so on; the last repeats."""
+    per_query: int = 10
+    """Feedback per query: rated segments, or compared pairs."""
+    budget: int = 100
+    """Total feedback; no queries, reward updates or relabelling after it is spent."""
+
+
+class Schedule:
+    def __init__(self, p: ScheduleParams, start: int):
+        if p.kind not in ("uniform", "dynamic"):
+            raise BadSpec(f"params.schedule.kind: {p.kind!r}; use uniform or dynamic")
+        if p.kind == "dynamic" and not p.intervals:
+            raise BadSpec("params.schedule.intervals: give at least one wait for the dynamic schedule")
+        self.p = p
+        self.queries = 0
+        if p.first:
+            self.next = p.first
+        else:
+            self.next = p.intervals[0] if p.kind == "dynamic" else start
+
+    def due(self, step: int, feedback: int) -> bool:
+        return feedback < self.p.budget and step >= self.next
+
+    def size(self, feedback: int) -> int:
+        return min(self.p.per_query, self.p.budget - feedback)
+
+    def advance(self, step: int) -> None:
+        self.queries += 1
+        if self.p.kind == "uniform":
+            self.next = step + self.p.interval
+        else:
+            self.next = step + self.p.intervals[min(self.queries, len(self.p.intervals) - 1)]
+
+
+@dataclass
+class RewardNetParams:
+    architecture: str = "large"
+    """`large` (the paper's online model: 1 hidden layer of 100), `bpref` (3 × 256), or `medium`."""
+    members: int = 3
+    tanh_output: bool = True
+
+
+@dataclass
+class OnlineParams:
+    sac: SacParams = field(default_factory=SacParams)
+    unsupervised_steps: int = 0
+    """PEBBLE's pre-training: after the seed steps, this many steps learn on
+    the state-entropy reward before the first query (B-Pref: 9000)."""
+    entropy_k: int = 5
+    """k of the k-nearest-neighbour state entropy."""
+    reset_critic: bool = False
+    """After the first reward update, a fresh critic (B-Pref does, after pre-training)."""
+    reset_updates: int = 100
+    """SAC updates right after the critic reset."""
+    segment: int = 50
+    """Steps per queried segment (δ)."""
+    pool: int = 100
+    """Recent episodes queries are drawn from (B-Pref 100, R4 50, QPA 10)."""
+    schedule: ScheduleParams = field(default_factory=ScheduleParams)
+    reward_net: RewardNetParams = field(default_factory=RewardNetParams)
+    hybrid_fraction: float = 0.0
+    """QPA's hybrid replay: this share of each SAC batch comes from the
+    newest `hybrid_episodes` episodes, while feedback is still being collected."""
+    hybrid_episodes: int = 10
+    tac_episodes: int = 200
+    """Episodes kept (a uniform reservoir over the run) to score the final
+    reward model's ranking against the true returns (TAC)."""
+
+
+class Feedback(Protocol):
+    """What a method adds to the shared loop."""
+
+    def query(self, pool: list[Episode], n: int, recent_returns: list[float]) -> dict:
+        """Ask the teacher about `n` items from `pool`; returns at least
+        `asked` (what the budget counts) and `answered`."""
+
+    def train(self) -> dict:
+        """Train the ensemble on all feedback so far."""
+
+
+class OnlineReward(gym.Wrapper):
+    """Rewards the agent with the ensemble's current mean r̂(s, a), keeps the
+    episode's steps and true rewards, and hands finished episodes over."""
+
+    def __init__(self, env: gym.Env, model: torch.nn.Module, pool: deque, reservoir: "Reservoir"):
+        super().__init__(env)
+        self.model, self.pool, self.reservoir = model, pool, reservoir
+        self._last_obs = None
+        self._steps: list[np.ndarray] = []
+        self._true: list[float] = []
+        self._learned = 0.0
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._last_obs, self._steps, self._true, self._learned = obs, [], [], 0.0
+        return obs, info
+
+    def step(self, action):
+        obs, true_reward, terminated, truncated, info = self.env.step(action)
+        x = np.concatenate([np.asarray(self._last_obs, dtype=np.float32), np.asarray(action, dtype=np.float32)])
+        with torch.no_grad():
+            reward = float(self.model(torch.from_numpy(x)))
+        self._steps.append(x)
+        self._true.append(float(true_reward))
+        self._learned += reward
+        self._last_obs = obs
+        if terminated or truncated:
+            info["learned_return"] = self._learned
+            episode = Episode(np.stack(self._steps), np.asarray(self._true, dtype=np.float32))
+            self.pool.append(episode)
+            self.reservoir.offer(episode)
+        return obs, reward, terminated, truncated, info
+
+
+class Reservoir:
+    """A uniform sample of up to `size` of all episodes seen (Algorithm R)."""
+
+    def __init__(self, size: int, rng: np.random.Generator):
+        self.size, self.rng = size, rng
+        self.items: list[Episode] = []
+        self.seen = 0
+
+    def offer(self, episode: Episode) -> None:
+        self.seen += 1
+        if len(self.items) < self.size:
+            self.items.append(episode)
+        else:
+            j = int(self.rng.integers(0, self.seen))
+            if j < self.size:
+                self.items[j] = episode
+
+
+def reset_critic(agent) -> None:
+    """Fresh critic weights, target and optimizer state (PEBBLE, after pre-training)."""
+    for module in agent.critic.modules():
+        if isinstance(module, torch.nn.Linear):
+            module.reset_parameters()
+    agent.critic_target.load_state_dict(agent.critic.state_dict())
+    optimizer = agent.critic.optimizer
+    agent.critic.optimizer = type(optimizer)(agent.critic.parameters(), **optimizer.defaults)
+
+
+class FeedbackLoop(EpisodeLogger):
+    """Runs the schedule between environment steps: after a step's
+    transition is stored (`_on_rollout_end`), so a relabelling covers it.
+    `self.model` is the SAC agent (SB3 sets it)."""
+
+    def __init__(self, events: Events, p: OnlineParams, feedback: Feedback, reward_model: torch.nn.Module, pool: deque):
+        super().__init__(events, p.sac.total_steps, p.sac.total_episodes)
+        self.p, self.feedback, self.reward_model, self.pool = p, feedback, reward_model, pool
+        self.schedule = Schedule(p.schedule, p.sac.learning_starts + p.unsupervised_steps)
+        self.used = 0
+        self.seconds = {"query": 0.0, "reward_learning": 0.0, "relabel": 0.0}
+        self.reward_updates = 0
+
+    def episode_fields(self) -> dict:
+        return {"feedback": self.used}
+
+    def _on_training_start(self) -> None:
+        buffer: OnlineReplayBuffer = self.model.replay_buffer
+        if self.p.unsupervised_steps > 0:
+            buffer.intrinsic = StateEntropy(self.p.entropy_k)
+        buffer.recent_fraction = self.p.hybrid_fraction
+
+    def _on_rollout_end(self) -> None:
+        step = int(self.num_timesteps)
+        buffer: OnlineReplayBuffer = self.model.replay_buffer
+        if self.pool:
+            buffer.recent_size = self.p.hybrid_episodes * len(self.pool[-1].rewards)
+        if not (self.pool and self.schedule.due(step, self.used)):
+            return
+        started = time.monotonic()
+        answer = self.feedback.query(list(self.pool), self.schedule.size(self.used), self.returns[-10:])
+        self.used += answer["asked"]
+        self.schedule.advance(step)
+        queried = time.monotonic()
+        self.events.emit("query", step=step, feedback=self.used, **answer)
+        self.events.metric("feedback", self.used, step=step)
+
+        trained = self.feedback.train()
+        learned = time.monotonic()
+        self.reward_updates += 1
+        self.events.emit("reward_update", step=step, update=self.reward_updates, seconds=learned - queried, **trained)
+        if trained.get("loss") is not None:
+            self.events.metric("reward_loss", trained["loss"], step=step)
+
+        relabelled = buffer.relabel(self.reward_model)
+        done = time.monotonic()
+        self.events.emit("relabel", step=step, transitions=relabelled, seconds=done - learned)
+        self.seconds["query"] += queried - started
+        self.seconds["reward_learning"] += learned - queried
+        self.seconds["relabel"] += done - learned
+
+        if self.reward_updates == 1:
+            buffer.intrinsic = None
+            if self.p.reset_critic:
+                reset_critic(self.model)
+                self.model.train(gradient_steps=self.p.reset_updates, batch_size=self.model.batch_size)
+        if self.used >= self.p.schedule.budget:
+            buffer.recent_fraction = 0.0  # QPA: hybrid replay only while feedback is collected
+
+
+def make_ensemble(in_dim: int, p: RewardNetParams) -> Ensemble:
+    if p.members < 1:
+        raise BadSpec(f"params.reward_net.members: {p.members}; use at least 1")
+    try:
+        nets = [make_reward_model(in_dim, p.architecture, 1, p.tanh_output) for _ in range(p.members)]
+    except ValueError as e:
+        raise BadSpec(f"params.reward_net.architecture: {e}") from None
+    return Ensemble(nets)
+
+
+def tac(true: np.ndarray, learned: np.ndarray) -> float | None:
+    if len(true) < 2:
+        return None
+    value = kendalltau(true, learned).statistic
+    return None if np.isnan(value) else float(value)
+
+
+def run(job: Job, events: Events, p: OnlineParams, make_feedback) -> dict:
+    """`make_feedback(ensemble, obs_act_dim, rng)` builds the method's Feedback."""
+    rng = np.random.default_rng(job.seed)
+    base = Monitor(make_env(job.env))
+    in_dim = base.observation_space.shape[0] + base.action_space.shape[0]
+    ensemble = make_ensemble(in_dim, p.reward_net)
+    pool: deque = deque(maxlen=p.pool)
+    reservoir = Reservoir(p.tac_episodes, np.random.default_rng([job.seed, 1]))
+    env = OnlineReward(base, ensemble, pool, reservoir)
+    agent = make_sac(env, p.sac, seed=job.seed, device=job.device, replay_buffer_class=OnlineReplayBuffer)
+    try:
+        feedback = make_feedback(ensemble, in_dim, rng)
+    except ValueError as e:  # a bad selection, teacher or training setting
+        raise BadSpec(f"params: {e}") from None
+    loop = FeedbackLoop(events, p, feedback, ensemble, pool)
+    started = time.monotonic()
+    agent.learn(total_timesteps=p.sac.total_steps, callback=loop)
+    seconds = time.monotonic() - started
+
+    kept = reservoir.items
+    with torch.no_grad():
+        learned = np.array([float(ensemble(torch.from_numpy(e.obs_act)).sum()) for e in kept])
+    true = np.array([e.ret for e in kept])
+    np.savez_compressed(job.artifacts / "tac_pairs.npz", env_return=true, learned_return=learned)
+    torch.save(ensemble.state_dict(), job.artifacts / "reward_model.pt")
+    final_tac = tac(true, learned)
+    if final_tac is not None:
+        events.metric("tac", final_tac)
+    last = loop.returns[-10:]
+    overhead = sum(loop.seconds.values())
+    return {
+        "tac": final_tac,
+        "feedback": loop.used,
+        "queries": loop.schedule.queries,
+        "reward_updates": loop.reward_updates,
+        "episodes": loop.episodes,
+        "steps": int(agent.num_timesteps),
+        "mean_return_last_10": float(np.mean(last)) if last else None,
+        "seconds": seconds,
+        "seconds_by_part": loop.seconds,
+        "feedback_share": overhead / seconds if seconds > 0 else None,
+        "steps_per_second": agent.num_timesteps / seconds if seconds > 0 else None,
+        "gradient_updates": int(agent._n_updates),
+        "params": asdict(p),
+    }

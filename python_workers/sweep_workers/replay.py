@@ -1,0 +1,105 @@
+"""SB3's replay buffer with what online reward learning needs of it:
+relabelling every stored transition with a new reward model, a state-entropy
+reward in place of the stored one (PEBBLE's unsupervised pre-training), and
+hybrid sampling that draws part of each batch from the newest transitions
+(QPA's hybrid experience replay).
+
+SAC is handed this class through `replay_buffer_class`, so its own update
+code stays untouched: the buffer decides what a sampled batch holds.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import torch
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+
+
+class StateEntropy:
+    """The particle-based state-entropy reward of PEBBLE (after APT/RE3):
+    each sampled state's distance to its k-th nearest neighbour among all
+    stored states, divided by a running standard deviation of that
+    distance so its scale stays fixed while the buffer grows."""
+
+    def __init__(self, k: int = 5, chunk: int = 10_000):
+        self.k = k
+        self.chunk = chunk
+        self.count = 0
+        self.mean = 0.0
+        self.m2 = 0.0
+
+    def distances(self, states: torch.Tensor, stored: torch.Tensor) -> torch.Tensor:
+        """k-th nearest-neighbour distance of each of `states` within
+        `stored`; the (k+1)-th smallest, since a sampled state is stored
+        too and its distance to itself, 0, comes first."""
+        parts = [torch.cdist(states, stored[i : i + self.chunk]) for i in range(0, len(stored), self.chunk)]
+        dist = torch.cat(parts, dim=1)
+        k = min(self.k + 1, dist.shape[1])
+        return dist.kthvalue(k, dim=1).values
+
+    def reward(self, states: torch.Tensor, stored: torch.Tensor) -> torch.Tensor:
+        d = self.distances(states, stored)
+        self._update(d)
+        std = np.sqrt(self.m2 / self.count) if self.count > 1 else 1.0
+        return d / max(std, 1e-8)
+
+    def _update(self, x: torch.Tensor) -> None:
+        """Chan et al.'s parallel update of count, mean and M2 (the reference
+        code's mean update is wrong; only its variance is used, as here)."""
+        n = len(x)
+        if n == 0:
+            return
+        mean = float(x.mean())
+        m2 = float(((x - mean) ** 2).sum())
+        delta = mean - self.mean
+        total = self.count + n
+        self.mean += delta * n / total
+        self.m2 += m2 + delta**2 * self.count * n / total
+        self.count = total
+
+
+class OnlineReplayBuffer(ReplayBuffer):
+    """A single-env replay buffer that reward-learning methods can rewrite."""
+
+    intrinsic: StateEntropy | None = None
+    """When set, sampled batches carry the state-entropy reward instead of
+    the stored reward."""
+    recent_fraction: float = 0.0
+    """Share of each batch drawn from the newest `recent_size` transitions."""
+    recent_size: int = 0
+
+    def size(self) -> int:
+        return self.buffer_size if self.full else self.pos
+
+    def stored_obs_act(self, start: int, stop: int) -> torch.Tensor:
+        obs = self.observations[start:stop, 0]
+        act = self.actions[start:stop, 0]
+        return torch.from_numpy(np.concatenate([obs, act], axis=1).astype(np.float32))
+
+    def relabel(self, reward_fn: Callable[[torch.Tensor], torch.Tensor], chunk: int = 4096) -> int:
+        """Every stored transition's reward becomes `reward_fn([s, a])`;
+        returns how many were rewritten."""
+        n = self.size()
+        with torch.no_grad():
+            for start in range(0, n, chunk):
+                stop = min(start + chunk, n)
+                self.rewards[start:stop, 0] = reward_fn(self.stored_obs_act(start, stop)).numpy()
+        return n
+
+    def sample(self, batch_size: int, env=None) -> ReplayBufferSamples:
+        n = self.size()
+        recent = min(self.recent_size, n)
+        n_recent = int(round(batch_size * self.recent_fraction)) if recent else 0
+        inds = np.random.randint(0, n, size=batch_size - n_recent)
+        if n_recent:
+            # The newest `recent` transitions end just before `pos`, wrapping.
+            newest = (self.pos - 1 - np.random.randint(0, recent, size=n_recent)) % self.buffer_size
+            inds = np.concatenate([inds, newest])
+        batch = self._get_samples(inds, env=env)
+        if self.intrinsic is not None:
+            stored = torch.from_numpy(self.observations[:n, 0])
+            batch = batch._replace(rewards=self.intrinsic.reward(batch.observations, stored).reshape(-1, 1))
+        return batch
