@@ -15,23 +15,29 @@ from .protocol import BadSpec
 T = TypeVar("T")
 
 
-def parse(cls: type[T], params: dict[str, Any], where: str = "params") -> T:
+def parse(cls: type[T], params: dict[str, Any], where: str = "params", base: T | None = None) -> T:
+    """`params` applied over `base` (default: `cls()`). A nested mapping
+    applies over the field's own default, so a method that defaults
+    `train.epochs` to 1000 keeps it when a file sets only `train.batch`."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(params) - set(fields))
     if unknown:
         raise BadSpec(f"unknown {where}: {', '.join(unknown)}; known: {', '.join(sorted(fields))}")
     hints = typing.get_type_hints(cls)
+    base = cls() if base is None else base
     values = {}
     for name, value in params.items():
-        values[name] = _coerce(value, hints[name], f"{where}.{name}")
-    return cls(**values)
+        hint, here = hints[name], f"{where}.{name}"
+        if dataclasses.is_dataclass(hint):
+            if not isinstance(value, dict):
+                raise BadSpec(f"{here}: expected a mapping, got {value!r}")
+            values[name] = parse(hint, value, here, getattr(base, name))
+        else:
+            values[name] = _coerce(value, hint, here)
+    return dataclasses.replace(base, **values)
 
 
 def _coerce(value: Any, hint: Any, where: str) -> Any:
-    if dataclasses.is_dataclass(hint):
-        if not isinstance(value, dict):
-            raise BadSpec(f"{where}: expected a mapping, got {value!r}")
-        return parse(hint, value, where)
     origin = typing.get_origin(hint)
     if origin is list:
         (inner,) = typing.get_args(hint)

@@ -92,16 +92,19 @@ def select_pairs(
     second = random_windows(pool, n * candidates, length, rng, newest)
     r1 = member_returns(members, gather(pool, first, length)[0])
     r2 = member_returns(members, gather(pool, second, length)[0])
-    p_first = torch.sigmoid(r1 - r2)  # (M, N)
-    if how == "disagreement":
-        scores = p_first.std(0, unbiased=False) if len(members) > 1 else torch.zeros(p_first.shape[1])
-    elif how == "entropy":
-        p = p_first.clamp(1e-12, 1 - 1e-12)
-        scores = -(p * p.log() + (1 - p) * (1 - p).log()).mean(0)
-    else:
-        raise ValueError(f"unknown pair selection {how!r}; use uniform, disagreement or entropy")
-    keep = _top(scores, n)
+    keep = _top(pair_scores(how, r1, r2), n)
     return first.take(keep), second.take(keep)
+
+
+def pair_scores(how: str, r1: torch.Tensor, r2: torch.Tensor) -> torch.Tensor:
+    """How informative each pair looks, from (M, N) member returns of both sides."""
+    p_first = torch.sigmoid(r1 - r2)
+    if how == "disagreement":
+        return p_first.std(0, unbiased=False)
+    if how == "entropy":
+        p = p_first.clamp(1e-12, 1 - 1e-12)
+        return -(p * p.log() + (1 - p) * (1 - p).log()).mean(0)
+    raise ValueError(f"unknown pair selection {how!r}; use uniform, disagreement or entropy")
 
 
 def select_segments(

@@ -32,3 +32,21 @@ def test_wrong_types(value):
 def test_list_items_are_checked():
     with pytest.raises(BadSpec, match=r"params.net_arch\[1\]"):
         parse(SacParams, {"net_arch": [64, "x"]})
+
+
+def test_a_nested_mapping_applies_over_the_fields_own_default():
+    from sweep_workers.methods.surf import SurfParams
+
+    p = parse(SurfParams, {"train": {"batch": 64}, "teacher": {"eps_mistake": 0.1}})
+    # SURF's own training defaults survive a file that sets only the batch.
+    assert (p.train.batch, p.train.epochs, p.train.counting) == (64, 1000, "samples")
+    assert p.teacher.eps_mistake == 0.1 and p.teacher.beta == -1.0
+    with pytest.raises(BadSpec, match=r"unknown params.train: batches"):
+        parse(SurfParams, {"train": {"batches": 64}})
+
+
+def test_online_methods_reject_a_bad_nested_type():
+    from sweep_workers.methods.r4_online import R4OnlineParams
+
+    with pytest.raises(BadSpec, match=r"params.schedule.intervals\[0\]: expected an integer"):
+        parse(R4OnlineParams, {"schedule": {"intervals": ["10k"]}})
