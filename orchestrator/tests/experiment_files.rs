@@ -46,6 +46,10 @@ fn every_shipped_experiment_file_validates() {
         "experiments/ablations/noise.yaml",
         "experiments/ablations/classes.yaml",
         "experiments/ablations/strength.yaml",
+        "experiments/online-smoke.yaml",
+        "experiments/online-mini.yaml",
+        "experiments/paper/online.yaml",
+        "experiments/ablations/online-sampling-schedule.yaml",
     ] {
         let p = plan(file);
         assert!(p["totals"]["jobs"].as_u64().unwrap() > 0, "{file}");
@@ -90,6 +94,122 @@ fn paper_offline_matches_the_papers_tables() {
             assert_eq!(j["params"]["total_episodes"], episodes);
         }
     }
+}
+
+#[test]
+fn paper_online_matches_the_papers_tables() {
+    let p = plan("experiments/paper/online.yaml");
+    // 6 tasks x (5 methods + env_reward) x 5 seeds: the paper's 180 runs.
+    assert_eq!(p["totals"]["jobs"], 180);
+    let learners = ["r4_online", "pebble", "surf", "qpa", "rbrl_online"];
+    // (task, SAC steps, actor/critic learning rate, feedback budget)
+    let tasks = [
+        ("walker_walk", 1_000_000, 5e-4, 100),
+        ("walker_stand", 1_000_000, 1e-4, 100),
+        ("cheetah_run", 1_000_000, 5e-4, 100),
+        ("quadruped_walk", 2_000_000, 1e-4, 100),
+        ("quadruped_run", 2_000_000, 1e-4, 100),
+        ("humanoid_stand", 2_000_000, 1e-4, 1000),
+    ];
+    for (env, steps, lr, budget) in tasks {
+        for method in learners.iter().copied().chain(["env_reward"]) {
+            let js = jobs(&p, "train", env, Some(method));
+            assert_eq!(js.len(), 5, "{env} {method}: five seeds");
+            for j in js {
+                let at = format!("{env} {method}");
+                let params = &j["params"];
+                // PEBBLE's SAC for every method (Table "Hyperparameters of PEBBLE SAC").
+                let sac = if method == "env_reward" {
+                    params
+                } else {
+                    &params["sac"]
+                };
+                assert_eq!(sac["total_steps"], steps, "{at}");
+                assert_eq!(sac["learning_rate"], lr, "{at}");
+                assert_eq!(sac["net_arch"], serde_json::json!([1024, 1024]), "{at}");
+                assert_eq!(sac["batch_size"], 1024, "{at}");
+                assert_eq!(sac["init_temperature"], 0.1, "{at}");
+                assert_eq!(sac["alpha_learning_rate"], 1e-4, "{at}");
+                assert_eq!(sac["target_update_interval"], 2, "{at}");
+                assert_eq!(sac["tau"], 0.005, "{at}");
+                assert_eq!(sac["gamma"], 0.99, "{at}");
+                if method == "env_reward" {
+                    continue;
+                }
+                assert_eq!(params["segment"], 50, "{at}: δ");
+                assert_eq!(params["schedule"]["budget"], budget, "{at}");
+                let kind = if method == "r4_online" {
+                    "dynamic"
+                } else {
+                    "uniform"
+                };
+                assert_eq!(params["schedule"]["kind"], kind, "{at}");
+            }
+        }
+        // R4 (Table "Online Hyperparameters").
+        let humanoid = env == "humanoid_stand";
+        for j in jobs(&p, "train", env, Some("r4_online")) {
+            let params = &j["params"];
+            assert_eq!(params["max_updates"], if humanoid { 500 } else { 1000 });
+            assert_eq!(
+                params["schedule"]["per_query"],
+                if humanoid { 20 } else { 10 }
+            );
+            assert_eq!(params["train"]["l2"], if humanoid { 0.005 } else { 0.01 });
+            assert_eq!(params["train"]["batch"], 64);
+            assert_eq!(params["train"]["learning_rate"], 3e-4);
+            assert_eq!(params["strength"], 1.0);
+            assert_eq!(params["pool"], 50, "the 50 newest trajectories");
+            assert_eq!(params["selection"]["how"], "stratified");
+            assert_eq!(params["selection"]["top_fraction"], 0.3);
+            assert_eq!(params["selection"]["best_window"], 0.5);
+            let net = &params["reward_net"];
+            assert_eq!(
+                (&net["architecture"], &net["members"], &net["tanh_output"]),
+                (&"large".into(), &3.into(), &true.into())
+            );
+        }
+    }
+    // The paper's class edges (Appendix "Online Setting").
+    let edges = |env: &str| {
+        let j = jobs(&p, "train", env, Some("r4_online"))[0];
+        let t = &j["params"]["teacher"];
+        (t["start_edges"].clone(), t["end_edges"].clone())
+    };
+    let coarse = serde_json::json!([0, 30, 60, 100, 200, 300, 400, 500, 600, 800, 1000]);
+    assert_eq!(
+        edges("walker_walk"),
+        (
+            serde_json::json!([
+                0, 10, 20, 30, 40, 50, 60, 80, 100, 150, 200, 300, 400, 500, 600, 800, 1000
+            ]),
+            coarse.clone()
+        )
+    );
+    assert_eq!(
+        edges("walker_stand"),
+        (
+            serde_json::json!([
+                0, 100, 130, 140, 150, 160, 170, 200, 300, 400, 500, 600, 800, 1000
+            ]),
+            serde_json::json!([0, 100, 140, 160, 200, 300, 400, 500, 600, 800, 1000])
+        )
+    );
+    let cheetah = serde_json::json!([
+        0, 5, 10, 20, 30, 40, 50, 60, 80, 100, 150, 200, 300, 400, 500, 600, 800, 1000
+    ]);
+    for env in ["cheetah_run", "quadruped_walk", "quadruped_run"] {
+        assert_eq!(edges(env), (cheetah.clone(), coarse.clone()), "{env}");
+    }
+    assert_eq!(
+        edges("humanoid_stand"),
+        (
+            serde_json::json!([
+                0, 0.01, 10, 30, 50, 80, 100, 150, 200, 300, 400, 500, 600, 800, 1000
+            ]),
+            serde_json::json!([])
+        )
+    );
 }
 
 #[test]

@@ -28,7 +28,7 @@ from stable_baselines3.common.monitor import Monitor
 from .envs import make_env
 from .protocol import BadSpec, Events, Job
 from .replay import OnlineReplayBuffer, StateEntropy
-from .reward_models import Ensemble, make_reward_model
+from .reward_models import ACTIVATIONS, SIZES, Ensemble, RewardMLP
 from .sac import EpisodeLogger, SacParams, make_sac
 from .segments import Episode
 
@@ -85,6 +85,9 @@ class RewardNetParams:
     """`large` (the paper's online model: 1 hidden layer of 100), `bpref` (3 × 256), or `medium`."""
     members: int = 3
     tanh_output: bool = True
+    hidden: list[int] = field(default_factory=list)
+    """Hidden widths in place of the architecture's (its activation kept),
+    e.g. a narrower B-Pref network where CPU time is short."""
 
 
 @dataclass
@@ -250,11 +253,11 @@ class FeedbackLoop(EpisodeLogger):
 def make_ensemble(in_dim: int, p: RewardNetParams) -> Ensemble:
     if p.members < 1:
         raise BadSpec(f"params.reward_net.members: {p.members}; use at least 1")
-    try:
-        nets = [make_reward_model(in_dim, p.architecture, 1, p.tanh_output) for _ in range(p.members)]
-    except ValueError as e:
-        raise BadSpec(f"params.reward_net.architecture: {e}") from None
-    return Ensemble(nets)
+    if p.architecture not in SIZES:
+        raise BadSpec(f"params.reward_net.architecture: {p.architecture!r}; known: {', '.join(SIZES)}")
+    hidden = p.hidden or SIZES[p.architecture]
+    activation = ACTIVATIONS.get(p.architecture, torch.nn.ReLU)
+    return Ensemble([RewardMLP(in_dim, hidden, p.tanh_output, activation) for _ in range(p.members)])
 
 
 def tac(true: np.ndarray, learned: np.ndarray) -> float | None:

@@ -1,0 +1,75 @@
+# The paper's online comparison in miniature: R4 against PEBBLE, SURF, QPA
+# and RbRL with simulated feedback, and SAC on the true reward, on
+# walker_stand and walker_walk, 3 seeds: 36 runs sized for 2 CPU cores
+# within 2 hours (the README has the measured time and the numbers). It
+# aims to show the direction of the paper's result, not its numbers.
+#
+# What differs from experiments/paper/online.yaml, and why (CPU time):
+# - SAC: 30k steps (paper 1M), 2 × 128 networks with batch 128 (PEBBLE's
+#   2 × 1024, batch 1024, runs ~3 steps/s on one core); learning rate 5e-4
+#   on both tasks (the paper: 1e-4 on walker_stand, tuned for 1M steps).
+# - feedback: the same budget (100) and query size (10), asked within 30k
+#   steps: R4's dynamic waits shrunk about tenfold, the baselines' uniform
+#   interval 2,600 steps after 1,000 seed and 1,000 unsupervised steps.
+# - reward learning: R4 at most 200 steps per update (paper 1000); the
+#   baselines' B-Pref networks 3 × 64 (B-Pref: 3 × 256); SURF 100 sample-
+#   epochs with μ = 2 and 10 unlabelled pairs per query item (SURF: 1000,
+#   4, 100); QPA 200 sample-epochs (QPA: 2000).
+name: online-mini
+seeds: {count: 3}
+envs: [walker_stand, walker_walk]
+methods: [r4_online, pebble, surf, qpa, rbrl_online, env_reward]
+stages:
+  - name: train
+overrides:
+  - when: {method: env_reward}
+    params: &sac
+      total_steps: 30000
+      buffer_size: 30000
+      learning_starts: 1000
+      net_arch: [128, 128]
+      batch_size: 128
+      learning_rate: 5.0e-4
+      init_temperature: 0.1
+      alpha_learning_rate: 1.0e-4
+      target_update_interval: 2
+  - when: {method: [r4_online, pebble, surf, qpa, rbrl_online]}
+    params:
+      sac: *sac
+      segment: 50
+      schedule: {budget: 100, per_query: 10}
+  - when: {method: r4_online}
+    params:
+      max_updates: 200
+      schedule:
+        kind: dynamic
+        intervals: [2000, 1000, 2000, 2000, 3000, 3000, 3000, 4000, 4000, 4000]
+  - when: {method: r4_online, env: walker_walk}
+    params:
+      teacher:
+        start_edges: [0, 10, 20, 30, 40, 50, 60, 80, 100, 150, 200, 300, 400, 500, 600, 800, 1000]
+        end_edges: [0, 30, 60, 100, 200, 300, 400, 500, 600, 800, 1000]
+  - when: {method: r4_online, env: walker_stand}
+    params:
+      teacher:
+        start_edges: [0, 100, 130, 140, 150, 160, 170, 200, 300, 400, 500, 600, 800, 1000]
+        end_edges: [0, 100, 140, 160, 200, 300, 400, 500, 600, 800, 1000]
+  - when: {method: [pebble, surf, qpa, rbrl_online]}
+    params: {schedule: {kind: uniform, first: 2000, interval: 2600}}
+  - when: {method: [pebble, surf, qpa]}
+    params:
+      unsupervised_steps: 1000
+      reward_net: {hidden: [64, 64, 64]}
+  - when: {method: surf}
+    params: {train: {epochs: 100}, unlabelled_ratio: 2, unlabelled_per_label: 10}
+  - when: {method: qpa}
+    params: {train: {epochs: 200}}
+  - when: {method: rbrl_online}
+    params:
+      teacher: {start_edges: [0, 200, 400, 600, 800, 1000], end_edges: []}
+resources:
+  threads: 1
+  memory: 4G
+  time_limit: 1h
+retry:
+  retries: 1
