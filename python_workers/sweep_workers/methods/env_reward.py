@@ -27,6 +27,7 @@ def run(job: Job, events: Events) -> dict:
         "episodes": logger.episodes,
         "steps": int(model.num_timesteps),
         "gradient_updates": int(model._n_updates),
+        "seconds": seconds,
         "steps_per_second": model.num_timesteps / seconds if seconds > 0 else None,
         "mean_return_last_10": sum(last) / len(last) if last else None,
         "sac": describe(params),
