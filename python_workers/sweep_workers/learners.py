@@ -82,6 +82,33 @@ class _Learner:
             return int(math.ceil(self.p.epochs) * math.ceil(n / self.p.batch))
         return math.ceil(self.p.epochs * n / self.p.batch)
 
+    def _epochs(self, n: int, batch_loss) -> dict:
+        """Minibatch steps over `n` labelled items, each member on its own
+        shuffle; `batch_loss(member, indices)` gives (loss, correct,
+        judged). Stops after a pass whose accuracy exceeds `stop_accuracy`."""
+        self._begin()
+        per_pass = math.ceil(n / self.p.batch)
+        steps = self._steps(n)
+        correct = judged = 0
+        loss = torch.zeros(())
+        for step in range(steps):
+            at = (step % per_pass) * self.p.batch
+            if at == 0:
+                orders = [torch.randperm(n, generator=self.rng) for _ in self.members]
+            loss = torch.zeros(())
+            for member, order in zip(self.members, orders):
+                member_loss, member_correct, member_judged = batch_loss(member, order[at : at + self.p.batch])
+                loss = loss + member_loss
+                correct, judged = correct + member_correct, judged + member_judged
+            self._step(loss)
+            if (step + 1) % per_pass == 0:
+                accuracy = correct / judged if judged else 1.0
+                correct = judged = 0
+                if accuracy > self.p.stop_accuracy:
+                    steps = step + 1
+                    break
+        return {"loss": float(loss.detach()), "gradient_steps": steps, "labelled": n}
+
 
 def window_sums(member: torch.nn.Module, segments: torch.Tensor, start: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
     """Σ r̂ over steps [start, start + length) of each (S, D) segment."""
@@ -178,42 +205,23 @@ class PreferenceLearner(_Learner):
         return confident, (p_first >= 0.5).float()
 
     def train(self) -> dict:
-        self._begin()
-        n = len(self)
-        per_pass = math.ceil(n / self.p.batch)
-        steps = self._steps(n)
-        orders = [torch.randperm(n, generator=self.rng) for _ in self.members]
-        correct = counted = 0
-        loss = torch.zeros(())
-        for step in range(steps):
-            at = (step % per_pass) * self.p.batch
-            if at == 0 and step:
-                orders = [torch.randperm(n, generator=self.rng) for _ in self.members]
-            loss = torch.zeros(())
-            for member, order in zip(self.members, orders):
-                idx = order[at : at + self.p.batch]
-                s1, s2 = self._sums(member, self.first[idx], True), self._sums(member, self.second[idx], True)
-                y = self.labels[idx]
-                loss = loss + bradley_terry_loss(s1, s2, y) + self._l2(member, torch.cat([s1, s2]))
-                decided = y != 0.5
-                correct += int(((s1 > s2).float() == y)[decided].sum())
-                counted += int(decided.sum())
-                if self.semi is not None and self.u_first is not None:
-                    u = torch.randint(0, len(self.u_first), (self.semi.ratio * len(idx),), generator=self.rng)
-                    confident, pseudo = self.pseudo_labels(member, self.u_first[u], self.u_second[u])
-                    u1, u2 = self._sums(member, self.u_first[u], True), self._sums(member, self.u_second[u], True)
-                    # As SURF: the mean over the whole unlabelled batch, the
-                    # unconfident pairs counting zero.
-                    unlabelled = (bradley_terry_loss(u1, u2, pseudo, reduction="none") * confident).mean()
-                    loss = loss + self.semi.weight * unlabelled
-            self._step(loss)
-            if (step + 1) % per_pass == 0:
-                accuracy = correct / counted if counted else 1.0
-                correct = counted = 0
-                if accuracy > self.p.stop_accuracy:
-                    steps = step + 1
-                    break
-        return {"loss": float(loss.detach()), "gradient_steps": steps, "labelled": n}
+        return self._epochs(len(self), self._batch_loss)
+
+    def _batch_loss(self, member, idx: torch.Tensor) -> tuple[torch.Tensor, int, int]:
+        s1, s2 = self._sums(member, self.first[idx], True), self._sums(member, self.second[idx], True)
+        y = self.labels[idx]
+        loss = bradley_terry_loss(s1, s2, y) + self._l2(member, torch.cat([s1, s2]))
+        decided = y != 0.5
+        correct = int(((s1 > s2).float() == y)[decided].sum())
+        if self.semi is not None and self.u_first is not None:
+            u = torch.randint(0, len(self.u_first), (self.semi.ratio * len(idx),), generator=self.rng)
+            confident, pseudo = self.pseudo_labels(member, self.u_first[u], self.u_second[u])
+            u1, u2 = self._sums(member, self.u_first[u], True), self._sums(member, self.u_second[u], True)
+            # As SURF: the mean over the whole unlabelled batch, the
+            # unconfident pairs counting zero.
+            unlabelled = (bradley_terry_loss(u1, u2, pseudo, reduction="none") * confident).mean()
+            loss = loss + self.semi.weight * unlabelled
+        return loss, correct, int(decided.sum())
 
 
 class _RatedSegments(_Learner):
@@ -244,33 +252,16 @@ class RatingLearner(_RatedSegments):
         self.k = k
 
     def train(self) -> dict:
-        self._begin()
-        n, n_classes = len(self), self.n_classes_fn()
-        per_pass = math.ceil(n / self.p.batch)
-        steps = self._steps(n)
-        orders = [torch.randperm(n, generator=self.rng) for _ in self.members]
-        correct = 0
-        loss = torch.zeros(())
-        for step in range(steps):
-            at = (step % per_pass) * self.p.batch
-            if at == 0 and step:
-                orders = [torch.randperm(n, generator=self.rng) for _ in self.members]
-            loss = torch.zeros(())
-            for member, order in zip(self.members, orders):
-                idx = order[at : at + self.p.batch]
-                pred = member(self.segments[idx]).sum(-1)
-                labels = self.classes[idx]
-                q = rbrl_scores(pred, labels, n_classes, self.k)
-                loss = loss + torch.nn.functional.cross_entropy(q, labels) + self._l2(member, pred)
-                correct += int((q.argmax(1) == labels).sum())
-            self._step(loss)
-            if (step + 1) % per_pass == 0:
-                accuracy = correct / (n * len(self.members))
-                correct = 0
-                if accuracy > self.p.stop_accuracy:
-                    steps = step + 1
-                    break
-        return {"loss": float(loss.detach()), "gradient_steps": steps, "labelled": n}
+        n_classes = self.n_classes_fn()
+
+        def batch_loss(member, idx: torch.Tensor) -> tuple[torch.Tensor, int, int]:
+            pred = member(self.segments[idx]).sum(-1)
+            labels = self.classes[idx]
+            q = rbrl_scores(pred, labels, n_classes, self.k)
+            loss = torch.nn.functional.cross_entropy(q, labels) + self._l2(member, pred)
+            return loss, int((q.argmax(1) == labels).sum()), len(idx)
+
+        return self._epochs(len(self), batch_loss)
 
 
 class RankingLearner(_RatedSegments):

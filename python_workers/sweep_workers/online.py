@@ -22,10 +22,10 @@ from typing import Protocol
 import gymnasium as gym
 import numpy as np
 import torch
-from scipy.stats import kendalltau
 from stable_baselines3.common.monitor import Monitor
 
 from .envs import make_env
+from .offline import tac
 from .protocol import BadSpec, Events, Job
 from .replay import OnlineReplayBuffer, StateEntropy
 from .reward_models import ACTIVATIONS, SIZES, Ensemble, RewardMLP
@@ -258,13 +258,6 @@ def make_ensemble(in_dim: int, p: RewardNetParams) -> Ensemble:
     hidden = p.hidden or SIZES[p.architecture]
     activation = ACTIVATIONS.get(p.architecture, torch.nn.ReLU)
     return Ensemble([RewardMLP(in_dim, hidden, p.tanh_output, activation) for _ in range(p.members)])
-
-
-def tac(true: np.ndarray, learned: np.ndarray) -> float | None:
-    if len(true) < 2:
-        return None
-    value = kendalltau(true, learned).statistic
-    return None if np.isnan(value) else float(value)
 
 
 def run(job: Job, events: Events, p: OnlineParams, make_feedback) -> dict:
