@@ -18,12 +18,12 @@ type Result<T> = std::result::Result<T, Box<dyn Error>>;
 const FONT: &str = "sans-serif";
 const SIZE: (u32, u32) = (960, 600);
 
-/// The paper's colours for its three methods; other names take the
-/// remaining tab10 colours in order of appearance.
+/// The paper's colours for its three methods (offline or online); other
+/// names take the remaining tab10 colours in order of appearance.
 pub fn colour(method: &str, index: usize) -> RGBColor {
     match method {
-        "r4" => RGBColor(0x1f, 0x77, 0xb4),
-        "rbrl" => RGBColor(0xe3, 0x77, 0xc2),
+        "r4" | "r4_online" => RGBColor(0x1f, 0x77, 0xb4),
+        "rbrl" | "rbrl_online" => RGBColor(0xe3, 0x77, 0xc2),
         "env_reward" => RGBColor(0xbc, 0xbd, 0x22),
         _ => {
             const REST: [RGBColor; 7] = [
