@@ -9,10 +9,16 @@ states, so a learner must keep bootstrapping through the last step."""
 
 from __future__ import annotations
 
-import gymnasium as gym
-import numpy as np
-from dm_control import suite
-from gymnasium import spaces
+import os
+
+# Workers never render; without this, importing dm_control probes for a
+# display and warns on every headless run.
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+from dm_control import suite  # noqa: E402
+from gymnasium import spaces  # noqa: E402
 
 
 def _flat_size(spec: dict) -> int:
