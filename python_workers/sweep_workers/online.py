@@ -105,7 +105,7 @@ class OnlineParams:
     segment: int = 50
     """Steps per queried segment (δ)."""
     pool: int = 100
-    """Recent episodes queries are drawn from (B-Pref 100, R4 50, QPA 10)."""
+    """Recent episodes kept for queries (B-Pref 100, R4 50; QPA draws from its newest 10)."""
     schedule: ScheduleParams = field(default_factory=ScheduleParams)
     reward_net: RewardNetParams = field(default_factory=RewardNetParams)
     hybrid_fraction: float = 0.0

@@ -71,9 +71,6 @@ class OnlineReplayBuffer(ReplayBuffer):
     """Share of each batch drawn from the newest `recent_size` transitions."""
     recent_size: int = 0
 
-    def size(self) -> int:
-        return self.buffer_size if self.full else self.pos
-
     def stored_obs_act(self, start: int, stop: int) -> torch.Tensor:
         obs = self.observations[start:stop, 0]
         act = self.actions[start:stop, 0]

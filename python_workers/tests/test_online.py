@@ -94,9 +94,9 @@ def test_intrinsic_reward_replaces_the_stored_one_in_samples():
     buffer = filled_buffer(50)
     buffer.intrinsic = StateEntropy(k=1)
     batch = buffer.sample(20)
-    # Stored states are (i, 2i): the nearest other is sqrt(5) away, so
-    # every sample gets the same reward after scaling... unless k-th is the
-    # point itself, which the k + 1 guards against.
+    # Stored states are (i, 2i): every state's nearest other state is √5
+    # away, so all samples get the same positive reward (0 would mean the
+    # state's distance to itself was taken).
     assert torch.all(batch.rewards > 0)
     assert torch.allclose(batch.rewards, batch.rewards[0])
 
