@@ -31,6 +31,7 @@ from .replay import OnlineReplayBuffer, StateEntropy
 from .reward_models import ACTIVATIONS, SIZES, Ensemble, RewardMLP
 from .sac import EpisodeLogger, SacParams, make_sac
 from .segments import Episode
+from .wrappers import LearnedReward
 
 
 @dataclass
@@ -128,34 +129,26 @@ class Feedback(Protocol):
         """Train the ensemble on all feedback so far."""
 
 
-class OnlineReward(gym.Wrapper):
-    """Rewards the agent with the ensemble's current mean r̂(s, a), keeps the
-    episode's steps and true rewards, and hands finished episodes over."""
+class OnlineReward(LearnedReward):
+    """The learned reward of the ensemble's current mean r̂(s, a), which
+    changes as it trains; also keeps each episode's steps and true rewards
+    and hands finished episodes over."""
 
     def __init__(self, env: gym.Env, model: torch.nn.Module, pool: deque, reservoir: "Reservoir"):
-        super().__init__(env)
-        self.model, self.pool, self.reservoir = model, pool, reservoir
-        self._last_obs = None
+        super().__init__(env, model)
+        self.pool, self.reservoir = pool, reservoir
         self._steps: list[np.ndarray] = []
         self._true: list[float] = []
-        self._learned = 0.0
 
     def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        self._last_obs, self._steps, self._true, self._learned = obs, [], [], 0.0
-        return obs, info
+        self._steps, self._true = [], []
+        return super().reset(**kwargs)
 
     def step(self, action):
-        obs, true_reward, terminated, truncated, info = self.env.step(action)
-        x = np.concatenate([np.asarray(self._last_obs, dtype=np.float32), np.asarray(action, dtype=np.float32)])
-        with torch.no_grad():
-            reward = float(self.model(torch.from_numpy(x)))
-        self._steps.append(x)
-        self._true.append(float(true_reward))
-        self._learned += reward
-        self._last_obs = obs
+        self._steps.append(np.concatenate([np.asarray(self._last_obs, dtype=np.float32), np.asarray(action, dtype=np.float32)]))
+        obs, reward, terminated, truncated, info = super().step(action)
+        self._true.append(float(info["env_reward"]))
         if terminated or truncated:
-            info["learned_return"] = self._learned
             episode = Episode(np.stack(self._steps), np.asarray(self._true, dtype=np.float32))
             self.pool.append(episode)
             self.reservoir.offer(episode)

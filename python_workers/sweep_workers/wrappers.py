@@ -48,8 +48,10 @@ class TrajectoryRecorder(gym.Wrapper):
 
 
 class LearnedReward(gym.Wrapper):
-    """Replaces the reward with r̂(s, a) from a fixed model; at episode end
-    `info["learned_return"]` holds the episode's undiscounted r̂ sum."""
+    """Replaces the reward with r̂(s, a) from `model` (fixed offline; online
+    it trains between steps); at episode end `info["learned_return"]` holds
+    the episode's undiscounted r̂ sum, and every step's `info["env_reward"]`
+    the true reward."""
 
     def __init__(self, env: gym.Env, model: torch.nn.Module):
         super().__init__(env)
