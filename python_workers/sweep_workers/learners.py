@@ -54,7 +54,6 @@ class _Learner:
         self.members = members
         self.p = p
         self.optimizer = self._new_optimizer()
-        self.updates = 0
 
     def _new_optimizer(self) -> torch.optim.Optimizer:
         params = [w for m in self.members for w in m.parameters()]
@@ -71,7 +70,6 @@ class _Learner:
         self.optimizer.zero_grad()
         loss.backward()
         self.optimizer.step()
-        self.updates += 1
 
     def _begin(self) -> None:
         if self.p.fresh_optimizer:
