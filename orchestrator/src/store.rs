@@ -72,6 +72,14 @@ pub fn atomic_write(path: &Path, bytes: &[u8], durable: bool) -> Result<(), Stor
     result.map_err(io_err(path))
 }
 
+/// Whether `name` is an [`atomic_write`] temporary: `.NAME.tmp-PID`.
+fn is_temp_name(name: &str) -> bool {
+    name.starts_with('.')
+        && name
+            .rsplit_once(".tmp-")
+            .is_some_and(|(_, pid)| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+}
+
 pub fn write_json<T: Serialize>(path: &Path, value: &T, durable: bool) -> Result<(), StoreError> {
     let mut bytes = serde_json::to_vec_pretty(value).expect("store types serialize");
     bytes.push(b'\n');
@@ -325,6 +333,33 @@ impl Store {
     }
 
     /// Ids of all run directories on disk.
+    /// Removes the temporary files of atomic writes that a killed sweep
+    /// left behind (`.NAME.tmp-PID`, see [`atomic_write`]) in the store's
+    /// root and its run directories; returns how many. Call only while
+    /// holding the store's lock, with no worker of it running.
+    pub fn remove_stale_temp_files(&self) -> Result<usize, StoreError> {
+        let mut dirs = vec![self.root.clone()];
+        dirs.extend(self.run_ids()?.iter().map(|id| self.run_dir(id)));
+        let mut removed = 0;
+        for dir in dirs {
+            let entries = match fs::read_dir(&dir) {
+                Ok(e) => e,
+                Err(e) if e.kind() == io::ErrorKind::NotFound => continue,
+                Err(e) => return Err(io_err(&dir)(e)),
+            };
+            for entry in entries {
+                let entry = entry.map_err(io_err(&dir))?;
+                let name = entry.file_name();
+                let Some(name) = name.to_str() else { continue };
+                if is_temp_name(name) {
+                    fs::remove_file(entry.path()).map_err(io_err(&entry.path()))?;
+                    removed += 1;
+                }
+            }
+        }
+        Ok(removed)
+    }
+
     pub fn run_ids(&self) -> Result<Vec<String>, StoreError> {
         let dir = self.runs_dir();
         let entries = match fs::read_dir(&dir) {
@@ -589,5 +624,52 @@ impl StoreLock {
         file.set_len(0).map_err(io_err(&path))?;
         file.write_all(holder.as_bytes()).map_err(io_err(&path))?;
         Ok(StoreLock { _file: file })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stale_temporaries_of_atomic_writes_are_removed_and_nothing_else() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::new(dir.path());
+        let run = store.run_dir("train.a-1");
+        fs::create_dir_all(&run).unwrap();
+        for f in [".plan.json.tmp-41", ".status.json.tmp-7"] {
+            let path = if f.starts_with(".plan") {
+                dir.path().join(f)
+            } else {
+                run.join(f)
+            };
+            fs::write(path, b"half").unwrap();
+        }
+        for keep in [
+            "status.json",
+            ".hidden",
+            ".x.tmp-",
+            "notes.tmp-3",
+            ".y.tmp-3a",
+        ] {
+            fs::write(run.join(keep), b"keep").unwrap();
+        }
+        assert_eq!(store.remove_stale_temp_files().unwrap(), 2);
+        let mut left: Vec<String> = fs::read_dir(&run)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        left.sort();
+        assert_eq!(
+            left,
+            [
+                ".hidden",
+                ".x.tmp-",
+                ".y.tmp-3a",
+                "notes.tmp-3",
+                "status.json"
+            ]
+        );
+        assert!(!dir.path().join(".plan.json.tmp-41").exists());
     }
 }

@@ -175,6 +175,8 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
 /// Kills processes that workers of a SIGKILLed sweep left behind on this
 /// host, in any run of the store (superseded ones too).
 fn reap_leftovers(store: &store::Store) -> Result<(), Error> {
+    // A sweep killed in the middle of an atomic write leaves its temporary.
+    store.remove_stale_temp_files()?;
     let host = crate::provenance::hostname();
     for id in store.run_ids()? {
         let Some(status) = store.read_status(&id)? else {
