@@ -61,8 +61,6 @@ class PreferenceFeedback:
         return {"asked": n, "answered": int(keep.sum()), "selection": how}
 
     def train(self) -> dict:
-        if len(self.learner) == 0:
-            return {"loss": None, "gradient_steps": 0, "labelled": 0}
         return self.learner.train()
 
 
@@ -101,6 +99,4 @@ class RatingFeedback:
         return {"asked": n, "answered": int(keep.sum()), "classes": self.teacher.n_classes}
 
     def train(self) -> dict:
-        if len(self.learner) == 0:
-            return {"loss": None, "gradient_steps": 0, "labelled": 0}
         return self.learner.train()

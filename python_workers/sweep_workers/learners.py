@@ -84,6 +84,8 @@ class _Learner:
         """Minibatch steps over `n` labelled items, each member on its own
         shuffle; `batch_loss(member, indices)` gives (loss, correct,
         judged). Stops after a pass whose accuracy exceeds `stop_accuracy`."""
+        if n == 0:  # every pair asked so far was skipped
+            return {"loss": None, "gradient_steps": 0, "labelled": 0}
         self._begin()
         per_pass = math.ceil(n / self.p.batch)
         steps = self._steps(n)
