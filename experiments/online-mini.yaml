@@ -11,10 +11,15 @@
 # - feedback: the same budget (100) and query size (10), asked within 30k
 #   steps: R4's dynamic waits shrunk about tenfold, the baselines' uniform
 #   interval 2,600 steps after 1,000 seed and 1,000 unsupervised steps.
-# - reward learning: R4 at most 200 steps per update (paper 1000); the
-#   baselines' B-Pref networks 3 × 64 (B-Pref: 3 × 256); SURF 100 sample-
+# - reward learning: R4 at most 120 steps per update (paper 1000); the
+#   baselines' B-Pref networks 3 × 64 (B-Pref: 3 × 256); SURF 60 sample-
 #   epochs with μ = 2 and 10 unlabelled pairs per query item (SURF: 1000,
-#   4, 100); QPA 200 sample-epochs (QPA: 2000).
+#   4, 100); QPA 200 sample-epochs (QPA: 2000). These keep reward learning
+#   near or below 15% of a run.
+# - every learned reward is divided by its SD over the replay buffer after
+#   each update (`normalize_reward`; the references use the raw r̂): in a
+#   30k-step run, R4's rMSE reward (about one unit of segment return per
+#   class) is otherwise small against SAC's entropy bonus.
 name: online-mini
 seeds: {count: 3}
 envs: [walker_stand, walker_walk]
@@ -38,9 +43,10 @@ overrides:
       sac: *sac
       segment: 50
       schedule: {budget: 100, per_query: 10}
+      normalize_reward: true
   - when: {method: r4_online}
     params:
-      max_updates: 200
+      max_updates: 120
       schedule:
         kind: dynamic
         intervals: [2000, 1000, 2000, 2000, 3000, 3000, 3000, 4000, 4000, 4000]
@@ -61,7 +67,7 @@ overrides:
       unsupervised_steps: 1000
       reward_net: {hidden: [64, 64, 64]}
   - when: {method: surf}
-    params: {train: {epochs: 100}, unlabelled_ratio: 2, unlabelled_per_label: 10}
+    params: {train: {epochs: 60}, unlabelled_ratio: 2, unlabelled_per_label: 10}
   - when: {method: qpa}
     params: {train: {epochs: 200}}
   - when: {method: rbrl_online}

@@ -34,7 +34,7 @@ overrides:
   - when: {method: rbrl_online}
     params: {train: {epochs: 5}}
   - when: {method: r4_online}
-    params: {max_updates: 30}
+    params: {max_updates: 30, normalize_reward: true}
 resources:
   threads: 1
   time_limit: 10m

@@ -27,7 +27,8 @@ params:
     alpha_learning_rate: 1.0e-4
     target_update_interval: 2
   segment: 50
-  max_updates: 200
+  max_updates: 120
+  normalize_reward: true
   schedule:
     budget: 100
     per_query: 10

@@ -68,9 +68,16 @@ fn every_online_method_runs_the_feedback_cycle_through_sweep_run() {
         assert!(count(&events, "query") >= 2, "{at}: fewer than two queries");
         assert!(count(&events, "reward_update") >= 2, "{at}");
         assert!(count(&events, "relabel") >= 2, "{at}");
-        // Each relabelling rewrote every transition stored by then.
+        // Each relabelling rewrote every transition stored by then; only
+        // R4 (set so in the file) rescales the reward to unit SD.
         for relabel in events.iter().filter(|e| e["event"] == "relabel") {
             assert_eq!(relabel["transitions"], relabel["step"], "{at}");
+            let scale = relabel["scale"].as_f64().unwrap();
+            if job["method"] == "r4_online" {
+                assert!(scale > 0.0 && scale != 1.0, "{at}: scale {scale}");
+            } else {
+                assert_eq!(scale, 1.0, "{at}");
+            }
         }
         let done = events.iter().find(|e| e["event"] == "done").unwrap();
         let summary = &done["summary"];

@@ -28,7 +28,7 @@ from .envs import make_env
 from .offline import tac
 from .protocol import BadSpec, Events, Job
 from .replay import OnlineReplayBuffer, StateEntropy
-from .reward_models import ACTIVATIONS, SIZES, Ensemble, RewardMLP
+from .reward_models import ACTIVATIONS, SIZES, Ensemble, RewardMLP, Scaled
 from .sac import EpisodeLogger, SacParams, make_sac
 from .segments import Episode
 from .wrappers import LearnedReward
@@ -113,6 +113,13 @@ class OnlineParams:
     """QPA's hybrid replay: this share of each SAC batch comes from the
     newest `hybrid_episodes` episodes, while feedback is still being collected."""
     hybrid_episodes: int = 10
+    normalize_reward: bool = False
+    """After each reward update, SAC's reward (stored and new) is r̂ divided
+    by its standard deviation over the replay buffer. A loss that fixes r̂
+    only up to scale (rMSE: about one unit of segment return per class) can
+    leave its per-step spread small against SAC's entropy bonus in a short
+    run; a positive factor changes no ranking, preference or optimal
+    policy. The references use the raw r̂ (`false`, the paper's file)."""
     tac_episodes: int = 200
     """Episodes kept (a uniform reservoir over the run) to score the final
     reward model's ranking against the true returns (TAC)."""
@@ -186,11 +193,12 @@ def reset_critic(agent) -> None:
 class FeedbackLoop(EpisodeLogger):
     """Runs the schedule between environment steps: after a step's
     transition is stored (`_on_rollout_end`), so a relabelling covers it.
-    `self.model` is the SAC agent (SB3 sets it)."""
+    `self.model` is the SAC agent (SB3 sets it); `reward` is what the agent
+    is rewarded with: the ensemble's mean times a scale."""
 
-    def __init__(self, events: Events, p: OnlineParams, feedback: Feedback, reward_model: torch.nn.Module, pool: deque):
+    def __init__(self, events: Events, p: OnlineParams, feedback: Feedback, reward: Scaled, pool: deque):
         super().__init__(events, p.sac.total_steps, p.sac.total_episodes)
-        self.p, self.feedback, self.reward_model, self.pool = p, feedback, reward_model, pool
+        self.p, self.feedback, self.reward, self.pool = p, feedback, reward, pool
         self.schedule = Schedule(p.schedule, p.sac.learning_starts + p.unsupervised_steps)
         self.used = 0
         self.seconds = {"query": 0.0, "reward_learning": 0.0, "relabel": 0.0}
@@ -227,9 +235,12 @@ class FeedbackLoop(EpisodeLogger):
         if trained.get("loss") is not None:
             self.events.metric("reward_loss", trained["loss"], step=step)
 
-        relabelled = buffer.relabel(self.reward_model)
+        relabelled = buffer.relabel(self.reward.model)
+        if self.p.normalize_reward:
+            self.reward.scale.fill_(buffer.rescale_to_unit_sd())
         done = time.monotonic()
-        self.events.emit("relabel", step=step, transitions=relabelled, seconds=done - learned)
+        scale = float(self.reward.scale)
+        self.events.emit("relabel", step=step, transitions=relabelled, scale=scale, seconds=done - learned)
         self.seconds["query"] += queried - started
         self.seconds["reward_learning"] += learned - queried
         self.seconds["relabel"] += done - learned
@@ -261,13 +272,14 @@ def run(job: Job, events: Events, p: OnlineParams, make_feedback) -> dict:
     ensemble = make_ensemble(in_dim, p.reward_net)
     pool: deque = deque(maxlen=p.pool)
     reservoir = Reservoir(p.tac_episodes, np.random.default_rng([job.seed, 1]))
-    env = OnlineReward(base, ensemble, pool, reservoir)
+    reward = Scaled(ensemble, 1.0)
+    env = OnlineReward(base, reward, pool, reservoir)
     agent = make_sac(env, p.sac, seed=job.seed, device=job.device, replay_buffer_class=OnlineReplayBuffer)
     try:
         feedback = make_feedback(ensemble, in_dim, rng)
     except ValueError as e:  # a bad selection, teacher or training setting
         raise BadSpec(f"params: {e}") from None
-    loop = FeedbackLoop(events, p, feedback, ensemble, pool)
+    loop = FeedbackLoop(events, p, feedback, reward, pool)
     started = time.monotonic()
     agent.learn(total_timesteps=p.sac.total_steps, callback=loop)
     seconds = time.monotonic() - started
@@ -295,6 +307,7 @@ def run(job: Job, events: Events, p: OnlineParams, make_feedback) -> dict:
         "seconds_by_part": loop.seconds,
         "feedback_share": overhead / seconds if seconds > 0 else None,
         "steps_per_second": agent.num_timesteps / seconds if seconds > 0 else None,
+        "reward_scale": float(reward.scale),
         "gradient_updates": int(agent._n_updates),
         "params": asdict(p),
     }

@@ -86,6 +86,15 @@ class OnlineReplayBuffer(ReplayBuffer):
                 self.rewards[start:stop, 0] = reward_fn(self.stored_obs_act(start, stop)).numpy()
         return n
 
+    def rescale_to_unit_sd(self) -> float:
+        """Divides every stored reward by their standard deviation; returns
+        the factor applied (1 when the rewards are all equal)."""
+        n = self.size()
+        spread = float(self.rewards[:n, 0].std()) if n > 1 else 0.0
+        factor = 1.0 / spread if spread > 0 else 1.0
+        self.rewards[:n, 0] *= factor
+        return factor
+
     def sample(self, batch_size: int, env=None) -> ReplayBufferSamples:
         n = self.size()
         recent = min(self.recent_size, n)

@@ -78,6 +78,24 @@ def test_relabel_rewrites_every_stored_reward():
     assert (buffer.rewards[1000:] == 0).all()
 
 
+def test_rescaling_gives_the_stored_rewards_unit_sd_and_returns_the_factor():
+    buffer = filled_buffer(1000)
+    buffer.relabel(lambda x: x.sum(1))
+    factor = buffer.rescale_to_unit_sd()
+    # 3i + 0.5 for i < 1000 has SD 3 × sqrt((1000² − 1) / 12) (NumPy's ddof = 0).
+    assert factor == pytest.approx(1 / (3 * math.sqrt((1000**2 - 1) / 12)))
+    assert buffer.rewards[:1000, 0].std() == pytest.approx(1.0, rel=1e-5)
+    assert np.allclose(buffer.rewards[:1000, 0], (3 * np.arange(1000) + 0.5) * factor)
+    assert (buffer.rewards[1000:] == 0).all()
+
+
+def test_rescaling_leaves_equal_rewards_as_they_are():
+    buffer = filled_buffer(10)
+    buffer.relabel(lambda x: torch.full((x.shape[0],), 2.0))
+    assert buffer.rescale_to_unit_sd() == 1.0
+    assert (buffer.rewards[:10, 0] == 2.0).all()
+
+
 def test_hybrid_sampling_draws_its_share_from_the_newest():
     np.random.seed(0)
     buffer = filled_buffer(1000)
