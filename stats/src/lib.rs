@@ -11,6 +11,7 @@
 #![deny(missing_docs)]
 
 mod bootstrap;
+pub mod claims;
 mod correction;
 mod curves;
 mod describe;
