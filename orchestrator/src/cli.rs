@@ -29,6 +29,9 @@ pub enum Cmd {
     Report(ReportArgs),
     /// Remove runs from a store.
     Clean(CleanArgs),
+    /// Reproducibility audits: `sweep audit claims FILE` checks printed
+    /// comparisons against their own summary statistics.
+    Audit(AuditArgs),
     /// Create (if needed) the workers' Python environment and print its
     /// interpreter.
     Setup,
@@ -173,4 +176,30 @@ pub struct ReportArgs {
     /// Print nothing but the files written.
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct AuditArgs {
+    #[command(subcommand)]
+    pub command: AuditCmd,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum AuditCmd {
+    /// Recompute each printed comparison's t and p from its printed means,
+    /// SDs and n (Welch and Student; SD as ddof 1 or 0; over the printed
+    /// rounding), and GRIM/GRIMMER for integer data.
+    Claims(ClaimsArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ClaimsArgs {
+    /// The claims file (YAML; see the README).
+    pub file: PathBuf,
+    /// Print JSON instead of the Markdown table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write claims.md and claims.json here.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
 }

@@ -8,9 +8,11 @@
 //! [`worker`]-protocol processes →
 //! [`store`] keeps their status, events and logs →
 //! [`ingest`] turns events into `metrics.parquet` →
-//! [`report`] turns a store into tables, tests and figures.
+//! [`report`] turns a store into tables, tests and figures;
+//! [`audit`] checks published comparisons.
 //! [`commands`] holds the subcommands; `main.rs` only dispatches.
 
+pub mod audit;
 pub mod catalog;
 pub mod cli;
 pub mod commands;

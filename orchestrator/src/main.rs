@@ -10,6 +10,7 @@ fn main() {
         Cmd::Status(args) => commands::status(args),
         Cmd::Report(args) => commands::report(args),
         Cmd::Clean(args) => commands::clean(args),
+        Cmd::Audit(args) => commands::audit(args),
         Cmd::Setup => commands::setup(),
     };
     match result {

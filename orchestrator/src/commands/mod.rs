@@ -6,6 +6,7 @@
 //! (locked, another experiment's, unreadable); 4 the Python environment
 //! could not be prepared; 130 stopped by Ctrl-C or SIGTERM.
 
+mod audit;
 mod clean;
 mod plan;
 mod report;
@@ -14,6 +15,7 @@ mod status;
 
 use std::path::{Path, PathBuf};
 
+pub use audit::audit;
 pub use clean::clean;
 pub use plan::plan;
 pub use report::report;

@@ -1,8 +1,8 @@
 //! Experiment files: the schema, `--set` overrides, and validation.
 //!
 //! [`load`] reads a YAML file into an [`Experiment`] or returns *every*
-//! problem it found, each with file, line, column and key. Nothing else in
-//! sweep reads YAML. The schema is documented in the README; in short:
+//! problem it found, each with file, line, column and key. The only other
+//! YAML sweep reads is a claims file (`audit::claims`), with the same tree. The schema is documented in the README; in short:
 //!
 //! ```yaml
 //! name: smoke

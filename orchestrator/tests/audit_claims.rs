@@ -1,0 +1,76 @@
+//! `sweep audit claims`: the shipped example's verdicts, and a bad file's
+//! errors naming line and key.
+
+mod common;
+use std::path::Path;
+
+use common::*;
+use serde_json::Value;
+
+#[test]
+fn the_example_file_flags_the_constructed_rows_only() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let sb = Sandbox::new();
+    let out_dir = sb.path().join("out");
+    let out = sb.run(&[
+        "audit",
+        "claims",
+        root.join("experiments/claims/example.yaml")
+            .to_str()
+            .unwrap(),
+        "--json",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let rows: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let consistent: Vec<bool> = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["consistent"].as_bool().unwrap())
+        .collect();
+    assert_eq!(consistent, [true, true, false, false]);
+    assert!(
+        rows[0]["consistent_under"]
+            .as_array()
+            .unwrap()
+            .contains(&Value::from("Welch, SD ddof=1"))
+    );
+    assert!(rows[2]["reproduced_with_n"]["n"].as_u64().unwrap() >= 9);
+    assert_eq!(rows[3]["grim"][0]["mean"], false);
+    let table = std::fs::read_to_string(out_dir.join("claims.md")).unwrap();
+    assert!(table.starts_with("| # | comparison |"), "{table}");
+    assert_eq!(table.lines().count(), 2 + 4);
+}
+
+#[test]
+fn a_bad_claims_file_names_line_and_key_and_writes_nothing() {
+    let sb = Sandbox::new();
+    let file = sb.path().join("claims.yaml");
+    std::fs::write(
+        &file,
+        "comparisons:\n  - a: {mean: 1, sd: 1, n: 1}\n    b: {mean: x, sd: 1, n: 5}\n    p: 0.5\n    decimals: {mean: 0, sd: 0}\n",
+    )
+    .unwrap();
+    let out_dir = sb.path().join("out");
+    let out = sb.run(&[
+        "audit",
+        "claims",
+        file.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = stderr(&out);
+    assert!(
+        err.contains("claims.yaml:2:") && err.contains("comparisons[0].a.n"),
+        "{err}"
+    );
+    assert!(
+        err.contains("claims.yaml:3:") && err.contains("comparisons[0].b.mean"),
+        "{err}"
+    );
+    assert!(err.contains("comparisons[0].decimals.p"), "{err}");
+    assert!(!out_dir.exists());
+}
