@@ -29,8 +29,9 @@ pub enum Cmd {
     Report(ReportArgs),
     /// Remove runs from a store.
     Clean(CleanArgs),
-    /// Reproducibility audits: `sweep audit claims FILE` checks printed
-    /// comparisons against their own summary statistics.
+    /// Reproducibility audits: `sweep audit STORE` checks a store is
+    /// complete, traceable and intact; `sweep audit claims FILE` checks
+    /// printed comparisons against their own summary statistics.
     Audit(AuditArgs),
     /// Create (if needed) the workers' Python environment and print its
     /// interpreter.
@@ -179,9 +180,19 @@ pub struct ReportArgs {
 }
 
 #[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct AuditArgs {
     #[command(subcommand)]
-    pub command: AuditCmd,
+    pub command: Option<AuditCmd>,
+    /// The store to audit.
+    #[arg(value_name = "STORE")]
+    pub store: Option<PathBuf>,
+    /// Print JSON instead of the summary.
+    #[arg(long)]
+    pub json: bool,
+    /// Where to write audit.md and audit.json [default: STORE/audit].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]

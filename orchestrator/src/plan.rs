@@ -295,7 +295,7 @@ pub fn merge(base: &mut Params, top: &Params) {
 
 /// Ten hex digits of SHA-256 over the canonical JSON of the spec: 40 bits,
 /// ample for the grid of one experiment.
-fn short_hash(spec: &Json) -> String {
+pub fn short_hash(spec: &Json) -> String {
     let digest = Sha256::digest(canonical_json(spec).as_bytes());
     digest.iter().take(5).map(|b| format!("{b:02x}")).collect()
 }

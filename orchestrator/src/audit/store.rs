@@ -1,0 +1,359 @@
+//! `sweep audit STORE`: whether a results store is complete, traceable and
+//! intact. Each check passes, warns or fails, with the evidence.
+//!
+//! - completeness: every job of the plan has a complete run; every group
+//!   (stage, env, method) has the same seeds; runs kept from older plans
+//!   are listed; every attempt recorded how it ended;
+//! - identity: each run's `job.json` spec hashes to its directory's id, so
+//!   no run was copied or edited in under another's name;
+//! - provenance: within each stage, one commit (dirty trees flagged with
+//!   their diff hash), one lock-file hash, one set of package versions, one
+//!   worker source hash; thread counts listed; manifests present;
+//! - integrity: the outputs' SHA-256 recorded when they were written still
+//!   match, and `metrics.parquet` re-ingested from `events.jsonl` is the
+//!   stored file byte for byte.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fs;
+
+use serde::Serialize;
+use serde_json::Value as Json;
+
+use crate::ingest::{Coords, metrics_parquet_of};
+use crate::plan::short_hash;
+use crate::provenance::sha256_hex;
+use crate::store::{PlanEntry, PlanFile, State, Store, StoreError, read_json};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Level {
+    Pass,
+    Warn,
+    Fail,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Check {
+    pub name: &'static str,
+    pub level: Level,
+    /// One line per finding; what was checked when it passes.
+    pub evidence: Vec<String>,
+}
+
+impl Check {
+    fn new(name: &'static str) -> Check {
+        Check {
+            name,
+            level: Level::Pass,
+            evidence: Vec::new(),
+        }
+    }
+
+    fn note(&mut self, level: Level, line: String) {
+        self.level = self.level.max(level);
+        self.evidence.push(line);
+    }
+}
+
+/// Every check of the store.
+pub fn audit(store: &Store) -> Result<Vec<Check>, StoreError> {
+    let plan = store.read_plan()?.expect("the caller checked plan.json");
+    Ok(vec![
+        completeness(store, &plan)?,
+        identity(store, &plan)?,
+        provenance(store, &plan)?,
+        integrity(store, &plan)?,
+    ])
+}
+
+fn group_of(j: &PlanEntry) -> String {
+    let mut parts = vec![j.stage.clone()];
+    parts.extend(j.env.clone());
+    parts.extend(j.method.clone());
+    parts.join(" ")
+}
+
+fn completeness(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
+    let mut c = Check::new("completeness");
+    let mut complete = 0;
+    for job in &plan.jobs {
+        match store.read_status(&job.id)? {
+            None => c.note(Level::Fail, format!("missing: {} (no run)", job.id)),
+            Some(s) if store.is_complete(&job.id, &s) => {
+                complete += 1;
+                for a in &s.attempts {
+                    if a.ended.is_none() || a.reason.is_none() {
+                        c.note(
+                            Level::Warn,
+                            format!("{}: attempt {} recorded no end", job.id, a.number),
+                        );
+                    }
+                }
+                if s.attempts.len() > 1 {
+                    let reasons: Vec<String> = s
+                        .attempts
+                        .iter()
+                        .map(|a| {
+                            a.reason
+                                .map(|r| format!("{r:?}").to_lowercase())
+                                .unwrap_or_else(|| "open".into())
+                        })
+                        .collect();
+                    c.evidence.push(format!(
+                        "{}: {} attempts ({})",
+                        job.id,
+                        s.attempts.len(),
+                        reasons.join(", ")
+                    ));
+                }
+            }
+            Some(s) if s.state == State::Succeeded => c.note(
+                Level::Fail,
+                format!(
+                    "incomplete: {} succeeded, but its outputs are missing or changed",
+                    job.id
+                ),
+            ),
+            Some(s) => {
+                let last = s.attempts.last();
+                c.note(
+                    Level::Fail,
+                    format!(
+                        "not done: {} is {:?} after {} attempt(s){}",
+                        job.id,
+                        s.state,
+                        s.attempts.len(),
+                        last.and_then(|a| a.message.clone())
+                            .map(|m| format!(": {m}"))
+                            .unwrap_or_default()
+                    )
+                    .to_lowercase(),
+                );
+            }
+        }
+    }
+    // Every group of one stage should hold the same seeds.
+    let mut seeds: BTreeMap<&str, BTreeMap<String, BTreeSet<u64>>> = BTreeMap::new();
+    for job in &plan.jobs {
+        seeds
+            .entry(&job.stage)
+            .or_default()
+            .entry(group_of(job))
+            .or_default()
+            .insert(job.seed);
+    }
+    for (stage, groups) in &seeds {
+        let distinct: BTreeSet<&BTreeSet<u64>> = groups.values().collect();
+        if distinct.len() > 1 {
+            for (group, s) in groups {
+                c.note(
+                    Level::Fail,
+                    format!("stage {stage}: {group} has seeds {s:?}"),
+                );
+            }
+        }
+    }
+    let ids: Vec<&str> = plan.jobs.iter().map(|j| j.id.as_str()).collect();
+    for s in store.superseded(&ids)? {
+        c.note(
+            Level::Warn,
+            format!("kept from an older plan (not reported): {}", s.id),
+        );
+    }
+    c.evidence.insert(
+        0,
+        format!("{complete} of {} planned runs complete", plan.jobs.len()),
+    );
+    Ok(c)
+}
+
+fn identity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
+    let mut c = Check::new("identity");
+    let mut checked = 0;
+    for job in &plan.jobs {
+        let path = store.run_dir(&job.id).join("job.json");
+        let Some(spec) = read_json::<Json>(&path)?.and_then(|j| j.get("spec").cloned()) else {
+            if store.read_status(&job.id)?.is_some() {
+                c.note(
+                    Level::Fail,
+                    format!("{}: job.json or its spec is missing", job.id),
+                );
+            }
+            continue;
+        };
+        checked += 1;
+        let hash = short_hash(&spec);
+        if !job.id.ends_with(&format!("-{hash}")) {
+            c.note(
+                Level::Fail,
+                format!("{}: its job.json spec hashes to {hash}: a run of another spec sits under this id", job.id),
+            );
+        }
+    }
+    c.evidence
+        .insert(0, format!("{checked} specs hash to their run ids"));
+    Ok(c)
+}
+
+/// The values of one provenance field across the runs of a stage.
+#[derive(Default)]
+struct Seen(BTreeMap<String, Vec<String>>);
+
+impl Seen {
+    fn add(&mut self, value: String, run: &str) {
+        self.0.entry(value).or_default().push(run.to_string());
+    }
+
+    fn report(&self, c: &mut Check, stage: &str, what: &str, level: Level) {
+        if self.0.len() > 1 {
+            for (value, runs) in &self.0 {
+                c.note(
+                    level,
+                    format!(
+                        "stage {stage}: {what} {value} in {} run(s), e.g. {}",
+                        runs.len(),
+                        runs[0]
+                    ),
+                );
+            }
+        }
+    }
+}
+
+fn provenance(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
+    let mut c = Check::new("provenance");
+    let mut stages: BTreeMap<&str, Vec<&PlanEntry>> = BTreeMap::new();
+    for job in &plan.jobs {
+        stages.entry(&job.stage).or_default().push(job);
+    }
+    let mut commits_seen = BTreeSet::new();
+    for (stage, jobs) in stages {
+        let (mut commits, mut locks, mut packages, mut sources, mut threads) = (
+            Seen::default(),
+            Seen::default(),
+            Seen::default(),
+            Seen::default(),
+            Seen::default(),
+        );
+        let mut dirty = Seen::default();
+        for job in jobs {
+            let Some(m) = read_json::<Json>(&store.run_dir(&job.id).join("manifest.json"))? else {
+                if store.read_status(&job.id)?.is_some() {
+                    c.note(Level::Fail, format!("{}: no manifest.json", job.id));
+                }
+                continue;
+            };
+            let text = |v: &Json| match v {
+                Json::Null => "(none)".to_string(),
+                Json::String(s) => s.clone(),
+                other => other.to_string(),
+            };
+            let git = &m["sweep"]["git"];
+            let commit = text(&git["commit"]);
+            if git["dirty"] == true {
+                let diff = text(&git["diff_sha256"]);
+                let tree = format!("{commit} with uncommitted changes (diff sha256 {diff})");
+                dirty.add(tree.clone(), &job.id);
+                commits.add(tree, &job.id);
+            } else {
+                commits.add(commit.clone(), &job.id);
+            }
+            commits_seen.insert(commit);
+            locks.add(text(&m["sweep"]["lock_file_sha256"]), &job.id);
+            packages.add(text(&m["worker"]["packages"]), &job.id);
+            sources.add(text(&m["worker"]["worker"]["source_sha256"]), &job.id);
+            threads.add(text(&m["threads"]), &job.id);
+        }
+        for (tree, runs) in &dirty.0 {
+            c.note(
+                Level::Warn,
+                format!(
+                    "stage {stage}: {} run(s) made from {tree}, e.g. {}",
+                    runs.len(),
+                    runs[0]
+                ),
+            );
+        }
+        commits.report(&mut c, stage, "commit", Level::Fail);
+        locks.report(&mut c, stage, "lock-file sha256", Level::Fail);
+        packages.report(&mut c, stage, "package versions", Level::Fail);
+        sources.report(&mut c, stage, "worker source sha256", Level::Fail);
+        threads.report(&mut c, stage, "threads", Level::Warn);
+    }
+    let list: Vec<&str> = commits_seen.iter().map(String::as_str).collect();
+    c.evidence
+        .insert(0, format!("commits: {}", list.join(", ")));
+    Ok(c)
+}
+
+fn integrity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
+    let mut c = Check::new("integrity");
+    let mut checked = 0;
+    for job in &plan.jobs {
+        let Some(status) = store.read_status(&job.id)? else {
+            continue;
+        };
+        if status.state != State::Succeeded {
+            continue;
+        }
+        let dir = store.run_dir(&job.id);
+        for (name, out) in &status.outputs {
+            match fs::read(dir.join(name)) {
+                Ok(bytes) if sha256_hex(&bytes) == out.sha256 => {}
+                Ok(_) => c.note(
+                    Level::Fail,
+                    format!(
+                        "{}: {name} changed since it was written (sha256 differs)",
+                        job.id
+                    ),
+                ),
+                Err(e) => c.note(Level::Fail, format!("{}: {name}: {e}", job.id)),
+            }
+        }
+        let coords = Coords {
+            id: &job.id,
+            stage: &job.stage,
+            env: job.env.as_deref(),
+            method: job.method.as_deref(),
+            seed: job.seed,
+        };
+        match (
+            metrics_parquet_of(&coords, &dir.join("events.jsonl")),
+            fs::read(dir.join("metrics.parquet")),
+        ) {
+            (Ok(fresh), Ok(stored)) if fresh == stored => checked += 1,
+            (Ok(_), Ok(_)) => c.note(
+                Level::Fail,
+                format!(
+                    "{}: metrics.parquet differs from events.jsonl re-ingested",
+                    job.id
+                ),
+            ),
+            (Err(e), _) => c.note(Level::Fail, format!("{}: events.jsonl: {e}", job.id)),
+            (_, Err(e)) => c.note(Level::Fail, format!("{}: metrics.parquet: {e}", job.id)),
+        }
+    }
+    c.evidence.insert(
+        0,
+        format!("{checked} runs' metrics re-ingested byte for byte"),
+    );
+    Ok(c)
+}
+
+/// `audit.md`: one section per check.
+pub fn markdown(store: &Store, checks: &[Check]) -> String {
+    let mut s = format!(
+        "# Audit of {}\n\n| check | result |\n|---|---|\n",
+        store.root.display()
+    );
+    for c in checks {
+        s.push_str(&format!("| {} | {:?} |\n", c.name, c.level));
+    }
+    for c in checks {
+        s.push_str(&format!("\n## {} — {:?}\n\n", c.name, c.level));
+        for line in &c.evidence {
+            s.push_str(&format!("- {line}\n"));
+        }
+    }
+    s
+}

@@ -1,0 +1,151 @@
+//! `sweep audit STORE` on a store of fixture runs: untouched it passes;
+//! each kind of damage fails the check that should catch it, with evidence.
+
+mod common;
+use std::path::Path;
+
+use common::*;
+use serde_json::Value;
+
+fn fresh_store() -> Sandbox {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0, 1]\nenvs: [a]\nmethods: [m1, m2]\n{worker}\n");
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    sb
+}
+
+/// The audit's exit code and its checks by name.
+fn audit(sb: &Sandbox) -> (Option<i32>, Value) {
+    let out = sb.run(&["audit", sb.store().to_str().unwrap(), "--json"]);
+    let checks: Value = serde_json::from_slice(&out.stdout).unwrap();
+    (out.status.code(), checks)
+}
+
+fn check<'a>(checks: &'a Value, name: &str) -> &'a Value {
+    checks
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == name)
+        .unwrap()
+}
+
+fn evidence(c: &Value) -> String {
+    c["evidence"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l.as_str().unwrap())
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn edit_json(path: &Path, f: impl FnOnce(&mut Value)) {
+    let mut v: Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    f(&mut v);
+    std::fs::write(path, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn an_untouched_store_passes_and_the_report_is_written() {
+    let sb = fresh_store();
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(0), "{checks:#}");
+    for c in checks.as_array().unwrap() {
+        assert_ne!(c["level"], "fail", "{c:#}");
+    }
+    assert!(
+        evidence(check(&checks, "integrity")).contains("4 runs' metrics re-ingested byte for byte")
+    );
+    let md = std::fs::read_to_string(sb.store().join("audit/audit.md")).unwrap();
+    assert!(md.contains("| completeness | Pass |"), "{md}");
+}
+
+#[test]
+fn a_deleted_run_fails_completeness() {
+    let sb = fresh_store();
+    let victim = sb.run_dirs().remove(0);
+    std::fs::remove_dir_all(&victim).unwrap();
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(1));
+    let c = check(&checks, "completeness");
+    assert_eq!(c["level"], "fail");
+    let name = victim.file_name().unwrap().to_str().unwrap();
+    assert!(evidence(c).contains(&format!("missing: {name}")), "{c:#}");
+}
+
+#[test]
+fn a_tampered_metrics_file_fails_integrity() {
+    let sb = fresh_store();
+    let run = sb.run_dirs().remove(1);
+    let path = run.join("metrics.parquet");
+    let mut bytes = std::fs::read(&path).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0xff;
+    std::fs::write(&path, bytes).unwrap();
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(1));
+    let c = check(&checks, "integrity");
+    assert_eq!(c["level"], "fail");
+    assert!(
+        evidence(c).contains("metrics.parquet changed since it was written"),
+        "{c:#}"
+    );
+}
+
+#[test]
+fn a_changed_lock_hash_or_another_commit_fails_provenance() {
+    for (field, value, words) in [
+        ("lock_file_sha256", "0000", "lock-file sha256"),
+        (
+            "git",
+            r#"{"commit": "abc123", "dirty": false}"#,
+            "commit abc123",
+        ),
+    ] {
+        let sb = fresh_store();
+        let run = sb.run_dirs().remove(0);
+        edit_json(&run.join("manifest.json"), |m| {
+            m["sweep"][field] = serde_json::from_str(value).unwrap_or(Value::from(value));
+        });
+        let (code, checks) = audit(&sb);
+        assert_eq!(code, Some(1), "{field}");
+        let c = check(&checks, "provenance");
+        assert_eq!(c["level"], "fail", "{field}: {c:#}");
+        assert!(evidence(c).contains(words), "{field}: {c:#}");
+    }
+}
+
+#[test]
+fn a_run_of_another_spec_under_an_id_fails_identity() {
+    let sb = fresh_store();
+    let run = sb.run_dirs().remove(0);
+    edit_json(&run.join("job.json"), |j| {
+        j["spec"]["params"] = serde_json::json!({"episodes": 7});
+    });
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(1));
+    let c = check(&checks, "identity");
+    assert_eq!(c["level"], "fail");
+    assert!(
+        evidence(c).contains("a run of another spec sits under this id"),
+        "{c:#}"
+    );
+}
+
+#[test]
+fn runs_kept_from_an_older_plan_are_listed() {
+    let sb = fresh_store();
+    let out = sb.sweep_run(&["--set", "params.episodes=4"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(0));
+    let c = check(&checks, "completeness");
+    assert_eq!(c["level"], "warn");
+    assert_eq!(
+        evidence(c).matches("kept from an older plan").count(),
+        4,
+        "{c:#}"
+    );
+}
