@@ -193,6 +193,13 @@ pub struct AuditArgs {
     /// Where to write audit.md and audit.json [default: STORE/audit].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Re-execute this many complete runs (evenly spaced over the plan) and
+    /// compare their episodes with the stored ones bit for bit.
+    #[arg(long, value_name = "K", default_value = "0")]
+    pub rerun: usize,
+    /// Re-run only each run's first N environment steps.
+    #[arg(long, value_name = "N")]
+    pub steps: Option<u64>,
 }
 
 #[derive(Debug, Subcommand)]

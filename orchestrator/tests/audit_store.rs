@@ -149,3 +149,49 @@ fn runs_kept_from_an_older_plan_are_listed() {
         "{c:#}"
     );
 }
+
+#[test]
+fn reruns_are_compared_bit_for_bit_and_a_noisy_worker_fails_determinism() {
+    let sb = fresh_store();
+    let out = sb.run(&[
+        "audit",
+        sb.store().to_str().unwrap(),
+        "--json",
+        "--rerun",
+        "2",
+    ]);
+    let checks: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(out.status.code(), Some(0), "{checks:#}");
+    let c = check(&checks, "determinism");
+    assert_eq!(c["level"], "pass", "{c:#}");
+    assert_eq!(
+        evidence(c).matches("identical bit for bit").count(),
+        2,
+        "{c:#}"
+    );
+
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {noisy: true}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let out = sb.run(&[
+        "audit",
+        sb.store().to_str().unwrap(),
+        "--json",
+        "--rerun",
+        "1",
+        "--steps",
+        "20",
+    ]);
+    let checks: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let c = check(&checks, "determinism");
+    assert_eq!(c["level"], "fail", "{c:#}");
+    let e = evidence(c);
+    assert!(
+        e.contains("episodes differ from episode 1 on (of 2)") && e.contains("largest |Δ return|"),
+        "{e}"
+    );
+    assert!(e.contains("first 20 steps"), "{e}");
+}

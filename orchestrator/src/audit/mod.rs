@@ -3,4 +3,5 @@
 //! their own summary statistics, for when only a paper is at hand.
 
 pub mod claims;
+pub mod determinism;
 pub mod store;

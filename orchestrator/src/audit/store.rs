@@ -41,7 +41,7 @@ pub struct Check {
 }
 
 impl Check {
-    fn new(name: &'static str) -> Check {
+    pub fn new(name: &'static str) -> Check {
         Check {
             name,
             level: Level::Pass,
@@ -49,7 +49,7 @@ impl Check {
         }
     }
 
-    fn note(&mut self, level: Level, line: String) {
+    pub fn note(&mut self, level: Level, line: String) {
         self.level = self.level.max(level);
         self.evidence.push(line);
     }

@@ -201,7 +201,7 @@ fn reap_leftovers(store: &store::Store) -> Result<(), Error> {
 }
 
 /// The argv jobs start with and the environment it needs.
-fn worker_command(
+pub(crate) fn worker_command(
     loaded: &super::Loaded,
     needed: bool,
 ) -> Result<(Vec<String>, Vec<(String, String)>), Error> {

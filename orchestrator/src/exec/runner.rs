@@ -183,7 +183,7 @@ async fn attempt(
     let (stdout, stderr) = (open("stdout.log")?, open("stderr.log")?);
     let mut argv = ctx.argv.clone();
     argv.push(run_dir.join("job.json").display().to_string());
-    let env = worker_env(ctx, job, run_dir, slot);
+    let env = worker_env(&ctx.env, job, run_dir, slot);
 
     let mut spawned = match process::spawn(&argv, run_dir, &env, stdout, stderr) {
         Ok(s) => s,
@@ -378,9 +378,16 @@ fn ingest(job: &Job, run_dir: &Path, status: &mut Status) -> Result<(), String> 
     Ok(())
 }
 
-fn worker_env(ctx: &Context, job: &Job, run_dir: &Path, slot: &Slot) -> Vec<(String, String)> {
+/// The environment a worker starts with: `extra` (e.g. `PYTHONPATH`),
+/// thread counts, hash seed, and where it runs.
+pub fn worker_env(
+    extra: &[(String, String)],
+    job: &Job,
+    run_dir: &Path,
+    slot: &Slot,
+) -> Vec<(String, String)> {
     let threads = job.resources.threads.to_string();
-    let mut env: Vec<(String, String)> = ctx.env.clone();
+    let mut env: Vec<(String, String)> = extra.to_vec();
     // Oversubscribed BLAS threads are the 12x slowdown measured in
     // research/: every worker gets exactly its thread count.
     for var in ["OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"] {
