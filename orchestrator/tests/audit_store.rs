@@ -195,3 +195,53 @@ fn reruns_are_compared_bit_for_bit_and_a_noisy_worker_fails_determinism() {
     );
     assert!(e.contains("first 20 steps"), "{e}");
 }
+
+#[test]
+fn methods_with_different_budgets_fail_protocol_parity() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0, 1]\nenvs: [a]\nmethods:\n  m1: {params: {episodes: 3}}\n  m2: {params: {episodes: 4}}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(1));
+    let c = check(&checks, "protocol parity");
+    assert_eq!(c["level"], "fail");
+    let e = evidence(c);
+    assert!(
+        e.contains("3 episodes for m1") && e.contains("4 episodes for m2"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_report_number_that_is_not_what_the_runs_give_fails_recompute() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0, 1, 2]\nenvs: [a]\nmethods: [r4, env_reward]\nparams: {episodes: 5}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let store = sb.store();
+    let out = sb.run(&["report", store.to_str().unwrap(), "--quiet", "--no-figures"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(0), "{checks:#}");
+    assert!(evidence(check(&checks, "recompute")).contains("recomputed to 1e-12"));
+
+    // A mean nudged in its 10th digit.
+    let path = store.join("report/summary.json");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut v: Value = serde_json::from_str(&text).unwrap();
+    let mean = &mut v["envs"][0]["methods"][0]["final_return"]["mean"];
+    let nudged = mean.as_f64().unwrap() * (1.0 + 1e-10);
+    *mean = Value::from(nudged);
+    std::fs::write(&path, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(1));
+    let c = check(&checks, "recompute");
+    assert_eq!(c["level"], "fail");
+    assert!(
+        evidence(c).contains(".envs[0].methods[0].final_return.mean: reported"),
+        "{c:#}"
+    );
+}

@@ -63,6 +63,7 @@ pub fn audit(store: &Store) -> Result<Vec<Check>, StoreError> {
         identity(store, &plan)?,
         provenance(store, &plan)?,
         integrity(store, &plan)?,
+        parity(store, &plan)?,
     ])
 }
 
@@ -337,6 +338,66 @@ fn integrity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
         0,
         format!("{checked} runs' metrics re-ingested byte for byte"),
     );
+    Ok(c)
+}
+
+/// Within each stage and environment, every method's runs must have had the
+/// same budget: environment steps and episodes (from the runs' `done`
+/// summaries). The report's AUC axis and correction family are stated.
+fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
+    let mut c = Check::new("protocol parity");
+    let mut budgets: BTreeMap<(String, String), BTreeMap<String, BTreeSet<String>>> =
+        BTreeMap::new();
+    for job in &plan.jobs {
+        let (Some(env), Some(method)) = (&job.env, &job.method) else {
+            continue;
+        };
+        let Some(summary) = store.done_summary(&job.id) else {
+            continue;
+        };
+        let budget = format!(
+            "{} steps, {} episodes",
+            summary["steps"], summary["episodes"]
+        );
+        budgets
+            .entry((job.stage.clone(), env.clone()))
+            .or_default()
+            .entry(budget)
+            .or_default()
+            .insert(method.clone());
+    }
+    for ((stage, env), by_budget) in &budgets {
+        if by_budget.len() > 1 {
+            for (budget, methods) in by_budget {
+                let list: Vec<&str> = methods.iter().map(String::as_str).collect();
+                c.note(
+                    Level::Fail,
+                    format!("stage {stage}, {env}: {budget} for {}", list.join(", ")),
+                );
+            }
+        } else if let Some((budget, _)) = by_budget.iter().next() {
+            c.evidence
+                .push(format!("stage {stage}, {env}: every method {budget}"));
+        }
+    }
+    if let Some(report) = read_json::<Json>(&store.root.join("report/summary.json"))? {
+        let o = &report["options"];
+        c.evidence.push(format!(
+            "report: {} test, {} correction over the comparisons with {}{}, final return over the last {} episodes",
+            o["test"].as_str().unwrap_or("?"),
+            o["correction"].as_str().unwrap_or("?"),
+            o["baseline"].as_str().unwrap_or("?"),
+            if o["oracle_in_family"] == true { " (the oracle's included)" } else { "" },
+            o["last"]
+        ));
+        for env in report["envs"].as_array().into_iter().flatten() {
+            c.evidence.push(format!(
+                "report: {} AUC over {}s",
+                env["env"].as_str().unwrap_or("?"),
+                env["auc_axis"].as_str().unwrap_or("?")
+            ));
+        }
+    }
     Ok(c)
 }
 

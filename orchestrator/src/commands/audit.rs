@@ -16,6 +16,7 @@ pub fn audit(args: AuditArgs) -> Result<i32, Error> {
             let mut checks = store_audit::audit(&st)?;
             let out = args.out.clone().unwrap_or_else(|| st.root.join("audit"));
             std::fs::create_dir_all(&out).map_err(store::io_err(&out))?;
+            checks.push(recompute(&st, &out)?);
             if args.rerun > 0 {
                 checks.push(determinism(&st, &out, args.rerun, args.steps)?);
             }
@@ -101,4 +102,118 @@ fn determinism(
         steps,
         &scratch,
     )?)
+}
+
+/// Recomputes the store's report (`STORE/report/summary.json`) with the
+/// options it records and compares every number to 1e-12. With integrity's
+/// byte-for-byte re-ingestion of the events, the report's numbers are then
+/// traced to the raw events.
+fn recompute(st: &store::Store, out: &Path) -> Result<store_audit::Check, Error> {
+    use serde_json::Value;
+    let mut c = store_audit::Check::new("recompute");
+    let path = st.root.join("report/summary.json");
+    let Some(stored) = store::read_json::<Value>(&path)? else {
+        c.evidence
+            .push("no report in the store (STORE/report/summary.json) to recompute".into());
+        return Ok(c);
+    };
+    let o = &stored["options"];
+    let text = |v: &Value| v.as_str().unwrap_or_default().to_string();
+    let metrics: Vec<String> = o["metrics"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(text)
+        .collect();
+    let axes: std::collections::BTreeSet<String> = stored["envs"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|e| text(&e["auc_axis"]))
+        .collect();
+    let scratch = out.join("recompute");
+    let args = crate::cli::ReportArgs {
+        store_pos: Some(st.root.clone()),
+        store: None,
+        baseline: text(&o["baseline"]),
+        oracle: text(&o["oracle"]),
+        oracle_in_family: o["oracle_in_family"].as_bool().unwrap_or(false),
+        metric: match metrics.as_slice() {
+            [m] => m.clone(),
+            _ => "both".into(),
+        },
+        alpha: o["alpha"].as_f64().unwrap_or(0.05),
+        correction: text(&o["correction"]).to_lowercase(),
+        test: if text(&o["test"]).starts_with("Student") {
+            "student"
+        } else {
+            "welch"
+        }
+        .into(),
+        last: o["last"].as_u64().unwrap_or(100) as usize,
+        auc_axis: if axes.len() == 1 {
+            axes.into_iter().next().unwrap()
+        } else {
+            "auto".into()
+        },
+        stage: stored["stage"].as_str().map(str::to_string),
+        out: Some(scratch.clone()),
+        format: "json".into(),
+        no_figures: true,
+        no_band: false,
+        smooth: 10,
+        bootstrap: o["bootstrap_resamples"].as_u64().unwrap_or(10_000) as usize,
+        seed: o["seed"].as_u64().unwrap_or(0),
+        quiet: true,
+    };
+    super::report(args)?;
+    let fresh: Value = store::read_json(&scratch.join("summary.json"))?.unwrap_or(Value::Null);
+    let mut differences = Vec::new();
+    compare("", &stored, &fresh, &mut differences);
+    if differences.is_empty() {
+        c.evidence.push(format!(
+            "every number of {} recomputed to 1e-12",
+            path.display()
+        ));
+    } else {
+        for d in differences.iter().take(50) {
+            c.note(store_audit::Level::Fail, d.clone());
+        }
+    }
+    Ok(c)
+}
+
+fn compare(at: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            for (k, va) in x {
+                if k == "sweep_active" {
+                    continue;
+                }
+                compare(
+                    &format!("{at}.{k}"),
+                    va,
+                    y.get(k).unwrap_or(&Value::Null),
+                    out,
+                );
+            }
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+            for (i, (va, vb)) in x.iter().zip(y).enumerate() {
+                compare(&format!("{at}[{i}]"), va, vb, out);
+            }
+        }
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (
+                x.as_f64().unwrap_or(f64::NAN),
+                y.as_f64().unwrap_or(f64::NAN),
+            );
+            if (x - y).abs() > 1e-12 * x.abs().max(1.0) {
+                out.push(format!("{at}: reported {x}, recomputed {y}"));
+            }
+        }
+        _ if a == b => {}
+        _ => out.push(format!("{at}: reported {a}, recomputed {b}")),
+    }
 }
