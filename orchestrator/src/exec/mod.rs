@@ -1,4 +1,5 @@
-//! Executing a plan: the per-job runner and the local executor.
+//! Executing a plan: the per-job runner, the local executor, and Slurm
+//! batch scripts.
 //!
 //! Executors run jobs and only *report* what happens as [`RunEvent`]s;
 //! progress bars, plain log lines and the final summary are consumers of the
@@ -9,6 +10,7 @@
 pub mod local;
 pub mod process;
 pub mod runner;
+pub mod slurm;
 
 use crate::store::EndReason;
 
