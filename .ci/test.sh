@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The whole test suite, from a fresh clone: builds sweep, builds the workers'
-# Python environment from the lock file (cached by its hash), then runs the
+# Python environment from the lock file (cached by its hash), starts a
+# private single-node Slurm (.ci/slurm.sh; stopped on exit), then runs the
 # Rust tests (unit, mechanics with fixture workers, the real smoke
-# experiment) and the Python tests.
+# experiment locally and through Slurm) and the Python tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -18,6 +19,14 @@ cargo build --release --locked --workspace --all-targets
 echo "== workers' Python environment"
 python="$("$CARGO_TARGET_DIR/release/sweep" setup)"
 echo "python: $python"
+
+echo "== single-node Slurm"
+slurm_dir="$(mktemp -d -t sweep-slurm.XXXXXX)"
+trap 'bash .ci/slurm.sh stop "$slurm_dir"; rm -rf "$slurm_dir"' EXIT
+SLURM_CONF="$(bash .ci/slurm.sh start "$slurm_dir")"
+export SLURM_CONF
+# The Slurm tests fail, rather than skip, if this Slurm is not reachable.
+export SWEEP_SLURM_TESTS=require
 
 echo "== Rust tests"
 cargo test --release --locked --workspace

@@ -29,9 +29,79 @@ pub enum Cmd {
     Report(ReportArgs),
     /// Remove runs from a store.
     Clean(CleanArgs),
+    /// Cancel what the store submitted to Slurm.
+    Cancel(CancelArgs),
     /// Create (if needed) the workers' Python environment and print its
     /// interpreter.
     Setup,
+    /// Run one task of a Slurm array (what the batch scripts call).
+    #[command(hide = true)]
+    Task(TaskArgs),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExecutorKind {
+    /// Worker processes on this machine.
+    Local,
+    /// Slurm job arrays, submitted with sbatch.
+    Slurm,
+}
+
+/// Where jobs run, and the Slurm site's options.
+#[derive(Debug, Args)]
+pub struct ExecutorArgs {
+    /// Where jobs run.
+    #[arg(long, value_enum, default_value = "local")]
+    pub executor: ExecutorKind,
+    /// Slurm partition.
+    #[arg(long, value_name = "NAME", help_heading = "Slurm")]
+    pub partition: Option<String>,
+    /// Slurm account.
+    #[arg(long, value_name = "NAME", help_heading = "Slurm")]
+    pub account: Option<String>,
+    /// Slurm quality of service.
+    #[arg(long, value_name = "NAME", help_heading = "Slurm")]
+    pub qos: Option<String>,
+    /// At most P tasks of an array at once (`--array=...%P`).
+    #[arg(long, value_name = "P", help_heading = "Slurm")]
+    pub array_parallelism: Option<u32>,
+    /// An extra `#SBATCH` line for every array, e.g. `--sbatch=--constraint=a100`. Repeatable.
+    #[arg(
+        long = "sbatch",
+        value_name = "ARG",
+        allow_hyphen_values = true,
+        help_heading = "Slurm"
+    )]
+    pub sbatch_args: Vec<String>,
+    /// The site's MaxArraySize (`scontrol show config`): arrays are split below it.
+    #[arg(long, value_name = "N", default_value = "1001", help_heading = "Slurm")]
+    pub max_array_size: usize,
+    /// Seconds before the time limit at which tasks are warned (USR1) to stop and be requeued.
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        default_value = "120",
+        help_heading = "Slurm"
+    )]
+    pub signal_seconds: u32,
+}
+
+#[derive(Debug, Args)]
+pub struct TaskArgs {
+    /// The array's task spec (STORE/slurm/NAME.json).
+    pub spec: PathBuf,
+    /// The array task index (`$SLURM_ARRAY_TASK_ID`).
+    #[arg(long)]
+    pub index: usize,
+}
+
+#[derive(Debug, Args)]
+pub struct CancelArgs {
+    /// The run store.
+    #[arg(value_name = "STORE")]
+    pub store_pos: Option<PathBuf>,
+    #[arg(long, value_name = "DIR", conflicts_with = "store_pos")]
+    pub store: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -70,6 +140,12 @@ pub struct RunArgs {
     /// Seconds between SIGTERM and SIGKILL when stopping a worker.
     #[arg(long, value_name = "SECONDS", default_value = "10")]
     pub grace: f64,
+    #[command(flatten)]
+    pub executor: ExecutorArgs,
+    /// Slurm: submit and return; `sweep status` and `sweep report` read the
+    /// store later, `sweep cancel` stops it.
+    #[arg(long)]
+    pub detach: bool,
 }
 
 #[derive(Debug, Args)]
@@ -79,6 +155,9 @@ pub struct PlanArgs {
     /// Print JSON for scripts.
     #[arg(long)]
     pub json: bool,
+    /// `--executor slurm`: print the batch scripts that `sweep run` would submit.
+    #[command(flatten)]
+    pub executor: ExecutorArgs,
 }
 
 #[derive(Debug, Args)]

@@ -10,7 +10,9 @@ fn main() {
         Cmd::Status(args) => commands::status(args),
         Cmd::Report(args) => commands::report(args),
         Cmd::Clean(args) => commands::clean(args),
+        Cmd::Cancel(args) => commands::cancel(args),
         Cmd::Setup => commands::setup(),
+        Cmd::Task(args) => commands::task(args),
     };
     match result {
         Ok(code) => std::process::exit(code),

@@ -19,7 +19,9 @@ use crate::config::{Axis, Experiment, Matcher, Params, Resources, RetryPolicy, S
 /// Version of the job spec and event protocol spoken with workers.
 pub const PROTOCOL: u32 = 1;
 
-#[derive(Debug, Clone, PartialEq)]
+/// Serializable so that a Slurm task reads exactly the job that was
+/// submitted (see `exec::slurm`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Job {
     pub id: String,
     pub stage: String,

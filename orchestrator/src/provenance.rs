@@ -47,7 +47,7 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct GitInfo {
     pub commit: String,
     pub dirty: bool,
@@ -87,16 +87,16 @@ pub fn git_info(dir: &Path) -> Option<GitInfo> {
 }
 
 /// Facts shared by every run of one `sweep run`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct SweepProvenance {
-    pub sweep_version: &'static str,
+    pub sweep_version: String,
     pub command_line: Vec<String>,
     pub sets: Vec<String>,
     pub git: Option<GitInfo>,
     pub lock_file_sha256: Option<String>,
     pub host: String,
     pub cpu: String,
-    pub os: &'static str,
+    pub os: String,
 }
 
 impl SweepProvenance {
@@ -106,7 +106,7 @@ impl SweepProvenance {
         sets: &[String],
     ) -> SweepProvenance {
         SweepProvenance {
-            sweep_version: env!("CARGO_PKG_VERSION"),
+            sweep_version: env!("CARGO_PKG_VERSION").into(),
             command_line: std::env::args().collect(),
             sets: sets.to_vec(),
             git: project_dir.and_then(git_info),
@@ -115,7 +115,7 @@ impl SweepProvenance {
                 .map(|b| sha256_hex(&b)),
             host: hostname(),
             cpu: cpu_model(),
-            os: std::env::consts::OS,
+            os: std::env::consts::OS.into(),
         }
     }
 }

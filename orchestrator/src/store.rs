@@ -460,7 +460,7 @@ impl Store {
         Ok(states)
     }
 
-    fn state_of(&self, job: &Job, status: &Status) -> JobState {
+    pub fn state_of(&self, job: &Job, status: &Status) -> JobState {
         if self.is_complete(&job.id, status) {
             return JobState::Done;
         }
@@ -582,6 +582,57 @@ impl Store {
         };
         matches!(file.try_lock_shared(), Err(fs::TryLockError::WouldBlock))
     }
+
+    /// Claims a run for this process: `Ok(Err(holder))` when another runner
+    /// (a local sweep, a Slurm task, a duplicate of one) has it now.
+    pub fn claim_run(
+        &self,
+        id: &str,
+        holder: &str,
+    ) -> Result<Result<RunClaim, String>, StoreError> {
+        let dir = self.run_dir(id);
+        fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+        Ok(try_lock_file(&dir.join("claim"), holder)?.map(|file| RunClaim { _file: file }))
+    }
+
+    /// Whether some process runs this run now.
+    pub fn run_is_claimed(&self, id: &str) -> bool {
+        let Ok(file) = File::open(self.run_dir(id).join("claim")) else {
+            return false;
+        };
+        matches!(file.try_lock_shared(), Err(fs::TryLockError::WouldBlock))
+    }
+}
+
+/// A run's claim, released when dropped or when its process dies.
+pub struct RunClaim {
+    _file: File,
+}
+
+/// An exclusive lock on `path`, which then names `holder`; `Ok(Err(who))`
+/// names the current holder when it is taken.
+fn try_lock_file(path: &Path, holder: &str) -> Result<Result<File, String>, StoreError> {
+    let mut file = fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)
+        .map_err(io_err(path))?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(fs::TryLockError::WouldBlock) => {
+            let who = fs::read_to_string(path)
+                .unwrap_or_default()
+                .trim()
+                .to_string();
+            return Ok(Err(who));
+        }
+        Err(fs::TryLockError::Error(e)) => return Err(io_err(path)(e)),
+    }
+    file.set_len(0).map_err(io_err(path))?;
+    file.write_all(holder.as_bytes()).map_err(io_err(path))?;
+    Ok(Ok(file))
 }
 
 /// An exclusive hold on a store, released when dropped (or when the process
@@ -593,37 +644,19 @@ pub struct StoreLock {
 impl StoreLock {
     pub fn acquire(store: &Store) -> Result<StoreLock, StoreError> {
         fs::create_dir_all(&store.root).map_err(io_err(&store.root))?;
-        let path = store.root.join("sweep.lock");
-        let mut file = fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .map_err(io_err(&path))?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(fs::TryLockError::WouldBlock) => {
-                let holder = fs::read_to_string(&path)
-                    .unwrap_or_default()
-                    .trim()
-                    .to_string();
-                return Err(StoreError::Locked {
-                    path: store.root.clone(),
-                    holder,
-                });
-            }
-            Err(fs::TryLockError::Error(e)) => return Err(io_err(&path)(e)),
-        }
         let holder = format!(
             "pid {} on {} since {}",
             std::process::id(),
             crate::provenance::hostname(),
             crate::provenance::now()
         );
-        file.set_len(0).map_err(io_err(&path))?;
-        file.write_all(holder.as_bytes()).map_err(io_err(&path))?;
-        Ok(StoreLock { _file: file })
+        match try_lock_file(&store.root.join("sweep.lock"), &holder)? {
+            Ok(file) => Ok(StoreLock { _file: file }),
+            Err(holder) => Err(StoreError::Locked {
+                path: store.root.clone(),
+                holder,
+            }),
+        }
     }
 }
 

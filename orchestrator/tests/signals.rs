@@ -210,3 +210,52 @@ fn leftovers_of_a_sigkilled_sweep_are_reaped_on_resume() {
         !alive(grandchild)
     });
 }
+
+#[test]
+fn a_checkpointing_worker_resumes_after_ctrl_c_and_after_asking_to_be_requeued() {
+    let sb = Sandbox::new();
+    // retries: 0, so an attempt counted as a failure would end the run.
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep_first: 60, checkpoint: true}\nretry: {retries: 0}\n{worker}\n",
+    );
+    let args = ["run", "exp.yaml", "--store", "store", "--progress", "plain"];
+    let mut child = sb.cmd(&args).spawn().unwrap();
+    wait_until("the worker", Duration::from_secs(20), || {
+        worker_pids(&sb).len() == 1
+    });
+    // Ctrl-C: sweep stops the worker, which checkpoints and exits 85.
+    kill(Pid::from_raw(child.id() as i32), Signal::SIGINT).unwrap();
+    assert_eq!(child.wait().unwrap().code(), Some(130));
+    let run = sb.run_dirs().remove(0);
+    let status = sb.status(&run);
+    assert_eq!(status["state"], "interrupted");
+    assert_eq!(status["attempts"][0]["reason"], "preempted");
+
+    // The next sweep resumes from the checkpoint (attempt 2 does not sleep).
+    let out = sb.run(&args);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let events = std::fs::read_to_string(run.join("events.jsonl")).unwrap();
+    assert!(events.contains("\"checkpoint_of_attempt\": 1"), "{events}");
+
+    // A worker that checkpoints on its own (here: told by a signal sweep
+    // did not send) is restarted at once, without spending the budget.
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep_first: 60, checkpoint: true}\nretry: {retries: 0}\n{worker}\n",
+    );
+    let child = sb.cmd(&args).spawn().unwrap();
+    wait_until("the worker", Duration::from_secs(20), || {
+        worker_pids(&sb).len() == 1
+    });
+    kill(Pid::from_raw(worker_pids(&sb)[0]), Signal::SIGTERM).unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let status = sb.status(&sb.run_dirs()[0]);
+    let reasons: Vec<&Value> = status["attempts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| &a["reason"])
+        .collect();
+    assert_eq!(reasons, ["preempted", "ok"]);
+}

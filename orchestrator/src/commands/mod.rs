@@ -4,21 +4,26 @@
 //! 0 everything asked for is done; 1 a job failed or was skipped;
 //! 2 bad input (experiment file, `--set`, `--only`); 3 store problem
 //! (locked, another experiment's, unreadable); 4 the Python environment
-//! could not be prepared; 130 stopped by Ctrl-C or SIGTERM.
+//! could not be prepared; 5 Slurm refused or could not be reached; 130
+//! stopped by Ctrl-C or SIGTERM. `sweep task` also exits 85 (requeue me).
 
+mod cancel;
 mod clean;
 mod plan;
 mod report;
 mod run;
 mod status;
+mod task;
 
 use std::path::{Path, PathBuf};
 
+pub use cancel::cancel;
 pub use clean::clean;
 pub use plan::plan;
 pub use report::report;
 pub use run::run;
 pub use status::status;
+pub use task::task;
 
 use crate::cli::ExperimentArgs;
 use crate::config::{self, ConfigError, ConfigErrors, Experiment, Matcher};
@@ -32,6 +37,7 @@ pub const EXIT_JOBS_FAILED: i32 = 1;
 pub const EXIT_BAD_INPUT: i32 = 2;
 pub const EXIT_STORE: i32 = 3;
 pub const EXIT_PYTHON: i32 = 4;
+pub const EXIT_SLURM: i32 = 5;
 pub const EXIT_INTERRUPTED: i32 = 130;
 
 #[derive(Debug, thiserror::Error)]
@@ -43,6 +49,8 @@ pub enum Error {
     #[error("{0}")]
     Python(#[from] PythonError),
     #[error("{0}")]
+    Slurm(#[from] crate::exec::slurm::Error),
+    #[error("{0}")]
     Usage(String),
 }
 
@@ -52,6 +60,9 @@ impl Error {
             Error::Config(_) | Error::Usage(_) => EXIT_BAD_INPUT,
             Error::Store(_) => EXIT_STORE,
             Error::Python(_) => EXIT_PYTHON,
+            Error::Slurm(crate::exec::slurm::Error::Store(_)) => EXIT_STORE,
+            Error::Slurm(crate::exec::slurm::Error::Script(_)) => EXIT_BAD_INPUT,
+            Error::Slurm(_) => EXIT_SLURM,
         }
     }
 

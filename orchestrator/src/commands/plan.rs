@@ -3,7 +3,8 @@
 use serde_json::json;
 
 use super::{EXIT_OK, Error, load};
-use crate::cli::PlanArgs;
+use crate::cli::{ExecutorKind, PlanArgs};
+use crate::exec::slurm::scripts;
 use crate::store::JobState;
 
 pub fn plan(args: PlanArgs) -> Result<i32, Error> {
@@ -25,6 +26,39 @@ pub fn plan(args: PlanArgs) -> Result<i32, Error> {
         .filter(|(j, _)| selected.contains(&j.id.as_str()))
         .collect();
     let count = |word: &str| rows.iter().filter(|(_, s)| s.word() == word).count();
+
+    if args.executor.executor == ExecutorKind::Slurm {
+        let to_run: Vec<&crate::plan::Job> = rows
+            .iter()
+            .filter(|(_, s)| s.needs_run())
+            .map(|(j, _)| *j)
+            .collect();
+        let root = std::path::absolute(&store.root).unwrap_or_else(|_| store.root.clone());
+        let arrays = scripts::arrays(
+            &loaded.exp.name,
+            &to_run,
+            &super::run::this_binary()?,
+            &root,
+            &super::run::slurm_options(&args.executor),
+        )
+        .map_err(crate::exec::slurm::Error::from)?;
+        for a in &arrays {
+            println!(
+                "# {}: stage {}, {} task(s); `sweep run --executor slurm` writes it to {}\n{}",
+                a.name,
+                a.stage,
+                a.tasks.len(),
+                a.script_file.display(),
+                a.script
+            );
+        }
+        eprintln!(
+            "sweep: {} job(s) to run in {} array(s); nothing submitted",
+            to_run.len(),
+            arrays.len()
+        );
+        return Ok(EXIT_OK);
+    }
 
     if args.json {
         let jobs: Vec<_> = rows

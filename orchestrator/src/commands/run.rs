@@ -7,10 +7,11 @@ use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 
 use super::{EXIT_INTERRUPTED, EXIT_JOBS_FAILED, EXIT_OK, Error, load};
-use crate::cli::RunArgs;
+use crate::cli::{ExecutorArgs, ExecutorKind, RunArgs};
 use crate::config::Worker;
 use crate::exec::local::{LocalExecutor, Summary};
-use crate::exec::runner::Context;
+use crate::exec::runner::{Context, Placement};
+use crate::exec::slurm::{self, client, records, scripts::SlurmOptions};
 use crate::plan::PROTOCOL;
 use crate::progress;
 use crate::provenance::SweepProvenance;
@@ -139,7 +140,19 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
         env,
         grace: Duration::from_secs_f64(args.grace),
         retries: args.retries,
+        placement: Placement::Local,
     });
+    if args.executor.executor == ExecutorKind::Slurm {
+        let failed_earlier = selected
+            .iter()
+            .filter(|j| matches!(state_of(&j.id), JobState::Failed(_)))
+            .map(|j| j.id.clone())
+            .collect();
+        return run_on_slurm(&args, &ctx, plan, &to_run, already_done, failed_earlier);
+    }
+    if args.detach {
+        return Err(Error::Usage("--detach is for --executor slurm".into()));
+    }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -172,6 +185,122 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
     })
 }
 
+/// The Slurm site options given on the command line.
+pub(crate) fn slurm_options(a: &ExecutorArgs) -> SlurmOptions {
+    SlurmOptions {
+        partition: a.partition.clone(),
+        account: a.account.clone(),
+        qos: a.qos.clone(),
+        array_parallelism: a.array_parallelism,
+        sbatch_args: a.sbatch_args.clone(),
+        max_array_size: a.max_array_size,
+        signal_seconds: a.signal_seconds,
+    }
+}
+
+/// The sweep binary tasks call: this one, so that tasks run the code that
+/// submitted them.
+pub(crate) fn this_binary() -> Result<std::path::PathBuf, Error> {
+    std::env::current_exe()
+        .map_err(|e| Error::Usage(format!("cannot find this sweep binary's path: {e}")))
+}
+
+/// Submits the jobs to run as Slurm arrays; with `--detach` returns, else
+/// follows them to the end (Ctrl-C cancels them and waits for their tasks
+/// to record how they stopped).
+fn run_on_slurm(
+    args: &RunArgs,
+    ctx: &Context,
+    plan: &crate::plan::Plan,
+    to_run: &[String],
+    already_done: usize,
+    failed_earlier: Vec<String>,
+) -> Result<i32, Error> {
+    let store = &ctx.store;
+    if to_run.is_empty() {
+        eprintln!("sweep: nothing to submit; {already_done} job(s) already done");
+        return Ok(if failed_earlier.is_empty() {
+            EXIT_OK
+        } else {
+            EXIT_JOBS_FAILED
+        });
+    }
+    let prepared = slurm::prepare(
+        ctx,
+        plan,
+        to_run,
+        &this_binary()?,
+        &slurm_options(&args.executor),
+    )
+    .map_err(slurm::Error::from)?;
+    let started = Instant::now();
+    let arrays = slurm::submit(store, &prepared)?;
+    let ids: Vec<String> = arrays.iter().map(|a| a.job_id.clone()).collect();
+    eprintln!(
+        "sweep: submitted {} job(s) as {} Slurm array(s): {}",
+        to_run.len(),
+        arrays.len(),
+        ids.join(", ")
+    );
+    if args.detach {
+        eprintln!(
+            "  follow with `sweep status {0}`, stop with `sweep cancel {0}`",
+            store.root.display()
+        );
+        return Ok(EXIT_OK);
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("tokio runtime");
+    let summary = runtime.block_on(async {
+        let (tx, rx) = mpsc::unbounded_channel();
+        let reporter = tokio::spawn(progress::report(args.progress, rx));
+        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+        let cancel_store = store.clone();
+        let cancel_ids = ids.clone();
+        let signals = tokio::spawn(async move {
+            use tokio::signal::unix::{SignalKind, signal};
+            let (Ok(mut int), Ok(mut term)) = (
+                signal(SignalKind::interrupt()),
+                signal(SignalKind::terminate()),
+            ) else {
+                return;
+            };
+            tokio::select! {
+                _ = int.recv() => {}
+                _ = term.recv() => {}
+            }
+            eprintln!("sweep: cancelling the Slurm arrays; waiting for their tasks to stop (again: leave them)");
+            let _ = store::atomic_write(&records::cancelled_path(&cancel_store), b"", true);
+            if let Err(e) = client::scancel(&cancel_ids) {
+                eprintln!("sweep: {e}");
+            }
+            stop_tx.send_replace(true);
+            tokio::select! {
+                _ = int.recv() => {}
+                _ = term.recv() => {}
+            }
+            std::process::exit(EXIT_INTERRUPTED);
+        });
+        let result = slurm::follow(store, plan, &arrays, already_done, tx, stop_rx).await;
+        signals.abort();
+        let _ = reporter.await;
+        result
+    })?;
+    let mut summary = summary;
+    summary.failed_earlier = failed_earlier;
+    print_summary(&summary, store, started.elapsed());
+    Ok(if summary.stopped || !summary.interrupted.is_empty() {
+        EXIT_INTERRUPTED
+    } else if summary.all_ok() {
+        EXIT_OK
+    } else {
+        EXIT_JOBS_FAILED
+    })
+}
+
 /// Kills processes that workers of a SIGKILLed sweep left behind on this
 /// host, in any run of the store (superseded ones too).
 fn reap_leftovers(store: &store::Store) -> Result<(), Error> {
@@ -186,6 +315,10 @@ fn reap_leftovers(store: &store::Store) -> Result<(), Error> {
             continue;
         };
         if status.state != State::Running || last.ended.is_some() || last.host != host {
+            continue;
+        }
+        // A live runner (e.g. a Slurm task on this host) holds the claim.
+        if store.run_is_claimed(&id) {
             continue;
         }
         if let Some(pid) = last.pid {
@@ -279,6 +412,7 @@ fn print_summary(s: &Summary, store: &store::Store, elapsed: Duration) {
         (s.failed_earlier.len(), "failed earlier and not rerun"),
         (s.skipped.len(), "skipped (a needed job failed)"),
         (s.interrupted.len(), "interrupted"),
+        (s.busy.len(), "left to another runner"),
         (s.not_started, "not started"),
     ] {
         if n > 0 {
@@ -304,6 +438,9 @@ fn print_summary(s: &Summary, store: &store::Store, elapsed: Duration) {
             "    logs: {}",
             store.run_dir(id).join("stderr.log").display()
         );
+    }
+    for (id, holder) in &s.busy {
+        eprintln!("  {id} is being run by {holder}");
     }
     if s.stopped || !s.interrupted.is_empty() {
         eprintln!("  run the same command again to resume");

@@ -1,4 +1,5 @@
-//! `sweep status STORE`: what a store holds, read from its files only.
+//! `sweep status STORE`: what a store holds, read from its files, and for
+//! what it submitted to Slurm, what `squeue` says is still queued.
 
 use std::collections::BTreeMap;
 
@@ -6,6 +7,7 @@ use serde_json::json;
 
 use super::{EXIT_OK, Error, existing_store};
 use crate::cli::StatusArgs;
+use crate::exec::slurm::{client, records};
 use crate::store::Store;
 
 pub fn status(args: StatusArgs) -> Result<i32, Error> {
@@ -17,9 +19,28 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
     let mut counts: BTreeMap<&'static str, usize> = BTreeMap::new();
     let mut failed = Vec::new();
     let mut running = Vec::new();
+    let submitted = records::Submitted::read(&store)?;
+    let queue = if submitted.arrays.is_empty() {
+        Ok(Vec::new())
+    } else {
+        client::queued(&submitted.job_ids())
+    };
+    let queued: &[client::QueuedTask] = queue.as_deref().unwrap_or(&[]);
     for job in &plan.jobs {
         let status = store.read_status(&job.id)?;
-        let word = store.condition(&job.id, status.as_ref(), active);
+        // A run a detached Slurm task works on holds its claim.
+        let live = active || store.run_is_claimed(&job.id);
+        let mut word = store.condition(&job.id, status.as_ref(), live);
+        if matches!(word, "pending" | "interrupted") {
+            let waiting = submitted.task_of(&job.id).is_some_and(|(array, index)| {
+                queued
+                    .iter()
+                    .any(|q| q.array_job_id == array.job_id && q.index == Some(index))
+            });
+            if waiting {
+                word = "queued on Slurm";
+            }
+        }
         *counts.entry(word).or_default() += 1;
         if word == "running" {
             running.push(job.id.clone());
@@ -51,6 +72,7 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
             "running": running,
             "failed": failed,
             "superseded": superseded,
+            "slurm": slurm_json(&submitted, &queue),
         });
         println!("{}", serde_json::to_string_pretty(&out).expect("json"));
         return Ok(EXIT_OK);
@@ -71,6 +93,9 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
             ""
         }
     );
+    for line in slurm_lines(&submitted, &queue) {
+        println!("{line}");
+    }
     for f in &failed {
         println!(
             "\nfailed {} after {} attempt(s): {}",
@@ -92,6 +117,63 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
         }
     }
     Ok(EXIT_OK)
+}
+
+type Queue = Result<Vec<client::QueuedTask>, client::SlurmError>;
+
+/// Per submitted array still known to Slurm: tasks per Slurm state.
+fn array_counts(
+    submitted: &records::Submitted,
+    queued: &[client::QueuedTask],
+) -> Vec<(String, String, usize, BTreeMap<String, usize>)> {
+    submitted
+        .arrays
+        .iter()
+        .map(|a| {
+            let mut states: BTreeMap<String, usize> = BTreeMap::new();
+            for q in queued.iter().filter(|q| q.array_job_id == a.job_id) {
+                *states.entry(q.state.to_lowercase()).or_default() += 1;
+            }
+            (a.name.clone(), a.job_id.clone(), a.tasks.len(), states)
+        })
+        .collect()
+}
+
+fn slurm_json(submitted: &records::Submitted, queue: &Queue) -> serde_json::Value {
+    if submitted.arrays.is_empty() {
+        return serde_json::Value::Null;
+    }
+    let arrays: Vec<_> = array_counts(submitted, queue.as_deref().unwrap_or(&[]))
+        .into_iter()
+        .map(|(name, job_id, tasks, states)| json!({"name": name, "job_id": job_id, "tasks": tasks, "queued": states}))
+        .collect();
+    json!({"arrays": arrays, "squeue_error": queue.as_ref().err().map(|e| e.to_string())})
+}
+
+fn slurm_lines(submitted: &records::Submitted, queue: &Queue) -> Vec<String> {
+    if submitted.arrays.is_empty() {
+        return Vec::new();
+    }
+    let mut lines = vec![String::new()];
+    if let Err(e) = queue {
+        lines.push(format!(
+            "Slurm: cannot ask squeue ({e}); states above are the store's alone"
+        ));
+        return lines;
+    }
+    for (name, job_id, tasks, states) in array_counts(submitted, queue.as_deref().unwrap_or(&[])) {
+        let now = if states.is_empty() {
+            "none queued".to_string()
+        } else {
+            states
+                .iter()
+                .map(|(s, n)| format!("{n} {s}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        lines.push(format!("Slurm job {job_id} ({name}, {tasks} tasks): {now}"));
+    }
+    lines
 }
 
 fn tail(store: &Store, id: &str, n: usize) -> Vec<String> {

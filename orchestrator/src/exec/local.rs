@@ -27,6 +27,8 @@ pub struct Summary {
     pub failed: Vec<String>,
     pub skipped: Vec<String>,
     pub interrupted: Vec<String>,
+    /// Jobs another runner had claimed (id, who), left to it.
+    pub busy: Vec<(String, String)>,
     /// Jobs never started because the sweep was stopped.
     pub not_started: usize,
     pub stopped: bool,
@@ -38,6 +40,8 @@ impl Summary {
             && self.failed_earlier.is_empty()
             && self.skipped.is_empty()
             && self.interrupted.is_empty()
+            && self.busy.is_empty()
+            && self.not_started == 0
             && !self.stopped
     }
 }
@@ -155,7 +159,8 @@ impl LocalExecutor {
                     summary.failed.push(id.clone());
                     finished_bad.insert(id);
                 }
-                Outcome::Interrupted => summary.interrupted.push(id),
+                Outcome::Interrupted | Outcome::Requeue => summary.interrupted.push(id),
+                Outcome::Busy(holder) => summary.busy.push((id, holder)),
             }
         }
         summary.stopped = *cancel_rx.borrow() != Cancel::None;

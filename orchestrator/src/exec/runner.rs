@@ -11,10 +11,13 @@ use serde_json::json;
 use tokio::sync::{mpsc, watch};
 
 use super::process::{self, Exit};
+use super::slurm::client::SlurmTask;
 use super::{Cancel, RunEvent};
 use crate::plan::Job;
 use crate::provenance::{self, SweepProvenance, sha256_hex};
-use crate::store::{self, Attempt, EndReason, OutputFile, State, Status, Store, StoreError};
+use crate::store::{
+    self, Attempt, EndReason, JobState, OutputFile, State, Status, Store, StoreError,
+};
 use crate::worker::{self, EventTail, exit};
 
 /// What every job of one sweep shares.
@@ -30,14 +33,29 @@ pub struct Context {
     pub grace: Duration,
     /// Overrides every job's `retry.retries`.
     pub retries: Option<u32>,
+    /// Where jobs run: recorded in manifests, and deciding what a
+    /// checkpointed worker's exit 85 leads to.
+    pub placement: Placement,
+}
+
+#[derive(Debug, Clone)]
+pub enum Placement {
+    /// This machine: a worker that checkpointed is restarted at once.
+    Local,
+    /// A Slurm task: a worker that checkpointed ends the task, to be requeued.
+    Slurm(SlurmTask),
 }
 
 /// The last word on one job in this sweep.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Outcome {
     Succeeded,
     Failed,
     Interrupted,
+    /// The worker checkpointed and asked to continue in a new allocation.
+    Requeue,
+    /// Another runner holds the run's claim (named here); left alone.
+    Busy(String),
 }
 
 /// Where a slot's worker runs: its slot number and the GPUs it may use.
@@ -56,11 +74,29 @@ pub async fn run_job(
     events: mpsc::UnboundedSender<RunEvent>,
 ) -> Result<Outcome, StoreError> {
     let run_dir = ctx.store.run_dir(&job.id);
+    // One runner per run, however it was scheduled: a duplicated or
+    // requeued Slurm task, or a local sweep beside a detached one, finds
+    // the claim held, or the run already finished, and leaves it alone.
+    let holder = match &ctx.placement {
+        Placement::Local => format!("pid {} on {}", std::process::id(), ctx.provenance.host),
+        Placement::Slurm(t) => format!("Slurm task {} on {}", t.name(), ctx.provenance.host),
+    };
+    let _claim = match ctx.store.claim_run(&job.id, &holder)? {
+        Ok(claim) => claim,
+        Err(other) => return Ok(Outcome::Busy(other)),
+    };
     fs::create_dir_all(run_dir.join("artifacts")).map_err(store::io_err(&run_dir))?;
     let mut status = ctx
         .store
         .read_status(&job.id)?
         .unwrap_or_else(|| Status::new(&job.id));
+    match ctx.store.state_of(&job, &status) {
+        JobState::Done => return Ok(Outcome::Succeeded),
+        // Only a duplicated task gets here: executors never hand over a
+        // run whose retry budget is spent (`--retries` may grant more).
+        JobState::Failed(_) if ctx.retries.is_none() => return Ok(Outcome::Failed),
+        _ => {}
+    }
     // A run left `running` belongs to a sweep that died: close its attempt.
     if let Some(last) = status.attempts.last_mut() {
         if last.ended.is_none() {
@@ -119,15 +155,27 @@ pub async fn run_job(
         a.message = message.clone();
         status.state = match reason {
             EndReason::Ok => State::Succeeded,
-            EndReason::Interrupted => State::Interrupted,
+            EndReason::Interrupted | EndReason::Preempted => State::Interrupted,
             _ => State::Failed,
         };
         write_manifest(&ctx, &job, &run_dir, &status, &tail, &slot)?;
         store::write_json(&run_dir.join("status.json"), &status, true)?;
 
         let bad_spec = reason == EndReason::BadSpec;
-        let retrying = status.state == State::Failed && !bad_spec && status.failures() <= retries
-            || reason == EndReason::Preempted && preemptions(&status) <= MAX_REQUEUES;
+        let requeue = reason == EndReason::Preempted && preemptions(&status) <= MAX_REQUEUES;
+        if requeue && matches!(ctx.placement, Placement::Slurm(_)) {
+            let _ = events.send(RunEvent::Finished {
+                id: job.id.clone(),
+                attempt: number,
+                reason,
+                message,
+                seconds,
+                retrying: true,
+            });
+            return Ok(Outcome::Requeue);
+        }
+        let retrying =
+            status.state == State::Failed && !bad_spec && status.failures() <= retries || requeue;
         let _ = events.send(RunEvent::Finished {
             id: job.id.clone(),
             attempt: number,
@@ -138,9 +186,10 @@ pub async fn run_job(
         });
         match status.state {
             State::Succeeded => return Ok(Outcome::Succeeded),
+            // A checkpointed worker (interrupted, resumable) goes on at once.
+            _ if retrying => {}
             State::Interrupted => return Ok(Outcome::Interrupted),
-            _ if !retrying => return Ok(Outcome::Failed),
-            _ => {}
+            _ => return Ok(Outcome::Failed),
         }
         if reason != EndReason::Preempted {
             tokio::select! {
@@ -152,9 +201,9 @@ pub async fn run_job(
 }
 
 /// Requeues of a checkpointing worker that don't spend the retry budget.
-const MAX_REQUEUES: usize = 20;
+pub const MAX_REQUEUES: usize = 20;
 
-fn preemptions(status: &Status) -> usize {
+pub fn preemptions(status: &Status) -> usize {
     status
         .attempts
         .iter()
@@ -249,6 +298,16 @@ async fn attempt(
     };
     tail.poll(&events_path);
     let exit = exit_status.map(process::exit_of);
+    // Slurm signals every process of a job at once (scancel, requeue, time
+    // limit): a worker can die of that SIGTERM a moment before the runner
+    // sees its own, which must not count as the worker's failure.
+    if stopped_for.is_none() && matches!(exit, Some(Exit::Signal(2 | 15))) {
+        let _ =
+            tokio::time::timeout(Duration::from_secs(1), wait_for(cancel, Cancel::Graceful)).await;
+        if *cancel.borrow() != Cancel::None {
+            stopped_for = Some(EndReason::Interrupted);
+        }
+    }
     {
         let a = status.attempts.last_mut().expect("pushed");
         match exit {
@@ -256,6 +315,13 @@ async fn attempt(
             Some(Exit::Signal(s)) => a.signal = Some(s),
             None => {}
         }
+    }
+    if stopped_for == Some(EndReason::Interrupted) && exit == Some(Exit::Code(exit::REQUEUE)) {
+        return Ok((
+            EndReason::Preempted,
+            Some("stopped; the worker checkpointed (exit 85) and resumes from it".into()),
+            tail,
+        ));
     }
     if let Some(reason) = stopped_for {
         let msg = match reason {
@@ -460,7 +526,17 @@ fn write_manifest(
         "device": job.device(),
         "gpus": slot.gpus,
         "seed": job.seed,
-        "executor": {"kind": "local", "slot": slot.index},
+        "executor": match &ctx.placement {
+            Placement::Local => json!({"kind": "local", "slot": slot.index}),
+            Placement::Slurm(task) => json!({
+                "kind": "slurm",
+                "job_id": task.job_id,
+                "array_job_id": task.array_job_id,
+                "array_task_id": task.array_task_id,
+                "node": task.node,
+                "restart_count": task.restart_count,
+            }),
+        },
     });
     store::write_json(&run_dir.join("manifest.json"), &manifest, false)
 }

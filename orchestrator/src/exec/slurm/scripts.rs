@@ -1,11 +1,12 @@
-//! Slurm batch scripts for a plan: one job array per stage and resource
-//! shape, chunked below the site's `MaxArraySize`, each task running one
-//! job of the store through `sweep task`.
+//! Batch scripts: one job array per stage and resource shape, chunked
+//! below the site's `MaxArraySize`, each task running one job of the store
+//! through `sweep task`.
 //!
-//! Only sweep's own words and checked values reach the script: names are
-//! reduced to `[A-Za-z0-9_.-]`, paths must be free of whitespace and
-//! quotes (sbatch reads `#SBATCH` lines itself, not through a shell), and
-//! the task's command line is shell-quoted.
+//! Only sweep's own words and checked values reach a script: names are
+//! reduced to `[A-Za-z0-9_.-]`, site names and paths with other characters
+//! are refused (sbatch reads `#SBATCH` lines itself, not through a shell),
+//! and the task's command line is shell-quoted. Nothing from the
+//! experiment file is in a script but job ids, which are already safe.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -16,7 +17,7 @@ use crate::config::Resources;
 use crate::plan::Job;
 
 /// Site options from the command line.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct SlurmOptions {
     pub partition: Option<String>,
     pub account: Option<String>,
@@ -39,9 +40,25 @@ pub struct ArrayScript {
     pub stage: String,
     /// `tasks[i]` is the job id that array task `i` runs.
     pub tasks: Vec<String>,
-    /// Where the task list is written, read by `sweep task`.
-    pub tasks_file: PathBuf,
+    /// Where the task spec goes (`spec::TaskSpec`), read by `sweep task`.
+    pub spec_file: PathBuf,
+    /// Where the script itself goes.
+    pub script_file: PathBuf,
     pub script: String,
+}
+
+impl Default for SlurmOptions {
+    fn default() -> Self {
+        SlurmOptions {
+            partition: None,
+            account: None,
+            qos: None,
+            array_parallelism: None,
+            sbatch_args: Vec::new(),
+            max_array_size: 1001,
+            signal_seconds: 120,
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -73,7 +90,10 @@ pub fn arrays(
     }
     for (flag, value) in site_names(opts) {
         if safe_name(value) != *value {
-            return Err(ScriptError::UnsafeName { flag, value: value.clone() });
+            return Err(ScriptError::UnsafeName {
+                flag,
+                value: value.clone(),
+            });
         }
     }
     if let Some(arg) = opts.sbatch_args.iter().find(|a| a.contains(['\n', '\r'])) {
@@ -98,16 +118,22 @@ pub fn arrays(
     for ((_, stage, _), group) in groups {
         for part in group.chunks(chunk) {
             let k = per_stage.entry(stage.clone()).or_default();
-            let name = format!("sweep-{}-{}-{}", safe_name(experiment), safe_name(&stage), k);
+            let name = format!(
+                "sweep-{}-{}-{}",
+                safe_name(experiment),
+                safe_name(&stage),
+                k
+            );
             *k += 1;
-            let tasks_file = store.join("slurm").join(format!("{name}.tasks"));
-            let script = render(&name, part, sweep, store, &tasks_file, opts);
+            let spec_file = store.join("slurm").join(format!("{name}.json"));
+            let script = render(&name, part, sweep, store, &spec_file, opts);
             out.push(ArrayScript {
-                name,
                 stage: stage.clone(),
                 tasks: part.iter().map(|j| j.id.clone()).collect(),
-                tasks_file,
+                script_file: store.join("slurm").join(format!("{name}.sbatch")),
+                spec_file,
                 script,
+                name,
             });
         }
     }
@@ -139,7 +165,7 @@ fn render(
     jobs: &[&Job],
     sweep: &Path,
     store: &Path,
-    tasks_file: &Path,
+    spec_file: &Path,
     opts: &SlurmOptions,
 ) -> String {
     let r = &jobs[0].resources;
@@ -161,7 +187,10 @@ fn render(
     if let Some(limit) = r.time_limit {
         // Slurm's limit leaves room past the runner's own, so that the
         // runner, not Slurm, ends an over-long attempt and records why.
-        directive(format!("--time={}", slurm_time(limit + Duration::from_secs(300))));
+        directive(format!(
+            "--time={}",
+            slurm_time(limit + Duration::from_secs(300))
+        ));
     }
     if r.gpus > 0 {
         directive(format!("--gpus-per-task={}", r.gpus));
@@ -180,16 +209,14 @@ fn render(
     let argv = [
         sweep.display().to_string(),
         "task".into(),
-        "--store".into(),
-        store.display().to_string(),
-        "--tasks".into(),
-        tasks_file.display().to_string(),
+        spec_file.display().to_string(),
     ];
     let quoted: Vec<String> = argv.iter().map(|a| shell_quote(a)).collect();
     let _ = writeln!(
         s,
-        "\n# The runner forwards USR1 to the worker, which checkpoints and exits 85\n\
-         # (requeue); `exec` makes it the batch step's main process.\n\
+        "\n# `exec`: sweep gets the USR1 warning itself; it stops the worker\n\
+         # (SIGTERM: a checkpointing worker saves and exits 85) and exits 85\n\
+         # to be requeued (RequeueExit=85).\n\
          exec {} --index \"$SLURM_ARRAY_TASK_ID\"",
         quoted.join(" ")
     );
@@ -240,7 +267,10 @@ pub fn shell_quote(s: &str) -> String {
 
 fn check_path(what: &'static str, p: &Path) -> Result<(), ScriptError> {
     let text = p.display().to_string();
-    if text.chars().any(|c| c.is_whitespace() || "'\"\\`$".contains(c)) {
+    if text
+        .chars()
+        .any(|c| c.is_whitespace() || "'\"\\`$".contains(c))
+    {
         return Err(ScriptError::UnsafePath { what, path: text });
     }
     Ok(())
@@ -278,7 +308,6 @@ mod tests {
     fn opts(max: usize) -> SlurmOptions {
         SlurmOptions {
             max_array_size: max,
-            signal_seconds: 120,
             ..Default::default()
         }
     }
@@ -290,8 +319,16 @@ mod tests {
             .chain([job("collect.0", "collect", 1)])
             .collect();
         let refs: Vec<&Job> = jobs.iter().collect();
-        let a = arrays("exp", &refs, Path::new("/bin/sweep"), Path::new("/s"), &opts(4)).unwrap();
-        let shape: Vec<(&str, usize)> = a.iter().map(|x| (x.name.as_str(), x.tasks.len())).collect();
+        let a = arrays(
+            "exp",
+            &refs,
+            Path::new("/bin/sweep"),
+            Path::new("/s"),
+            &opts(4),
+        )
+        .unwrap();
+        let shape: Vec<(&str, usize)> =
+            a.iter().map(|x| (x.name.as_str(), x.tasks.len())).collect();
         // MaxArraySize 4: indices 0..=2, so chunks of 3.
         assert_eq!(
             shape,
@@ -317,7 +354,14 @@ mod tests {
             sbatch_args: vec!["--exclusive".into()],
             ..opts(1001)
         };
-        let a = arrays("my exp", &[&j], Path::new("/bin/sweep"), Path::new("/s"), &o).unwrap();
+        let a = arrays(
+            "my exp",
+            &[&j],
+            Path::new("/bin/sweep"),
+            Path::new("/s"),
+            &o,
+        )
+        .unwrap();
         let s = &a[0].script;
         for line in [
             "#SBATCH --job-name=sweep-my_exp-train-0",
@@ -331,7 +375,7 @@ mod tests {
             "#SBATCH --signal=B:USR1@120",
             "#SBATCH --requeue",
             "#SBATCH --exclusive",
-            "exec /bin/sweep task --store /s --tasks /s/slurm/sweep-my_exp-train-0.tasks --index \"$SLURM_ARRAY_TASK_ID\"",
+            "exec /bin/sweep task /s/slurm/sweep-my_exp-train-0.json --index \"$SLURM_ARRAY_TASK_ID\"",
         ] {
             assert!(s.lines().any(|l| l == line), "missing {line:?} in\n{s}");
         }
@@ -339,7 +383,11 @@ mod tests {
 
     #[test]
     fn different_resources_split_a_stage() {
-        let jobs = [job("a", "train", 1), job("b", "train", 2), job("c", "train", 1)];
+        let jobs = [
+            job("a", "train", 1),
+            job("b", "train", 2),
+            job("c", "train", 1),
+        ];
         let refs: Vec<&Job> = jobs.iter().collect();
         let a = arrays("e", &refs, Path::new("/b"), Path::new("/s"), &opts(100)).unwrap();
         assert_eq!(a.len(), 2);
@@ -350,12 +398,28 @@ mod tests {
     #[test]
     fn unsafe_paths_are_refused_and_words_quoted() {
         let j = job("a", "train", 1);
-        let err = arrays("e", &[&j], Path::new("/b"), Path::new("/my store"), &opts(10)).unwrap_err();
-        assert!(err.to_string().contains("`/my store` has whitespace"), "{err}");
-        let bad = SlurmOptions { account: Some("p;rm -rf".into()), ..opts(10) };
+        let err = arrays(
+            "e",
+            &[&j],
+            Path::new("/b"),
+            Path::new("/my store"),
+            &opts(10),
+        )
+        .unwrap_err();
+        assert!(
+            err.to_string().contains("`/my store` has whitespace"),
+            "{err}"
+        );
+        let bad = SlurmOptions {
+            account: Some("p;rm -rf".into()),
+            ..opts(10)
+        };
         let err = arrays("e", &[&j], Path::new("/b"), Path::new("/s"), &bad).unwrap_err();
         assert!(err.to_string().starts_with("--account `p;rm -rf`"), "{err}");
-        let bad = SlurmOptions { sbatch_args: vec!["--x\nrm -rf /".into()], ..opts(10) };
+        let bad = SlurmOptions {
+            sbatch_args: vec!["--x\nrm -rf /".into()],
+            ..opts(10)
+        };
         assert!(arrays("e", &[&j], Path::new("/b"), Path::new("/s"), &bad).is_err());
         assert_eq!(shell_quote("plain/path-1.2"), "plain/path-1.2");
         assert_eq!(shell_quote("it's"), r"'it'\''s'");

@@ -1,0 +1,266 @@
+//! The Slurm executor: the jobs to run become job arrays (`scripts`), whose
+//! tasks each run one job through `sweep task` — the same runner the local
+//! executor uses, so a run's files are the same however it ran. The
+//! submitting sweep either returns (`--detach`) or follows the arrays to
+//! the end, reading progress from the store and `squeue` (`client`).
+//!
+//! Later stages are submitted at once with an `afterany` dependency on the
+//! arrays holding what they need; a task whose needs did not succeed
+//! records nothing and exits 1 (the local executor's "skipped").
+
+pub mod client;
+pub mod records;
+pub mod scripts;
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::path::Path;
+use std::time::Duration;
+
+use tokio::sync::mpsc;
+
+use super::RunEvent;
+use super::local::Summary;
+use super::runner::Context;
+use crate::plan::{Job, Plan};
+use crate::store::{self, State, Store, StoreError};
+use crate::worker::EventTail;
+use client::SlurmError;
+use records::{Submitted, SubmittedArray, TaskSpec};
+use scripts::{ArrayScript, ScriptError, SlurmOptions};
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("{0}")]
+    Script(#[from] ScriptError),
+    #[error("{0}")]
+    Slurm(#[from] SlurmError),
+    #[error("{0}")]
+    Store(#[from] StoreError),
+}
+
+/// An array ready to submit: its script and the spec its tasks read.
+pub struct Prepared {
+    pub array: ArrayScript,
+    pub spec: TaskSpec,
+}
+
+/// Scripts and task specs for `to_run` (ids in plan order); writes nothing.
+pub fn prepare(
+    ctx: &Context,
+    plan: &Plan,
+    to_run: &[String],
+    sweep_bin: &Path,
+    opts: &SlurmOptions,
+) -> Result<Vec<Prepared>, ScriptError> {
+    let by_id: HashMap<&str, &Job> = plan.jobs.iter().map(|j| (j.id.as_str(), j)).collect();
+    let jobs: Vec<&Job> = to_run.iter().map(|id| by_id[id.as_str()]).collect();
+    let store = std::path::absolute(&ctx.store.root).unwrap_or_else(|_| ctx.store.root.clone());
+    let arrays = scripts::arrays(&ctx.experiment, &jobs, sweep_bin, &store, opts)?;
+    Ok(arrays
+        .into_iter()
+        .map(|array| {
+            let tasks: Vec<Job> = array
+                .tasks
+                .iter()
+                .map(|id| by_id[id.as_str()].clone())
+                .collect();
+            let needs = tasks
+                .iter()
+                .flat_map(|j| &j.needs)
+                .map(|n| (n.clone(), by_id[n.as_str()].clone()))
+                .collect();
+            let spec = TaskSpec {
+                store: store.clone(),
+                experiment: ctx.experiment.clone(),
+                array: array.name.clone(),
+                provenance: ctx.provenance.clone(),
+                argv: ctx.argv.clone(),
+                env: ctx.env.clone(),
+                grace_seconds: ctx.grace.as_secs_f64(),
+                retries: ctx.retries,
+                jobs: tasks,
+                needs,
+            };
+            Prepared { array, spec }
+        })
+        .collect())
+}
+
+/// Writes each array's spec and script and submits it, after the arrays
+/// holding what it needs. `submitted.json` is updated after every
+/// `sbatch`, so a failure part-way leaves a record of what is queued.
+pub fn submit(store: &Store, prepared: &[Prepared]) -> Result<Vec<SubmittedArray>, Error> {
+    let dir = records::dir(store);
+    let logs = dir.join("logs");
+    std::fs::create_dir_all(&logs).map_err(store::io_err(&logs))?;
+    let cancelled = records::cancelled_path(store);
+    if cancelled.exists() {
+        std::fs::remove_file(&cancelled).map_err(store::io_err(&cancelled))?;
+    }
+    let mut record = Submitted::read(store)?;
+    let mut done: Vec<SubmittedArray> = Vec::new();
+    for p in prepared {
+        store::write_json(&p.array.spec_file, &p.spec, true)?;
+        store::atomic_write(&p.array.script_file, p.array.script.as_bytes(), true)?;
+        let needs: BTreeSet<&str> = p
+            .spec
+            .jobs
+            .iter()
+            .flat_map(|j| j.needs.iter().map(String::as_str))
+            .collect();
+        let after: Vec<String> = done
+            .iter()
+            .filter(|a| a.tasks.iter().any(|t| needs.contains(t.as_str())))
+            .map(|a| a.job_id.clone())
+            .collect();
+        let job_id = client::sbatch(&p.array.script_file, &after)?;
+        let submitted = SubmittedArray {
+            name: p.array.name.clone(),
+            stage: p.array.stage.clone(),
+            job_id,
+            tasks: p.array.tasks.clone(),
+            submitted: crate::provenance::now(),
+            after,
+        };
+        record.arrays.push(submitted.clone());
+        record.write(store)?;
+        done.push(submitted);
+    }
+    Ok(done)
+}
+
+/// Follows submitted arrays until Slurm holds none of their tasks,
+/// reporting what the tasks write to the store. `stop` is set once the
+/// user asked to stop (the caller cancels the arrays); the arrays are then
+/// followed until their tasks have recorded how they ended.
+pub async fn follow(
+    store: &Store,
+    plan: &Plan,
+    arrays: &[SubmittedArray],
+    already_done: usize,
+    events: mpsc::UnboundedSender<RunEvent>,
+    mut stop: tokio::sync::watch::Receiver<bool>,
+) -> Result<Summary, Error> {
+    let by_id: HashMap<&str, &Job> = plan.jobs.iter().map(|j| (j.id.as_str(), j)).collect();
+    let ids: Vec<String> = arrays.iter().flat_map(|a| a.tasks.clone()).collect();
+    let job_ids: Vec<String> = arrays.iter().map(|a| a.job_id.clone()).collect();
+    let _ = events.send(RunEvent::Plan {
+        total: plan.jobs.len(),
+        to_run: ids.len(),
+        already_done,
+        slots: ids.len(),
+    });
+    let mut seen: BTreeMap<String, Seen> = BTreeMap::new();
+    let mut tails: BTreeMap<String, EventTail> = BTreeMap::new();
+    let mut stopped = false;
+    loop {
+        for (i, id) in ids.iter().enumerate() {
+            let Some(status) = store.read_status(id)? else {
+                continue;
+            };
+            let job = by_id[id.as_str()];
+            let before = seen.entry(id.clone()).or_default();
+            report_changes(id, i, job, &status, before, &events);
+            if status.state == State::Running {
+                let tail = tails.entry(id.clone()).or_default();
+                if tail.poll(&store.run_dir(id).join("events.jsonl")) {
+                    if let Some((step, total)) = tail.progress {
+                        let _ = events.send(RunEvent::Progress {
+                            id: id.clone(),
+                            step,
+                            total,
+                        });
+                    }
+                }
+            }
+        }
+        if client::queued(&job_ids)?.is_empty() {
+            break;
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(Duration::from_secs(2)) => {}
+            changed = stop.changed(), if !stopped => {
+                if changed.is_ok() && *stop.borrow() {
+                    stopped = true;
+                }
+            }
+        }
+    }
+    // Tasks write their status before they exit, so what the store holds
+    // now is how each ended.
+    let mut summary = Summary {
+        already_done,
+        stopped,
+        ..Summary::default()
+    };
+    let mut bad: BTreeSet<&str> = BTreeSet::new();
+    for id in &ids {
+        let job = by_id[id.as_str()];
+        match store.read_status(id)?.map(|s| s.state) {
+            Some(State::Succeeded) => summary.succeeded.push(id.clone()),
+            Some(State::Failed) => {
+                summary.failed.push(id.clone());
+                bad.insert(id);
+            }
+            Some(_) => summary.interrupted.push(id.clone()),
+            None if job.needs.iter().any(|n| bad.contains(n.as_str())) => {
+                summary.skipped.push(id.clone());
+                bad.insert(id);
+            }
+            // Its task found another runner's claim and left it.
+            None if store.run_is_claimed(id) => summary.busy.push((
+                id.clone(),
+                "another runner (see the task's log in STORE/slurm/logs)".into(),
+            )),
+            None => summary.not_started += 1,
+        }
+    }
+    Ok(summary)
+}
+
+/// What was last reported about one run.
+#[derive(Default)]
+struct Seen {
+    started: usize,
+    ended: usize,
+}
+
+fn report_changes(
+    id: &str,
+    index: usize,
+    job: &Job,
+    status: &store::Status,
+    seen: &mut Seen,
+    events: &mpsc::UnboundedSender<RunEvent>,
+) {
+    for a in &status.attempts {
+        let n = a.number as usize;
+        if n > seen.started {
+            seen.started = n;
+            let _ = events.send(RunEvent::Started {
+                id: id.to_string(),
+                label: job.label(),
+                attempt: a.number,
+                slot: index,
+            });
+        }
+        if let (Some(reason), true) = (a.reason, n > seen.ended) {
+            seen.ended = n;
+            let last = n == status.attempts.len();
+            let retrying = !last
+                || status.state == State::Running
+                || status.state == State::Failed
+                    && reason.counts_as_failure()
+                    && reason != store::EndReason::BadSpec
+                    && status.failures() <= job.retry.retries as usize;
+            let _ = events.send(RunEvent::Finished {
+                id: id.to_string(),
+                attempt: a.number,
+                reason,
+                message: a.message.clone(),
+                seconds: a.seconds.unwrap_or(0.0),
+                retrying,
+            });
+        }
+    }
+}

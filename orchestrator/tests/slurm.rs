@@ -1,0 +1,403 @@
+//! The Slurm executor against a real Slurm: the single-node one that
+//! `.ci/test.sh` starts with `.ci/slurm.sh` (it exports `SLURM_CONF` and
+//! `SWEEP_SLURM_TESTS=require`). Without a Slurm these tests say so and
+//! pass, unless `SWEEP_SLURM_TESTS=require`, which makes a missing Slurm a
+//! failure, so CI cannot skip them silently.
+
+mod common;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use common::*;
+use serde_json::Value;
+
+fn slurm_here() -> bool {
+    let up = Command::new("sinfo")
+        .arg("--noheader")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !up {
+        assert_ne!(
+            std::env::var("SWEEP_SLURM_TESTS").as_deref(),
+            Ok("require"),
+            "SWEEP_SLURM_TESTS=require, but `sinfo` does not reach a Slurm (SLURM_CONF={:?})",
+            std::env::var("SLURM_CONF")
+        );
+        eprintln!("no Slurm here (sinfo fails): skipped; .ci/test.sh starts one");
+    }
+    up
+}
+
+fn wait_for(what: &str, timeout: Duration, mut ready: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !ready() {
+        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(250));
+    }
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+fn try_json(path: &Path) -> Option<Value> {
+    serde_json::from_slice(&std::fs::read(path).ok()?).ok()
+}
+
+/// The Slurm name (`ARRAY_INDEX`) of the task that runs `run_id`.
+fn task_name(store: &Path, run_id: &str) -> String {
+    let submitted = json(&store.join("slurm/submitted.json"));
+    for a in submitted["arrays"].as_array().unwrap() {
+        if let Some(i) = a["tasks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .position(|t| t == run_id)
+        {
+            return format!("{}_{i}", a["job_id"].as_str().unwrap());
+        }
+    }
+    panic!("{run_id} was not submitted");
+}
+
+fn queue_empty(store: &Path) -> bool {
+    let submitted = json(&store.join("slurm/submitted.json"));
+    let ids: Vec<&str> = submitted["arrays"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["job_id"].as_str().unwrap())
+        .collect();
+    let out = Command::new("squeue")
+        .args([
+            "--noheader",
+            "--array",
+            &format!("--jobs={}", ids.join(",")),
+        ])
+        .output()
+        .unwrap();
+    out.status.success() && out.stdout.is_empty()
+        || String::from_utf8_lossy(&out.stderr).contains("Invalid job id")
+}
+
+fn attempts(run: &Path) -> Vec<Value> {
+    try_json(&run.join("status.json"))
+        .map(|s| s["attempts"].as_array().unwrap().clone())
+        .unwrap_or_default()
+}
+
+/// Slurm holds a requeued job back for about 120 s (`BeginTime`); the
+/// tests release it at once.
+fn release(task: &str) {
+    let _ = Command::new("scontrol")
+        .args(["update", &format!("jobid={task}"), "StartTime=now"])
+        .output();
+}
+
+const TWO_STAGES: &str = "name: t\nseeds: [0, 1]\nenvs: [a, b]\nmethods: [m1, m2]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\nresources: {threads: 1, memory: 200M, time_limit: 5m}\n{worker}\n";
+
+#[test]
+fn a_two_stage_sweep_runs_as_arrays_and_records_its_slurm_ids() {
+    if !slurm_here() {
+        return;
+    }
+    let sb = Sandbox::new();
+    sb.experiment(TWO_STAGES);
+    let out = sb.sweep_run(&["--executor", "slurm", "--array-parallelism", "2"]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("submitted 10 job(s) as 2 Slurm array(s)"),
+        "{err}"
+    );
+    assert!(err.contains("10 succeeded"), "{err}");
+
+    let submitted = json(&sb.store().join("slurm/submitted.json"));
+    let arrays = submitted["arrays"].as_array().unwrap();
+    assert_eq!(arrays[0]["stage"], "collect");
+    // train waits for the collect array.
+    assert_eq!(arrays[1]["after"][0], arrays[0]["job_id"]);
+    let script = std::fs::read_to_string(sb.store().join("slurm/sweep-t-train-0.sbatch")).unwrap();
+    assert!(script.contains("#SBATCH --array=0-7%2\n"), "{script}");
+
+    for run in sb.run_dirs() {
+        let status = sb.status(&run);
+        assert_eq!(status["state"], "succeeded", "{}", run.display());
+        let manifest = json(&run.join("manifest.json"));
+        let ex = &manifest["executor"];
+        assert_eq!(ex["kind"], "slurm");
+        assert!(
+            ex["job_id"].as_str().unwrap().parse::<u64>().is_ok(),
+            "{ex}"
+        );
+        assert!(
+            ex["array_task_id"].is_string() && ex["node"].is_string(),
+            "{ex}"
+        );
+        assert!(run.join("metrics.parquet").exists());
+    }
+
+    // A duplicate of a finished task leaves the run alone.
+    let spec = sb.store().join("slurm/sweep-t-train-0.json");
+    let again = sb.run(&["task", spec.to_str().unwrap(), "--index", "0"]);
+    assert_eq!(again.status.code(), Some(0), "{}", stderr(&again));
+    for run in sb.run_dirs() {
+        assert_eq!(attempts(&run).len(), 1, "{}", run.display());
+    }
+    // A second `sweep run` finds nothing to submit.
+    let out = sb.sweep_run(&["--executor", "slurm"]);
+    assert_eq!(out.status.code(), Some(0));
+    assert!(
+        stderr(&out).contains("nothing to submit"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
+fn a_task_leaves_a_run_another_runner_has_claimed() {
+    if !slurm_here() {
+        return;
+    }
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nstages: [{name: train}]\n{worker}\n",
+    );
+    let plan = sb.run(&[
+        "plan",
+        "exp.yaml",
+        "--store",
+        sb.store().to_str().unwrap(),
+        "--json",
+    ]);
+    let plan: Value = serde_json::from_slice(&plan.stdout).unwrap();
+    let id = plan["jobs"][0]["id"].as_str().unwrap().to_string();
+    let run = sb.store().join("runs").join(&id);
+    std::fs::create_dir_all(&run).unwrap();
+    let claim = std::fs::File::create(run.join("claim")).unwrap();
+    claim.try_lock().unwrap();
+    let out = sb.sweep_run(&["--executor", "slurm"]);
+    assert_ne!(out.status.code(), Some(0), "{}", stderr(&out));
+    let log_dir = sb.store().join("slurm/logs");
+    let logs: String = std::fs::read_dir(&log_dir)
+        .unwrap()
+        .map(|e| std::fs::read_to_string(e.unwrap().path()).unwrap())
+        .collect();
+    assert!(logs.contains("is being run by"), "{logs}");
+    assert!(attempts(&run).is_empty(), "the claimed run was run");
+    drop(claim);
+}
+
+#[test]
+fn a_failed_task_is_retried_then_reported() {
+    if !slurm_here() {
+        return;
+    }
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0, 1]\nenvs: [a]\nmethods: [m]\nstages: [{name: train}]\nparams: {fail: [1]}\nretry: {retries: 1, backoff: 0s}\n{worker}\n",
+    );
+    let out = sb.sweep_run(&["--executor", "slurm"]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("1 succeeded, 1 failed"), "{err}");
+    assert!(err.contains("failing on purpose for seed 1"), "{err}");
+    let failed = sb
+        .run_dirs()
+        .into_iter()
+        .find(|r| sb.status(r)["state"] == "failed")
+        .unwrap();
+    let a = attempts(&failed);
+    assert_eq!(a.len(), 2, "one retry");
+    assert!(
+        a.iter()
+            .all(|a| a["reason"] == "error" && a["exit_code"] == 1)
+    );
+    let status = sb.run(&["status", sb.store().to_str().unwrap()]);
+    assert!(
+        stdout(&status).contains("1 done, 1 failed"),
+        "{}",
+        stdout(&status)
+    );
+}
+
+#[test]
+fn a_detached_sweep_is_cancelled_and_its_attempts_recorded() {
+    if !slurm_here() {
+        return;
+    }
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0, 1, 2, 3]\nenvs: [a]\nmethods: [m]\nstages: [{name: train}]\nparams: {sleep: 300}\n{worker}\n",
+    );
+    let started = Instant::now();
+    let out = sb.sweep_run(&["--executor", "slurm", "--detach"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(
+        started.elapsed() < Duration::from_secs(10),
+        "--detach waited"
+    );
+    assert!(!sb.store().join("sweep.lock").exists() || !is_locked(&sb.store()));
+    let running = |sb: &Sandbox| {
+        sb.run_dirs()
+            .iter()
+            .filter(|r| r.join("pid").exists())
+            .count()
+    };
+    wait_for("two running workers", Duration::from_secs(60), || {
+        running(&sb) >= 2
+    });
+    let status = sb.run(&["status", sb.store().to_str().unwrap()]);
+    let text = stdout(&status);
+    assert!(
+        text.contains("2 running") && text.contains("queued on Slurm"),
+        "{text}"
+    );
+
+    let out = sb.run(&["cancel", sb.store().to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    wait_for("the queue to empty", Duration::from_secs(60), || {
+        queue_empty(&sb.store())
+    });
+    let mut interrupted = 0;
+    for run in sb.run_dirs() {
+        let Some(pid) = read_pid(&run.join("pid")) else {
+            continue;
+        };
+        wait_for("the worker to end", Duration::from_secs(30), || !alive(pid));
+        wait_for(
+            "the attempt to be recorded",
+            Duration::from_secs(30),
+            || {
+                attempts(&run)
+                    .last()
+                    .is_some_and(|a| a["reason"].is_string())
+            },
+        );
+        let a = attempts(&run);
+        assert_eq!(
+            a.last().unwrap()["reason"],
+            "interrupted",
+            "{}",
+            run.display()
+        );
+        interrupted += 1;
+    }
+    assert!(interrupted >= 2);
+    // Not requeued: a cancelled task does not ask for it.
+    std::thread::sleep(Duration::from_secs(2));
+    assert!(queue_empty(&sb.store()));
+}
+
+fn is_locked(store: &Path) -> bool {
+    let f = std::fs::File::open(store.join("sweep.lock")).unwrap();
+    matches!(f.try_lock(), Err(std::fs::TryLockError::WouldBlock))
+}
+
+/// One job that sleeps on its first attempt only; returns the store's run dir.
+fn one_sleeping_job(sb: &Sandbox, params: &str) -> PathBuf {
+    sb.experiment(&format!(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nstages: [{{name: train}}]\nparams: {params}\nretry: {{retries: 0}}\n{{worker}}\n"
+    ));
+    let out = sb.sweep_run(&["--executor", "slurm", "--detach"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    wait_for("the worker to start", Duration::from_secs(60), || {
+        sb.run_dirs()
+            .first()
+            .is_some_and(|r| r.join("pid").exists())
+    });
+    sb.run_dirs().remove(0)
+}
+
+fn wait_for_success_releasing(run: &Path, task: &str) {
+    wait_for(
+        "the requeued task to succeed",
+        Duration::from_secs(180),
+        || {
+            release(task);
+            try_json(&run.join("status.json")).is_some_and(|s| s["state"] == "succeeded")
+        },
+    );
+}
+
+#[test]
+fn a_requeued_task_runs_the_job_again() {
+    if !slurm_here() {
+        return;
+    }
+    let sb = Sandbox::new();
+    let run = one_sleeping_job(&sb, "{sleep_first: 300}");
+    let task = task_name(&sb.store(), run.file_name().unwrap().to_str().unwrap());
+    let out = Command::new("scontrol")
+        .args(["requeue", &task])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    wait_for_success_releasing(&run, &task);
+    let a = attempts(&run);
+    assert_eq!(a.len(), 2, "{a:?}");
+    assert_eq!(a[0]["reason"], "interrupted");
+    assert_eq!(a[1]["reason"], "ok");
+    let manifest = json(&run.join("manifest.json"));
+    assert_eq!(manifest["executor"]["restart_count"], 1);
+}
+
+#[test]
+fn the_end_of_allocation_warning_checkpoints_and_requeues_without_spending_retries() {
+    if !slurm_here() {
+        return;
+    }
+    let sb = Sandbox::new();
+    // retries: 0, so a counted failure would end the run failed.
+    let run = one_sleeping_job(&sb, "{sleep_first: 300, checkpoint: true}");
+    let task = task_name(&sb.store(), run.file_name().unwrap().to_str().unwrap());
+    // What `--signal=B:USR1@S` delivers before the time limit.
+    let out = Command::new("scancel")
+        .args(["--batch", "--signal=USR1", &task])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    wait_for_success_releasing(&run, &task);
+    let a = attempts(&run);
+    assert_eq!(a.len(), 2, "{a:?}");
+    assert_eq!(a[0]["reason"], "preempted");
+    assert_eq!(a[0]["exit_code"], 85);
+    assert_eq!(a[1]["reason"], "ok");
+    // The second attempt started from the first one's checkpoint.
+    let events = std::fs::read_to_string(run.join("events.jsonl")).unwrap();
+    assert!(events.contains("\"checkpoint_of_attempt\": 1"), "{events}");
+}
+
+#[test]
+fn the_smoke_experiment_runs_through_slurm() {
+    if !slurm_here() {
+        return;
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let sb = Sandbox::new();
+    let store = sb.store();
+    let out = Command::new(sweep_bin())
+        .args(["run", "experiments/smoke.yaml", "--store"])
+        .arg(&store)
+        .args(["--executor", "slurm", "--progress", "plain"])
+        .current_dir(root)
+        .output()
+        .unwrap();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let plan = json(&store.join("plan.json"));
+    for job in plan["jobs"].as_array().unwrap() {
+        let dir = store.join("runs").join(job["id"].as_str().unwrap());
+        assert_eq!(sb.status(&dir)["state"], "succeeded", "{}", dir.display());
+        assert_eq!(
+            json(&dir.join("manifest.json"))["executor"]["kind"],
+            "slurm"
+        );
+    }
+    let report = Command::new(sweep_bin())
+        .args(["report", store.to_str().unwrap(), "--quiet", "--no-figures"])
+        .output()
+        .unwrap();
+    assert_eq!(report.status.code(), Some(0), "{}", stderr(&report));
+}
