@@ -23,7 +23,8 @@ from .envs import make_env
 from .protocol import BadSpec, Events, Job
 from .raters import PAPER_BINS, RatedSet, add_label_noise, balanced_sample, classify, equal_width_edges
 from .reward_models import Scaled, make_reward_model
-from .sac import EpisodeLogger, SacParams, describe, make_sac
+from .checkpoint import run_sac
+from .sac import EpisodeLogger, SacParams, describe, make_sac, parameters_sha256
 from .wrappers import LearnedReward
 
 
@@ -171,22 +172,6 @@ def learn_reward(
     return model
 
 
-def train_policy(job: Job, events: Events, reward_model: torch.nn.Module, p: OfflineParams) -> dict:
-    """SAC on the learned reward; every episode logs true and learned return."""
-    env = LearnedReward(Monitor(make_env(job.env)), reward_model)
-    agent = make_sac(env, p.sac, seed=job.seed + p.eval_seed_offset, device=job.device)
-    logger = EpisodeLogger(events, p.sac.total_steps, p.sac.total_episodes)
-    started = time.monotonic()
-    agent.learn(total_timesteps=p.sac.total_steps, callback=logger)
-    seconds = time.monotonic() - started
-    return {
-        "returns": logger.returns,
-        "learned_returns": logger.learned_returns,
-        "steps_per_second": agent.num_timesteps / seconds if seconds > 0 else None,
-        "gradient_updates": int(agent._n_updates),
-    }
-
-
 def tac(true: np.ndarray, learned: np.ndarray) -> float | None:
     """Kendall's τ-b between true and learned returns (the R4 code's TAC)."""
     if len(true) < 2:
@@ -222,6 +207,42 @@ def human_ratings(job: Job, p: RaterParams) -> tuple[datasets.Dataset, RatedSet]
 
 
 def run(job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn: Loss) -> dict:
+    """Rates, learns the reward, then trains SAC on it; a resumed run
+    continues SAC from its checkpoint, which holds the reward model."""
+
+    def build() -> dict:
+        model, info = rate_and_learn_reward(job, events, params, sample, loss_fn)
+        env = LearnedReward(Monitor(make_env(job.env)), model)
+        agent = make_sac(env, params.sac, seed=job.seed + params.eval_seed_offset, device=job.device)
+        logger = EpisodeLogger(events, params.sac.total_steps, params.sac.total_episodes)
+        return {"agent": agent, "callback": logger, "reward_model": model, "info": info}
+
+    state = run_sac(job, events, build, params.sac.total_steps, params.sac.checkpoint_seconds)
+    agent, logger, model, info = state["agent"], state["callback"], state["reward_model"], state["info"]
+    true, learned = np.array(logger.returns), np.array(logger.learned_returns)
+    np.savez_compressed(job.artifacts / "tac_pairs.npz", env_return=true, learned_return=learned)
+    torch.save(model.state_dict(), job.artifacts / "reward_model.pt")
+    tac_policy = tac(true, learned)
+    if tac_policy is not None:
+        events.metric("tac", tac_policy)
+    last = true[-10:]
+    seconds = state["seconds"]
+    return {
+        "tac": tac_policy,
+        **info,
+        "episodes": int(len(true)),
+        "mean_return_last_10": float(last.mean()) if len(last) else None,
+        "steps_per_second": agent.num_timesteps / seconds if seconds > 0 else None,
+        "gradient_updates": int(agent._n_updates),
+        "policy_sha256": parameters_sha256(agent),
+        "params": {"rater": asdict(params.rater), "reward": asdict(params.reward), "sac": describe(params.sac)},
+    }
+
+
+def rate_and_learn_reward(
+    job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn: Loss
+) -> tuple[torch.nn.Module, dict]:
+    """The learned reward SAC trains on, scaled if `reward.normalize`, and the summary's facts about it."""
     rng = np.random.default_rng(job.seed)
     if params.rater.source == "human":
         data, rated = human_ratings(job, params.rater)
@@ -248,26 +269,11 @@ def run(job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn:
             spread = float(model(data.obs_act).std())
         scale = 1.0 / spread if spread > 0 else 1.0
         model = Scaled(model, scale)
-
-    policy = train_policy(job, events, model, params)
-    true, learned = np.array(policy["returns"]), np.array(policy["learned_returns"])
-    np.savez_compressed(job.artifacts / "tac_pairs.npz", env_return=true, learned_return=learned)
-    torch.save(model.state_dict(), job.artifacts / "reward_model.pt")
-    tac_policy = tac(true, learned)
-    if tac_policy is not None:
-        events.metric("tac", tac_policy)
-    last = true[-10:]
-    return {
-        "tac": tac_policy,
+    return model, {
         "tac_dataset": tac_dataset,
         "bins": edges,
         "rated": int(len(rated.indices)),
         "classes": int(rated.n_classes),
         "reward_seconds": reward_seconds,
         "reward_scale": scale,
-        "episodes": int(len(true)),
-        "mean_return_last_10": float(last.mean()) if len(last) else None,
-        "steps_per_second": policy["steps_per_second"],
-        "gradient_updates": policy["gradient_updates"],
-        "params": {"rater": asdict(params.rater), "reward": asdict(params.reward), "sac": describe(params.sac)},
     }

@@ -29,7 +29,8 @@ from .offline import tac
 from .protocol import BadSpec, Events, Job
 from .replay import OnlineReplayBuffer, StateEntropy
 from .reward_models import ACTIVATIONS, SIZES, Ensemble, RewardMLP, Scaled
-from .sac import EpisodeLogger, SacParams, make_sac
+from .checkpoint import run_sac
+from .sac import EpisodeLogger, SacParams, make_sac, parameters_sha256
 from .segments import Episode
 from .wrappers import LearnedReward
 
@@ -208,6 +209,8 @@ class FeedbackLoop(EpisodeLogger):
         return {"feedback": self.used}
 
     def _on_training_start(self) -> None:
+        if self.model.num_timesteps > 0:
+            return  # resumed from a checkpoint: the buffer is as it was
         buffer: OnlineReplayBuffer = self.model.replay_buffer
         if self.p.unsupervised_steps > 0:
             buffer.intrinsic = StateEntropy(self.p.entropy_k)
@@ -266,25 +269,29 @@ def make_ensemble(in_dim: int, p: RewardNetParams) -> Ensemble:
 
 def run(job: Job, events: Events, p: OnlineParams, make_feedback) -> dict:
     """`make_feedback(ensemble, obs_act_dim, rng)` builds the method's Feedback."""
-    rng = np.random.default_rng(job.seed)
-    base = Monitor(make_env(job.env))
-    in_dim = base.observation_space.shape[0] + base.action_space.shape[0]
-    ensemble = make_ensemble(in_dim, p.reward_net)
-    pool: deque = deque(maxlen=p.pool)
-    reservoir = Reservoir(p.tac_episodes, np.random.default_rng([job.seed, 1]))
-    reward = Scaled(ensemble, 1.0)
-    env = OnlineReward(base, reward, pool, reservoir)
-    agent = make_sac(env, p.sac, seed=job.seed, device=job.device, replay_buffer_class=OnlineReplayBuffer)
-    try:
-        feedback = make_feedback(ensemble, in_dim, rng)
-    except ValueError as e:  # a bad selection, teacher or training setting
-        raise BadSpec(f"params: {e}") from None
-    loop = FeedbackLoop(events, p, feedback, reward, pool)
-    started = time.monotonic()
-    agent.learn(total_timesteps=p.sac.total_steps, callback=loop)
-    seconds = time.monotonic() - started
 
-    kept = reservoir.items
+    def build() -> dict:
+        rng = np.random.default_rng(job.seed)
+        base = Monitor(make_env(job.env))
+        in_dim = base.observation_space.shape[0] + base.action_space.shape[0]
+        ensemble = make_ensemble(in_dim, p.reward_net)
+        pool: deque = deque(maxlen=p.pool)
+        reservoir = Reservoir(p.tac_episodes, np.random.default_rng([job.seed, 1]))
+        reward = Scaled(ensemble, 1.0)
+        env = OnlineReward(base, reward, pool, reservoir)
+        agent = make_sac(env, p.sac, seed=job.seed, device=job.device, replay_buffer_class=OnlineReplayBuffer)
+        try:
+            feedback = make_feedback(ensemble, in_dim, rng)
+        except ValueError as e:  # a bad selection, teacher or training setting
+            raise BadSpec(f"params: {e}") from None
+        loop = FeedbackLoop(events, p, feedback, reward, pool)
+        return {"agent": agent, "callback": loop, "ensemble": ensemble, "reward": reward, "reservoir": reservoir}
+
+    # Everything the loop changes is in the state, so a checkpoint resumes it.
+    state = run_sac(job, events, build, p.sac.total_steps, p.sac.checkpoint_seconds)
+    agent, loop, ensemble, reward, seconds = (state[k] for k in ("agent", "callback", "ensemble", "reward", "seconds"))
+
+    kept = state["reservoir"].items
     with torch.no_grad():
         learned = np.array([float(ensemble(torch.from_numpy(e.obs_act)).sum()) for e in kept])
     true = np.array([e.ret for e in kept])
@@ -309,5 +316,6 @@ def run(job: Job, events: Events, p: OnlineParams, make_feedback) -> dict:
         "steps_per_second": agent.num_timesteps / seconds if seconds > 0 else None,
         "reward_scale": float(reward.scale),
         "gradient_updates": int(agent._n_updates),
+        "policy_sha256": parameters_sha256(agent),
         "params": asdict(p),
     }

@@ -47,6 +47,30 @@ class TemporaryFailure(Exception):
     """Worth retrying as is (a busy file system, a lost license server)."""
 
 
+class Checkpointed(Exception):
+    """Stopped after saving a checkpoint; the next attempt resumes from it."""
+
+
+def latest_checkpoint(job: "Job") -> Path | None:
+    """The directory of the run's newest complete checkpoint, if any:
+    `artifacts/checkpoint/LATEST` names it, and is written last."""
+    root = job.run_dir / "artifacts" / "checkpoint"
+    try:
+        name = (root / "LATEST").read_text().strip()
+    except OSError:
+        return None
+    return root / name if name and (root / name).is_dir() else None
+
+
+def restore_events(job: "Job", events: "Events") -> None:
+    """A resumed run's events read as one run: the events the interrupted
+    attempt had written up to its checkpoint come first."""
+    checkpoint = latest_checkpoint(job)
+    if checkpoint is not None and (checkpoint / "events.jsonl").exists():
+        events._file.write((checkpoint / "events.jsonl").read_text(encoding="utf-8"))
+        events._file.flush()
+
+
 @dataclass
 class Job:
     """The content of `job.json`. Relative paths are relative to `run_dir`."""
@@ -139,6 +163,14 @@ class Events:
     def close(self) -> None:
         self._file.close()
 
+    # Checkpoints pickle the objects that hold an Events; the file handle
+    # is reopened (appending) when they are loaded.
+    def __getstate__(self) -> dict:
+        return {"path": self.path}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["path"])
+
 
 def _jsonable(value: Any) -> Any:
     # NumPy scalars and arrays, without importing NumPy here.
@@ -221,6 +253,7 @@ def run_job_file(
         print(f"bad job spec: {e}", file=sys.stderr)
         return EXIT_BAD_SPEC
     events = Events(job.run_dir / job.raw.get("paths", {}).get("events", "events.jsonl"))
+    restore_events(job, events)
     set_threads(job.threads)
     seed_everything(job.seed, job.device)
     events.emit(
@@ -248,6 +281,10 @@ def run_job_file(
     except TemporaryFailure as e:
         print(f"temporary failure: {e}", file=sys.stderr)
         return EXIT_TEMPFAIL
+    except Checkpointed as e:
+        print(f"checkpointed: {e}", file=sys.stderr)
+        events.close()
+        return EXIT_REQUEUE
     except Exception:
         traceback.print_exc()
         return 1

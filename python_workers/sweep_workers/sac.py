@@ -47,6 +47,8 @@ class SacParams:
     """Adam learning rate of α; 0 uses `learning_rate` (SB3; PEBBLE: 1e-4)."""
     target_update_interval: int = 1
     """Gradient updates between Polyak updates of the target critics (PEBBLE: 2)."""
+    checkpoint_seconds: float = 600.0
+    """Wall seconds between checkpoints (0: only when asked to stop); see `checkpoint.py`."""
 
     def gradient_updates(self) -> int:
         """How many gradient updates a run of `total_steps` makes."""
@@ -131,6 +133,24 @@ class EpisodeLogger(BaseCallback):
     def episode_fields(self) -> dict:
         """Extra fields for each `episode` event (subclasses add their own)."""
         return {}
+
+    def __getstate__(self) -> dict:
+        # SB3 refreshes these from `learn` at every step; its globals are
+        # module dictionaries, which do not pickle.
+        state = self.__dict__.copy()
+        state["locals"], state["globals"] = {}, {}
+        return state
+
+
+def parameters_sha256(agent: SAC) -> str:
+    """SHA-256 over the policy's parameters (actor, critics, targets), to
+    compare runs bit for bit."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for name, tensor in sorted(agent.policy.state_dict().items()):
+        h.update(name.encode() + b"\0" + tensor.detach().cpu().numpy().tobytes())
+    return h.hexdigest()
 
 
 def describe(params: SacParams) -> dict:

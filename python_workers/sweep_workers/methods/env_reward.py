@@ -6,27 +6,28 @@ SAC, the same environment seed, but the reward the environment gives.
 
 from __future__ import annotations
 
-import time
-
+from ..checkpoint import run_sac
 from ..envs import make_env
 from ..params import parse
 from ..protocol import Job, Events
-from ..sac import EpisodeLogger, SacParams, describe, make_sac
+from ..sac import EpisodeLogger, SacParams, describe, make_sac, parameters_sha256
 
 
 def run(job: Job, events: Events) -> dict:
     params = parse(SacParams, job.params)
-    env = make_env(job.env)
-    model = make_sac(env, params, seed=job.seed, device=job.device)
-    logger = EpisodeLogger(events, params.total_steps, params.total_episodes)
-    started = time.monotonic()
-    model.learn(total_timesteps=params.total_steps, callback=logger)
-    seconds = time.monotonic() - started
+
+    def build() -> dict:
+        model = make_sac(make_env(job.env), params, seed=job.seed, device=job.device)
+        return {"agent": model, "callback": EpisodeLogger(events, params.total_steps, params.total_episodes)}
+
+    state = run_sac(job, events, build, params.total_steps, params.checkpoint_seconds)
+    model, logger, seconds = state["agent"], state["callback"], state["seconds"]
     last = logger.returns[-10:]
     return {
         "episodes": logger.episodes,
         "steps": int(model.num_timesteps),
         "gradient_updates": int(model._n_updates),
+        "policy_sha256": parameters_sha256(model),
         "seconds": seconds,
         "steps_per_second": model.num_timesteps / seconds if seconds > 0 else None,
         "mean_return_last_10": sum(last) / len(last) if last else None,

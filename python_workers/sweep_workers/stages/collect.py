@@ -13,6 +13,7 @@ import numpy as np
 from stable_baselines3.common.monitor import Monitor
 
 from .. import datasets
+from ..checkpoint import run_sac
 from ..envs import make_env
 from ..params import parse
 from ..protocol import Events, Job
@@ -30,12 +31,16 @@ class CollectParams(SacParams):
 
 def run(job: Job, events: Events) -> dict:
     params = parse(CollectParams, job.params)
-    recorder = TrajectoryRecorder(make_env(job.env), gamma=params.gamma_returns)
-    env = Monitor(recorder)
     sac_params = SacParams(**{f.name: getattr(params, f.name) for f in fields(SacParams)})
-    model = make_sac(env, sac_params, seed=job.seed, device=job.device)
-    logger = EpisodeLogger(events, params.total_steps, params.total_episodes)
-    model.learn(total_timesteps=params.total_steps, callback=logger)
+
+    def build() -> dict:
+        recorder = TrajectoryRecorder(make_env(job.env), gamma=params.gamma_returns)
+        model = make_sac(Monitor(recorder), sac_params, seed=job.seed, device=job.device)
+        logger = EpisodeLogger(events, params.total_steps, params.total_episodes)
+        return {"agent": model, "callback": logger, "recorder": recorder}
+
+    state = run_sac(job, events, build, params.total_steps, params.checkpoint_seconds)
+    model, recorder = state["agent"], state["recorder"]
     if not recorder.episodes:
         raise RuntimeError("no episode finished; raise total_steps")
     info = datasets.save(job.artifacts, recorder.episodes, {"env": job.env, "seed": job.seed, "sac": describe(sac_params)})

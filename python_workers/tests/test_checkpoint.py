@@ -1,0 +1,108 @@
+"""Checkpoint and resume with real SAC: a run stopped part-way (the stop
+request a SIGTERM makes) and resumed from its checkpoint ends with the same
+parameters and the same per-episode returns as the run that was never
+stopped, and its events read as one run."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from sweep_workers import checkpoint
+from sweep_workers.__main__ import main as worker_main
+
+SAC = {"total_steps": 1300, "learning_starts": 200, "buffer_size": 5000, "net_arch": [32, 32], "batch_size": 32}
+JOBS = {
+    "env_reward": ("inverted_double_pendulum", SAC),
+    # Online: the stop falls between two of three feedback queries.
+    "r4_online": (
+        "walker_stand",
+        {
+            "sac": SAC,
+            "segment": 20,
+            "schedule": {"intervals": [400, 400], "per_query": 6, "budget": 18},
+            "max_updates": 10,
+            "normalize_reward": True,
+        },
+    ),
+}
+
+
+def attempt(run_dir: Path, method: str, number: int) -> int:
+    env, params = JOBS[method]
+    job = {
+        "protocol": 1,
+        "id": f"train.{env}.{method}.s0-test",
+        "stage": "train",
+        "env": env,
+        "method": method,
+        "seed": 0,
+        "params": params,
+        "threads": 1,
+        "device": "cpu",
+        "attempt": number,
+    }
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "artifacts").mkdir(exist_ok=True)
+    (run_dir / "job.json").write_text(json.dumps(job))
+    return worker_main(["run", str(run_dir / "job.json")])
+
+
+def events(run_dir: Path) -> list[dict]:
+    return [json.loads(line) for line in (run_dir / "events.jsonl").read_text().splitlines()]
+
+
+def stop_at(monkeypatch, step: int) -> None:
+    """What the SIGTERM handler does, at a chosen step."""
+    original = checkpoint._SaveBetweenSteps._on_rollout_start
+
+    def patched(self):
+        if self.model.num_timesteps >= step:
+            self.checkpoints.stop_requested = True
+        original(self)
+
+    monkeypatch.setattr(checkpoint._SaveBetweenSteps, "_on_rollout_start", patched)
+
+
+@pytest.mark.parametrize("method", list(JOBS))
+def test_a_resumed_run_ends_as_the_uninterrupted_one(tmp_path, monkeypatch, method):
+    assert attempt(tmp_path / "whole", method, 1) == 0
+    whole = events(tmp_path / "whole")
+
+    run = tmp_path / "stopped"
+    with monkeypatch.context() as m:
+        stop_at(m, 700)
+        assert attempt(run, method, 1) == 85
+    assert (run / "artifacts/checkpoint/LATEST").read_text() == "step-700"
+    # What sweep's runner does between attempts: the old events move aside.
+    (run / "attempts/1").mkdir(parents=True)
+    shutil.move(run / "events.jsonl", run / "attempts/1/events.jsonl")
+    assert attempt(run, method, 2) == 0
+    resumed = events(run)
+
+    def episodes(evs):
+        return [(e["step"], e["env_return"], e.get("learned_return"), e.get("feedback")) for e in evs if e["event"] == "episode"]
+
+    assert episodes(resumed) == episodes(whole) and len(episodes(whole)) >= 1
+    done_whole, done_resumed = whole[-1]["summary"], resumed[-1]["summary"]
+    assert done_resumed["policy_sha256"] == done_whole["policy_sha256"]
+    assert done_resumed["gradient_updates"] == done_whole["gradient_updates"]
+    kinds = [e["event"] for e in resumed]
+    # Attempt 1's events up to the checkpoint, then attempt 2's start and `resumed`.
+    assert kinds.count("start") == 2 and kinds.count("resumed") == 1 and kinds.count("done") == 1
+    assert [e.get("step") for e in resumed if e["event"] == "resumed"] == [700]
+    if method == "r4_online":
+        assert [e["step"] for e in resumed if e["event"] == "query"] == [e["step"] for e in whole if e["event"] == "query"]
+        assert done_resumed["tac"] == done_whole["tac"]
+    # A finished run keeps no checkpoint.
+    assert not (run / "artifacts/checkpoint").exists()
+
+
+def test_an_unreadable_checkpoint_is_removed_and_reported_as_temporary(tmp_path):
+    run = tmp_path / "r"
+    (run / "artifacts/checkpoint/step-5").mkdir(parents=True)
+    (run / "artifacts/checkpoint/step-5/state.pt").write_bytes(b"not a pickle")
+    (run / "artifacts/checkpoint/LATEST").write_text("step-5")
+    assert attempt(run, "env_reward", 2) == 75
+    assert not (run / "artifacts/checkpoint").exists()
