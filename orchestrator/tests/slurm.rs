@@ -401,3 +401,96 @@ fn the_smoke_experiment_runs_through_slurm() {
         .unwrap();
     assert_eq!(report.status.code(), Some(0), "{}", stderr(&report));
 }
+
+fn episodes(run: &Path) -> Vec<(u64, f64)> {
+    std::fs::read_to_string(run.join("events.jsonl"))
+        .unwrap()
+        .lines()
+        // A line being written is not whole yet.
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter(|e| e["event"] == "episode")
+        .map(|e| {
+            (
+                e["step"].as_u64().unwrap(),
+                e["env_return"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+fn done_summary(run: &Path) -> Value {
+    let text = std::fs::read_to_string(run.join("events.jsonl")).unwrap();
+    let done = text.lines().rev().find(|l| l.contains("\"done\"")).unwrap();
+    serde_json::from_str::<Value>(done).unwrap()["summary"].clone()
+}
+
+#[test]
+fn a_real_sac_run_warned_and_requeued_resumes_from_its_checkpoint_bit_for_bit() {
+    if !slurm_here() {
+        return;
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let sb = Sandbox::new();
+    let file = sb.path().join("resume.yaml");
+    std::fs::write(
+        &file,
+        "name: resume\nseeds: [0]\nenvs: [inverted_double_pendulum]\nmethods: [env_reward]\nstages: [{name: train}]\nparams: {total_steps: 5000, learning_starts: 500, buffer_size: 10000, net_arch: [64, 64]}\nresources: {threads: 1}\nretry: {retries: 0}\n",
+    )
+    .unwrap();
+    let sweep = |store: &Path, extra: &[&str]| {
+        Command::new(sweep_bin())
+            .arg("run")
+            .arg(&file)
+            .arg("--store")
+            .arg(store)
+            .args(["--progress", "plain"])
+            .args(extra)
+            .current_dir(root)
+            .output()
+            .unwrap()
+    };
+    let (whole, stopped) = (sb.path().join("whole"), sb.path().join("stopped"));
+    let out = sweep(&whole, &[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+
+    let out = sweep(&stopped, &["--executor", "slurm", "--detach"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let id = std::fs::read_dir(whole.join("runs"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .file_name();
+    let run = stopped.join("runs").join(&id);
+    wait_for("SAC to pass step 2000", Duration::from_secs(300), || {
+        episodes_or_empty(&run)
+            .last()
+            .is_some_and(|(step, _)| *step >= 2000)
+    });
+    let task = task_name(&stopped, id.to_str().unwrap());
+    let out = Command::new("scancel")
+        .args(["--batch", "--signal=USR1", &task])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    wait_for_success_releasing(&run, &task);
+
+    let a = attempts(&run);
+    let reasons: Vec<&Value> = a.iter().map(|a| &a["reason"]).collect();
+    assert_eq!(reasons, ["preempted", "ok"]);
+    let text = std::fs::read_to_string(run.join("events.jsonl")).unwrap();
+    assert!(text.contains("\"event\": \"resumed\""), "no resume");
+    let reference = whole.join("runs").join(&id);
+    assert_eq!(episodes(&run), episodes(&reference));
+    let (s, r) = (done_summary(&run), done_summary(&reference));
+    assert_eq!(s["policy_sha256"], r["policy_sha256"]);
+    assert!(!run.join("artifacts/checkpoint").exists());
+}
+
+fn episodes_or_empty(run: &Path) -> Vec<(u64, f64)> {
+    if run.join("events.jsonl").exists() {
+        episodes(run)
+    } else {
+        Vec::new()
+    }
+}
