@@ -300,3 +300,24 @@ fn ablations_sweep_the_papers_axes_and_share_offline_minis_datasets() {
     assert_eq!(eps.iter().cloned().fold(f64::INFINITY, f64::min), 0.065);
     assert_eq!(eps.iter().cloned().fold(0.0, f64::max), 1.0);
 }
+
+#[test]
+fn the_online_ablations_full_variant_is_online_minis_r4() {
+    let mini = plan("experiments/online-mini.yaml");
+    let ablation = plan("experiments/ablations/online-sampling-schedule.yaml");
+    for env in ["walker_stand", "walker_walk"] {
+        let r4 = jobs(&mini, "train", env, Some("r4_online"));
+        let full = jobs(&ablation, "train", env, Some("r4-stratified-dynamic"));
+        assert_eq!(r4.len(), 3);
+        assert_eq!(r4.len(), full.len());
+        for (a, b) in r4.iter().zip(&full) {
+            let (mut pa, pb) = (a["params"].clone(), &b["params"]);
+            // The ablation's uniform-schedule settings sit unused beside the
+            // dynamic schedule.
+            let schedule = pa["schedule"].as_object_mut().unwrap();
+            schedule.insert("first".into(), pb["schedule"]["first"].clone());
+            schedule.insert("interval".into(), pb["schedule"]["interval"].clone());
+            assert_eq!(&pa, pb, "{env}");
+        }
+    }
+}

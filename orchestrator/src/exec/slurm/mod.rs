@@ -153,6 +153,7 @@ pub async fn follow(
     let mut seen: BTreeMap<String, Seen> = BTreeMap::new();
     let mut tails: BTreeMap<String, EventTail> = BTreeMap::new();
     let mut stopped = false;
+    let mut squeue_failures = 0;
     loop {
         for (i, id) in ids.iter().enumerate() {
             let Some(status) = store.read_status(id)? else {
@@ -174,8 +175,17 @@ pub async fn follow(
                 }
             }
         }
-        if client::queued(&job_ids)?.is_empty() {
-            break;
+        // A busy controller can fail a query now and then; only a
+        // minute of failures in a row ends the following (not the tasks).
+        match client::queued(&job_ids) {
+            Ok(queued) if queued.is_empty() => break,
+            Ok(_) => squeue_failures = 0,
+            Err(e) => {
+                squeue_failures += 1;
+                if squeue_failures >= 30 {
+                    return Err(e.into());
+                }
+            }
         }
         tokio::select! {
             _ = tokio::time::sleep(Duration::from_secs(2)) => {}
