@@ -11,7 +11,9 @@ fn main() {
         Cmd::Report(args) => commands::report(args),
         Cmd::Clean(args) => commands::clean(args),
         Cmd::Audit(args) => commands::audit(args),
+        Cmd::Cancel(args) => commands::cancel(args),
         Cmd::Setup => commands::setup(),
+        Cmd::Task(args) => commands::task(args),
     };
     match result {
         Ok(code) => std::process::exit(code),
