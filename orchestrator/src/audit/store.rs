@@ -342,8 +342,10 @@ fn integrity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
 }
 
 /// Within each stage and environment, every method's runs must have had the
-/// same budget: environment steps and episodes (from the runs' `done`
-/// summaries). The report's AUC axis and correction family are stated.
+/// same budget: the SAC step budget and episode cap their specs set
+/// (`total_steps`, `total_episodes`, at the top of `params` or under
+/// `sac`), else the steps their `done` summary reports. The report's AUC
+/// axis and correction family are stated.
 fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
     let mut c = Check::new("protocol parity");
     let mut budgets: BTreeMap<(String, String), BTreeMap<String, BTreeSet<String>>> =
@@ -355,10 +357,25 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
         let Some(summary) = store.done_summary(&job.id) else {
             continue;
         };
-        let budget = format!(
-            "{} steps, {} episodes",
-            summary["steps"], summary["episodes"]
-        );
+        let spec =
+            read_json::<Json>(&store.run_dir(&job.id).join("job.json"))?.unwrap_or(Json::Null);
+        let params = &spec["spec"]["params"];
+        let setting = |key: &str| {
+            let v = &params[key];
+            if v.is_null() {
+                params["sac"][key].clone()
+            } else {
+                v.clone()
+            }
+        };
+        let steps = match setting("total_steps") {
+            Json::Null => summary["steps"].clone(),
+            v => v,
+        };
+        let budget = match setting("total_episodes") {
+            Json::Null => format!("{steps} steps"),
+            cap => format!("{steps} steps, at most {cap} episodes"),
+        };
         budgets
             .entry((job.stage.clone(), env.clone()))
             .or_default()
