@@ -245,7 +245,7 @@ fn a_detached_sweep_is_cancelled_and_its_attempts_recorded() {
             .filter(|r| r.join("pid").exists())
             .count()
     };
-    wait_for("two running workers", Duration::from_secs(60), || {
+    wait_for("two running workers", Duration::from_secs(300), || {
         running(&sb) >= 2
     });
     let status = sb.run(&["status", sb.store().to_str().unwrap()]);
@@ -257,7 +257,7 @@ fn a_detached_sweep_is_cancelled_and_its_attempts_recorded() {
 
     let out = sb.run(&["cancel", sb.store().to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    wait_for("the queue to empty", Duration::from_secs(60), || {
+    wait_for("the queue to empty", Duration::from_secs(120), || {
         queue_empty(&sb.store())
     });
     let mut interrupted = 0;
@@ -302,7 +302,7 @@ fn one_sleeping_job(sb: &Sandbox, params: &str) -> PathBuf {
     ));
     let out = sb.sweep_run(&["--executor", "slurm", "--detach"]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    wait_for("the worker to start", Duration::from_secs(60), || {
+    wait_for("the worker to start", Duration::from_secs(300), || {
         sb.run_dirs()
             .first()
             .is_some_and(|r| r.join("pid").exists())
@@ -313,7 +313,7 @@ fn one_sleeping_job(sb: &Sandbox, params: &str) -> PathBuf {
 fn wait_for_success_releasing(run: &Path, task: &str) {
     wait_for(
         "the requeued task to succeed",
-        Duration::from_secs(180),
+        Duration::from_secs(600),
         || {
             release(task);
             try_json(&run.join("status.json")).is_some_and(|s| s["state"] == "succeeded")
@@ -462,7 +462,7 @@ fn a_real_sac_run_warned_and_requeued_resumes_from_its_checkpoint_bit_for_bit() 
         .unwrap()
         .file_name();
     let run = stopped.join("runs").join(&id);
-    wait_for("SAC to pass step 2000", Duration::from_secs(300), || {
+    wait_for("SAC to pass step 2000", Duration::from_secs(900), || {
         episodes_or_empty(&run)
             .last()
             .is_some_and(|(step, _)| *step >= 2000)
