@@ -255,6 +255,17 @@ fn a_detached_sweep_is_cancelled_and_its_attempts_recorded() {
         "{text}"
     );
 
+    // Submitting again leaves what is queued to the first submission.
+    let again = sb.sweep_run(&["--executor", "slurm", "--detach"]);
+    assert_eq!(again.status.code(), Some(0), "{}", stderr(&again));
+    assert!(
+        stderr(&again).contains("4 job(s) still queued or running from an earlier submission"),
+        "{}",
+        stderr(&again)
+    );
+    let submitted = json(&sb.store().join("slurm/submitted.json"));
+    assert_eq!(submitted["arrays"].as_array().unwrap().len(), 1);
+
     let out = sb.run(&["cancel", sb.store().to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     wait_for("the queue to empty", Duration::from_secs(120), || {

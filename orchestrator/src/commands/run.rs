@@ -217,6 +217,25 @@ fn run_on_slurm(
     failed_earlier: Vec<String>,
 ) -> Result<i32, Error> {
     let store = &ctx.store;
+    // What an earlier submission still has queued or running is left to it.
+    let earlier = records::Submitted::read(store)?;
+    let queued = client::queued(&earlier.job_ids()).map_err(slurm::Error::from)?;
+    let still_queued = |id: &String| {
+        earlier.task_of(id).is_some_and(|(array, index)| {
+            queued
+                .iter()
+                .any(|q| q.array_job_id == array.job_id && q.index == Some(index))
+        })
+    };
+    let (waiting, to_run): (Vec<String>, Vec<String>) =
+        to_run.iter().cloned().partition(|id| still_queued(id));
+    if !waiting.is_empty() {
+        eprintln!(
+            "sweep: {} job(s) still queued or running from an earlier submission; not submitted again",
+            waiting.len()
+        );
+    }
+    let to_run = &to_run[..];
     if to_run.is_empty() {
         eprintln!("sweep: nothing to submit; {already_done} job(s) already done");
         return Ok(if failed_earlier.is_empty() {
