@@ -245,3 +245,24 @@ fn a_report_number_that_is_not_what_the_runs_give_fails_recompute() {
         "{c:#}"
     );
 }
+
+#[test]
+fn commits_that_differ_while_the_worker_source_is_the_same_are_flagged_not_failed() {
+    let sb = fresh_store();
+    for (i, run) in sb.run_dirs().iter().enumerate() {
+        edit_json(&run.join("manifest.json"), |m| {
+            m["worker"]["worker"] = serde_json::json!({"source_sha256": "same"});
+            if i == 0 {
+                m["sweep"]["git"] = serde_json::json!({"commit": "abc123", "dirty": false});
+            }
+        });
+    }
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(0), "{checks:#}");
+    let c = check(&checks, "provenance");
+    assert_eq!(c["level"], "warn");
+    assert!(
+        evidence(c).contains("worker source hash is the same"),
+        "{c:#}"
+    );
+}

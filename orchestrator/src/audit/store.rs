@@ -275,7 +275,23 @@ fn provenance(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
                 ),
             );
         }
-        commits.report(&mut c, stage, "commit", Level::Fail);
+        // Runs of several commits whose workers loaded the same source (the
+        // hash the worker takes of its own files) are flagged, not failed.
+        let same_source = sources.0.len() == 1 && !sources.0.contains_key("(none)");
+        if commits.0.len() > 1 && same_source {
+            c.note(
+                Level::Warn,
+                format!(
+                    "stage {stage}: several commits, but every run's worker source hash is the same"
+                ),
+            );
+        }
+        let level = if same_source {
+            Level::Warn
+        } else {
+            Level::Fail
+        };
+        commits.report(&mut c, stage, "commit", level);
         locks.report(&mut c, stage, "lock-file sha256", Level::Fail);
         packages.report(&mut c, stage, "package versions", Level::Fail);
         sources.report(&mut c, stage, "worker source sha256", Level::Fail);
