@@ -13,7 +13,7 @@
 
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
-use crate::ttest::Variance;
+use crate::ttest::{Variance, se_and_df};
 
 /// A number as printed, with how many decimals it was printed with.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -133,21 +133,7 @@ pub fn possible(a: &GroupStats, b: &GroupStats, reading: Reading) -> Possible {
     for sa in grid(a.sd) {
         for sb in grid(b.sd) {
             let (va, vb) = (to_sample(sa, na).powi(2), to_sample(sb, nb).powi(2));
-            let (se, df) = match reading.variance {
-                Variance::Unequal => {
-                    let (qa, qb) = (va / na, vb / nb);
-                    let se2 = qa + qb;
-                    (
-                        se2.sqrt(),
-                        se2 * se2 / (qa * qa / (na - 1.0) + qb * qb / (nb - 1.0)),
-                    )
-                }
-                Variance::Pooled => {
-                    let df = na + nb - 2.0;
-                    let sp2 = ((na - 1.0) * va + (nb - 1.0) * vb) / df;
-                    ((sp2 * (1.0 / na + 1.0 / nb)).sqrt(), df)
-                }
-            };
+            let (se, df) = se_and_df(va, na, vb, nb, reading.variance);
             if se <= 0.0 || !df.is_finite() || df <= 0.0 {
                 continue;
             }

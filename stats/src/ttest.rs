@@ -49,6 +49,26 @@ impl TTest {
     }
 }
 
+/// The standard error of x̄_a − x̄_b and the degrees of freedom, from the
+/// sample variances and sizes (formulas at [`t_test`]).
+pub(crate) fn se_and_df(va: f64, na: f64, vb: f64, nb: f64, variance: Variance) -> (f64, f64) {
+    match variance {
+        Variance::Unequal => {
+            let (qa, qb) = (va / na, vb / nb);
+            let se2 = qa + qb;
+            (
+                se2.sqrt(),
+                se2 * se2 / (qa * qa / (na - 1.0) + qb * qb / (nb - 1.0)),
+            )
+        }
+        Variance::Pooled => {
+            let df = na + nb - 2.0;
+            let sp2 = ((na - 1.0) * va + (nb - 1.0) * vb) / df;
+            ((sp2 * (1.0 / na + 1.0 / nb)).sqrt(), df)
+        }
+    }
+}
+
 /// Welch's t-test of a against b (scipy's `ttest_ind(a, b, equal_var=False)`).
 pub fn welch(a: &[f64], b: &[f64]) -> TTest {
     t_test(a, b, Variance::Unequal)
@@ -73,21 +93,7 @@ pub fn t_test(a: &[f64], b: &[f64], variance: Variance) -> TTest {
         return TTest::undefined(diff);
     }
     let (va, vb) = (sample_sd(a).powi(2), sample_sd(b).powi(2));
-    let (se, df) = match variance {
-        Variance::Unequal => {
-            let (qa, qb) = (va / na, vb / nb);
-            let se2 = qa + qb;
-            (
-                se2.sqrt(),
-                se2 * se2 / (qa * qa / (na - 1.0) + qb * qb / (nb - 1.0)),
-            )
-        }
-        Variance::Pooled => {
-            let df = na + nb - 2.0;
-            let sp2 = ((na - 1.0) * va + (nb - 1.0) * vb) / df;
-            ((sp2 * (1.0 / na + 1.0 / nb)).sqrt(), df)
-        }
-    };
+    let (se, df) = se_and_df(va, na, vb, nb, variance);
     if se == 0.0 {
         let (t, p, greater, less) = if diff == 0.0 {
             (f64::NAN, f64::NAN, f64::NAN, f64::NAN)

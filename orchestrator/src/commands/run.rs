@@ -176,13 +176,17 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
         .map(|j| j.id.clone())
         .collect();
     print_summary(&summary, store, started.elapsed());
-    Ok(if summary.stopped || !summary.interrupted.is_empty() {
+    Ok(exit_code(&summary))
+}
+
+fn exit_code(summary: &Summary) -> i32 {
+    if summary.stopped || !summary.interrupted.is_empty() {
         EXIT_INTERRUPTED
     } else if summary.all_ok() {
         EXIT_OK
     } else {
         EXIT_JOBS_FAILED
-    })
+    }
 }
 
 /// The Slurm site options given on the command line.
@@ -311,13 +315,7 @@ fn run_on_slurm(
     let mut summary = summary;
     summary.failed_earlier = failed_earlier;
     print_summary(&summary, store, started.elapsed());
-    Ok(if summary.stopped || !summary.interrupted.is_empty() {
-        EXIT_INTERRUPTED
-    } else if summary.all_ok() {
-        EXIT_OK
-    } else {
-        EXIT_JOBS_FAILED
-    })
+    Ok(exit_code(&summary))
 }
 
 /// Kills processes that workers of a SIGKILLed sweep left behind on this

@@ -163,17 +163,6 @@ pub async fn run_job(
 
         let bad_spec = reason == EndReason::BadSpec;
         let requeue = reason == EndReason::Preempted && preemptions(&status) <= MAX_REQUEUES;
-        if requeue && matches!(ctx.placement, Placement::Slurm(_)) {
-            let _ = events.send(RunEvent::Finished {
-                id: job.id.clone(),
-                attempt: number,
-                reason,
-                message,
-                seconds,
-                retrying: true,
-            });
-            return Ok(Outcome::Requeue);
-        }
         let retrying =
             status.state == State::Failed && !bad_spec && status.failures() <= retries || requeue;
         let _ = events.send(RunEvent::Finished {
@@ -184,6 +173,9 @@ pub async fn run_job(
             seconds,
             retrying,
         });
+        if requeue && matches!(ctx.placement, Placement::Slurm(_)) {
+            return Ok(Outcome::Requeue);
+        }
         match status.state {
             State::Succeeded => return Ok(Outcome::Succeeded),
             // A checkpointed worker (interrupted, resumable) goes on at once.
