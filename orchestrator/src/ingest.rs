@@ -21,6 +21,7 @@ use polars::prelude::*;
 use serde_json::Value as Json;
 
 use crate::plan::Job;
+use crate::store::PlanEntry;
 
 /// The event kinds that become rows.
 const ROW_EVENTS: [&str; 3] = ["episode", "eval", "metric"];
@@ -38,30 +39,14 @@ pub enum IngestError {
     Polars(#[from] PolarsError),
 }
 
-/// The run's coordinates every row carries.
-pub struct Coords<'a> {
-    pub id: &'a str,
-    pub stage: &'a str,
-    pub env: Option<&'a str>,
-    pub method: Option<&'a str>,
-    pub seed: u64,
-}
-
 /// Reads `events.jsonl` and returns the bytes of `metrics.parquet`.
 pub fn metrics_parquet(job: &Job, events: &Path) -> Result<Vec<u8>, IngestError> {
-    let coords = Coords {
-        id: &job.id,
-        stage: &job.stage,
-        env: job.env.as_deref(),
-        method: job.method.as_deref(),
-        seed: job.seed,
-    };
-    metrics_parquet_of(&coords, events)
+    metrics_parquet_of(&PlanEntry::of(job), events)
 }
 
-/// [`metrics_parquet`] for a run known by its coordinates (an audit
-/// re-ingesting a store reads them from `plan.json`).
-pub fn metrics_parquet_of(job: &Coords, events: &Path) -> Result<Vec<u8>, IngestError> {
+/// [`metrics_parquet`] for a run known by its `plan.json` entry (an audit
+/// re-ingesting a store).
+pub fn metrics_parquet_of(job: &PlanEntry, events: &Path) -> Result<Vec<u8>, IngestError> {
     let text = std::fs::read_to_string(events).map_err(|source| IngestError::Read {
         path: events.display().to_string(),
         source,
@@ -120,16 +105,16 @@ impl Rows {
         self.t.push(float("t"));
     }
 
-    fn into_frame(self, job: &Coords) -> PolarsResult<DataFrame> {
+    fn into_frame(self, job: &PlanEntry) -> PolarsResult<DataFrame> {
         let n = self.event.len();
         let repeat = |s: Option<&str>| vec![s.map(str::to_string); n];
         DataFrame::new(
             n,
             vec![
-                Column::new("job_id".into(), vec![job.id.to_string(); n]),
-                Column::new("stage".into(), vec![job.stage.to_string(); n]),
-                Column::new("env".into(), repeat(job.env)),
-                Column::new("method".into(), repeat(job.method)),
+                Column::new("job_id".into(), vec![job.id.clone(); n]),
+                Column::new("stage".into(), vec![job.stage.clone(); n]),
+                Column::new("env".into(), repeat(job.env.as_deref())),
+                Column::new("method".into(), repeat(job.method.as_deref())),
                 Column::new("seed".into(), vec![job.seed as i64; n]),
                 Column::new("event".into(), self.event),
                 Column::new("step".into(), self.step),

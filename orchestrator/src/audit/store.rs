@@ -19,7 +19,7 @@ use std::fs;
 use serde::Serialize;
 use serde_json::Value as Json;
 
-use crate::ingest::{Coords, metrics_parquet_of};
+use crate::ingest::metrics_parquet_of;
 use crate::plan::short_hash;
 use crate::provenance::sha256_hex;
 use crate::store::{PlanEntry, PlanFile, State, Store, StoreError, read_json};
@@ -327,15 +327,8 @@ fn integrity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
                 Err(e) => c.note(Level::Fail, format!("{}: {name}: {e}", job.id)),
             }
         }
-        let coords = Coords {
-            id: &job.id,
-            stage: &job.stage,
-            env: job.env.as_deref(),
-            method: job.method.as_deref(),
-            seed: job.seed,
-        };
         match (
-            metrics_parquet_of(&coords, &dir.join("events.jsonl")),
+            metrics_parquet_of(job, &dir.join("events.jsonl")),
             fs::read(dir.join("metrics.parquet")),
         ) {
             (Ok(fresh), Ok(stored)) if fresh == stored => checked += 1,
