@@ -16,6 +16,10 @@ export CARGO_TERM_COLOR=never
 echo "== build (release; the first build compiles polars and takes a while)"
 cargo build --release --locked --workspace --all-targets
 
+echo "== format and lints"
+cargo fmt --all -- --check
+cargo clippy --release --locked --workspace --all-targets -- -D warnings
+
 echo "== workers' Python environment"
 python="$("$CARGO_TARGET_DIR/release/sweep" setup)"
 echo "python: $python"

@@ -52,10 +52,7 @@ pub async fn report(mode: ProgressMode, mut rx: mpsc::UnboundedReceiver<RunEvent
 }
 
 fn reason_word(reason: EndReason) -> String {
-    serde_json::to_value(reason)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_string))
-        .unwrap_or_default()
+    reason.word().to_string()
 }
 
 /// One line per start, finish and (at most every 30 s per job) progress.

@@ -23,10 +23,10 @@ impl Project {
             return root.join(MARKER).is_file().then_some(Project { root });
         }
         let mut starts: Vec<PathBuf> = Vec::new();
-        if let Some(file) = experiment {
-            if let Ok(abs) = std::path::absolute(file) {
-                starts.extend(abs.parent().map(Path::to_path_buf));
-            }
+        if let Some(file) = experiment
+            && let Ok(abs) = std::path::absolute(file)
+        {
+            starts.extend(abs.parent().map(Path::to_path_buf));
         }
         starts.extend(std::env::current_dir().ok());
         starts.push(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."));

@@ -23,12 +23,11 @@ pub fn hostname() -> String {
 
 pub fn cpu_model() -> String {
     #[cfg(target_os = "linux")]
-    if let Ok(info) = std::fs::read_to_string("/proc/cpuinfo") {
-        if let Some(line) = info.lines().find(|l| l.starts_with("model name")) {
-            if let Some((_, model)) = line.split_once(':') {
-                return model.trim().to_string();
-            }
-        }
+    if let Ok(info) = std::fs::read_to_string("/proc/cpuinfo")
+        && let Some(line) = info.lines().find(|l| l.starts_with("model name"))
+        && let Some((_, model)) = line.split_once(':')
+    {
+        return model.trim().to_string();
     }
     #[cfg(target_os = "macos")]
     if let Ok(out) = Command::new("sysctl")

@@ -25,7 +25,7 @@ use crate::plan::{Job, Plan, spec_diff};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    #[error("{path}: {source}")]
+    #[error("{path}: {source}\n  hint: {}", io_hint(source))]
     Io { path: PathBuf, source: io::Error },
     #[error("{path}: invalid JSON: {source}")]
     Json {
@@ -44,6 +44,36 @@ pub enum StoreError {
         found: String,
         wanted: String,
     },
+    /// An index file that does not parse (truncated, garbled): that run
+    /// alone is treated as incomplete, never the whole store.
+    #[error("{path} is damaged ({problem})")]
+    Damaged { path: PathBuf, problem: String },
+    /// A job's runner panicked: a bug in sweep, not in the store, but it
+    /// ends the sweep the same way.
+    #[error("internal error: a job runner failed ({0}); please report it")]
+    Runner(String),
+}
+
+/// For readers that treat a damaged status like a missing one (the run is
+/// incomplete either way): `read_status(id).or_else(no_damage)`.
+pub fn no_damage<T>(e: StoreError) -> Result<Option<T>, StoreError> {
+    match e {
+        StoreError::Damaged { .. } => Ok(None),
+        other => Err(other),
+    }
+}
+
+/// What to do about a failed file operation, in the user's terms.
+fn io_hint(e: &io::Error) -> &'static str {
+    match e.kind() {
+        io::ErrorKind::StorageFull | io::ErrorKind::QuotaExceeded => {
+            "free space on that file system (or pass another --store), then run the same command: finished runs are kept"
+        }
+        io::ErrorKind::PermissionDenied | io::ErrorKind::ReadOnlyFilesystem => {
+            "make the store writable (or pass another --store), then run the same command: finished runs are kept"
+        }
+        _ => "fix the file system, then run the same command: finished runs are kept",
+    }
 }
 
 pub fn io_err(path: &Path) -> impl FnOnce(io::Error) -> StoreError + '_ {
@@ -117,21 +147,55 @@ pub enum EndReason {
     Ok,
     Error,
     BadSpec,
+    /// The worker broke the event protocol (a line that is not a JSON
+    /// event, or exit 0 without `done`): deterministic, so never retried.
+    ProtocolError,
     Timeout,
     Interrupted,
     Preempted,
+    /// sweep could not write the run's files (disk full, read-only,
+    /// EIO): not the job's fault, and it ends the sweep.
+    StoreError,
     Oom,
     NodeFail,
 }
 
 impl EndReason {
-    /// Whether the attempt spends the retry budget. Interruptions and
-    /// preemptions are not the job's fault.
+    /// Whether the attempt spends the retry budget. Interruptions,
+    /// preemptions and the store's own faults are not the job's fault.
     pub fn counts_as_failure(self) -> bool {
         !matches!(
             self,
-            EndReason::Ok | EndReason::Interrupted | EndReason::Preempted
+            EndReason::Ok | EndReason::Interrupted | EndReason::Preempted | EndReason::StoreError
         )
+    }
+
+    /// Whether retrying can never help: the same spec or worker fails the
+    /// same way every time.
+    pub fn is_deterministic(self) -> bool {
+        matches!(self, EndReason::BadSpec | EndReason::ProtocolError)
+    }
+
+    /// The reason as the store spells it (`bad_spec`), for every message.
+    pub fn word(self) -> &'static str {
+        match self {
+            EndReason::Ok => "ok",
+            EndReason::Error => "error",
+            EndReason::BadSpec => "bad_spec",
+            EndReason::ProtocolError => "protocol_error",
+            EndReason::Timeout => "timeout",
+            EndReason::Interrupted => "interrupted",
+            EndReason::Preempted => "preempted",
+            EndReason::StoreError => "store_error",
+            EndReason::Oom => "oom",
+            EndReason::NodeFail => "node_fail",
+        }
+    }
+}
+
+impl std::fmt::Display for EndReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.word())
     }
 }
 
@@ -189,9 +253,13 @@ impl Status {
             .count()
     }
 
-    pub fn last_bad_spec(&self) -> bool {
-        self.attempts.last().and_then(|a| a.reason) == Some(EndReason::BadSpec)
-            && self.attempts.len() > self.budget_from
+    /// Whether the last attempt failed in a way retrying cannot mend (a
+    /// bad spec, a protocol error) since the budget was last reset.
+    pub fn last_deterministic_failure(&self) -> Option<EndReason> {
+        self.attempts
+            .last()
+            .and_then(|a| a.reason)
+            .filter(|r| r.is_deterministic() && self.attempts.len() > self.budget_from)
     }
 
     pub fn last_attempt(&self) -> Option<&Attempt> {
@@ -316,13 +384,65 @@ impl Store {
         read_json(&self.root.join("plan.json"))
     }
 
+    /// A run's status; [`StoreError::Damaged`] when the file is there but
+    /// does not parse, which callers treat as "this run is incomplete".
     pub fn read_status(&self, id: &str) -> Result<Option<Status>, StoreError> {
-        read_json(&self.run_dir(id).join("status.json"))
+        match read_json(&self.run_dir(id).join("status.json")) {
+            Err(StoreError::Json { path, source }) => Err(StoreError::Damaged {
+                path,
+                problem: source.to_string(),
+            }),
+            other => other,
+        }
+    }
+
+    /// Moves a damaged run's index files aside, under
+    /// `attempts/damaged-<n>/`, so the run starts afresh and the evidence is
+    /// kept. Only while holding the run's claim: on Slurm another node may
+    /// be running it. Returns where they went.
+    pub fn quarantine_run_files(&self, id: &str, _claim: &RunClaim) -> Result<PathBuf, StoreError> {
+        let run = self.run_dir(id);
+        let attempts = run.join("attempts");
+        let mut n = 1;
+        let dest = loop {
+            let d = attempts.join(format!("damaged-{n}"));
+            if !d.exists() {
+                break d;
+            }
+            n += 1;
+        };
+        fs::create_dir_all(&dest).map_err(io_err(&dest))?;
+        for name in [
+            "status.json",
+            "job.json",
+            "manifest.json",
+            "events.jsonl",
+            "metrics.parquet",
+            "stdout.log",
+            "stderr.log",
+        ] {
+            let from = run.join(name);
+            if from.exists() {
+                fs::rename(&from, dest.join(name)).map_err(io_err(&from))?;
+            }
+        }
+        Ok(dest)
     }
 
     /// Refuses to mix two experiments in one store.
     pub fn check_experiment(&self, name: &str) -> Result<(), StoreError> {
-        match self.read_plan()? {
+        let plan = match self.read_plan() {
+            // Derived data: the sweep that checks rewrites it from the file.
+            Err(StoreError::Json { path, source }) => {
+                eprintln!(
+                    "sweep: {} is damaged ({source}); it is rewritten from the experiment file",
+                    path.display()
+                );
+                None
+            }
+            other => other?,
+        };
+        match plan {
             Some(plan) if plan.experiment != name => Err(StoreError::OtherExperiment {
                 path: self.root.clone(),
                 found: plan.experiment,
@@ -370,12 +490,11 @@ impl Store {
         let mut ids = Vec::new();
         for entry in entries {
             let entry = entry.map_err(io_err(&dir))?;
-            if entry.path().is_dir() {
-                if let Some(name) = entry.file_name().to_str() {
-                    if !name.starts_with('.') {
-                        ids.push(name.to_string());
-                    }
-                }
+            if entry.path().is_dir()
+                && let Some(name) = entry.file_name().to_str()
+                && !name.starts_with('.')
+            {
+                ids.push(name.to_string());
             }
         }
         ids.sort();
@@ -448,13 +567,17 @@ impl Store {
         let superseded = self.superseded(&ids)?;
         let mut states = Vec::with_capacity(plan.jobs.len());
         for job in &plan.jobs {
-            states.push(match self.read_status(&job.id)? {
-                Some(status) if live && status.state == State::Running => JobState::Running,
-                Some(status) => self.state_of(job, &status),
-                None => match self.changed_fields(job, &superseded) {
+            states.push(match self.read_status(&job.id) {
+                Ok(Some(status)) if live && status.state == State::Running => JobState::Running,
+                Ok(Some(status)) => self.state_of(job, &status),
+                Ok(None) => match self.changed_fields(job, &superseded) {
                     Some(fields) => JobState::Changed(fields),
                     None => JobState::Pending,
                 },
+                Err(StoreError::Damaged { problem, .. }) => JobState::Rerun(format!(
+                    "status.json is damaged ({problem}); its files are moved aside under attempts/ when it runs"
+                )),
+                Err(e) => return Err(e),
             });
         }
         Ok(states)
@@ -469,7 +592,7 @@ impl Store {
             .map(|a| {
                 let reason = a
                     .reason
-                    .map(|r| format!("{r:?}").to_lowercase())
+                    .map(|r| r.word().to_string())
                     .unwrap_or_else(|| "died with sweep".into());
                 format!(
                     "attempt {} ended: {}",
@@ -481,8 +604,14 @@ impl Store {
         if status.state == State::Succeeded {
             return JobState::Rerun("outputs missing or changed since it succeeded".into());
         }
-        if status.last_bad_spec() {
-            return JobState::Failed(format!("{why} (bad job spec: not retried)"));
+        match status.last_deterministic_failure() {
+            Some(EndReason::BadSpec) => {
+                return JobState::Failed(format!("{why} (bad job spec: not retried)"));
+            }
+            Some(_) => {
+                return JobState::Failed(format!("{why} (protocol error: not retried)"));
+            }
+            None => {}
         }
         let failures = status.failures();
         if failures > job.retry.retries as usize {

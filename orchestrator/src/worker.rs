@@ -76,12 +76,14 @@ pub enum Event {
     Other,
 }
 
+/// Parses one line of `events.jsonl`; the error says what is wrong in
+/// words, with the column (the caller knows the line).
 pub fn parse_event(line: &str) -> Result<Event, String> {
-    let value: Json = serde_json::from_str(line).map_err(|e| e.to_string())?;
+    let value: Json = serde_json::from_str(line).map_err(|e| describe_json_error(line, &e))?;
     let kind = value
         .get("event")
         .and_then(Json::as_str)
-        .ok_or("no \"event\" field")?;
+        .ok_or("no \"event\" field (every line is an object with \"event\": NAME)")?;
     Ok(match kind {
         "start" => Event::Start(value),
         "done" => Event::Done(value),
@@ -91,6 +93,37 @@ pub fn parse_event(line: &str) -> Result<Event, String> {
         },
         _ => Event::Other,
     })
+}
+
+/// serde's message without its "at line 1 column N" (the line is the
+/// file's, which serde does not know), and Python's non-JSON floats named.
+fn describe_json_error(line: &str, e: &serde_json::Error) -> String {
+    let column = e.column();
+    // serde stops on or just past the token's first character.
+    for start in column.saturating_sub(3)..column {
+        let at = line
+            .char_indices()
+            .nth(start)
+            .map_or("", |(i, _)| &line[i..]);
+        for token in ["-Infinity", "Infinity", "NaN"] {
+            if at.starts_with(token) {
+                return format!(
+                    "column {}: {token} is not JSON (Python's json.dumps writes it unless allow_nan=False; send null or a finite number)",
+                    start + 1
+                );
+            }
+        }
+    }
+    let message = e.to_string();
+    let message = message
+        .rsplit_once(" at line ")
+        .map_or(message.as_str(), |(m, _)| m);
+    match e.classify() {
+        serde_json::error::Category::Eof => {
+            format!("column {column}: the line ends inside a JSON value ({message})")
+        }
+        _ => format!("column {column}: {message}"),
+    }
 }
 
 /// Follows a growing `events.jsonl`, handing out complete lines only.
@@ -185,5 +218,24 @@ mod tests {
         let mut tail = EventTail::default();
         tail.poll(&path);
         assert_eq!(tail.bad_line.as_ref().map(|b| b.0), Some(2));
+    }
+
+    #[test]
+    fn json_errors_name_the_column_and_python_floats_in_words() {
+        let nan = parse_event(r#"{"event":"episode","env_return":NaN}"#).unwrap_err();
+        assert_eq!(
+            nan,
+            "column 33: NaN is not JSON (Python's json.dumps writes it unless allow_nan=False; send null or a finite number)"
+        );
+        let inf = parse_event(r#"{"event":"metric","value":-Infinity}"#).unwrap_err();
+        assert!(inf.starts_with("column 27: -Infinity is not JSON"), "{inf}");
+        let cut = parse_event(r#"{"event":"episode","#).unwrap_err();
+        assert!(
+            cut.starts_with("column 19: the line ends inside a JSON value"),
+            "{cut}"
+        );
+        assert!(!cut.contains("line 1"), "{cut}");
+        let word = parse_event("not json").unwrap_err();
+        assert_eq!(word, "column 2: expected ident");
     }
 }

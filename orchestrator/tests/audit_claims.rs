@@ -74,3 +74,32 @@ fn a_bad_claims_file_names_line_and_key_and_writes_nothing() {
     assert!(err.contains("comparisons[0].decimals.p"), "{err}");
     assert!(!out_dir.exists());
 }
+
+/// Issue 14: a typo'd key used to be dropped silently, so a row checked
+/// other numbers than the ones printed.
+#[test]
+fn a_typo_in_a_claims_key_is_an_error_with_a_suggestion() {
+    let sb = Sandbox::new();
+    let file = sb.path().join("claims.yaml");
+    std::fs::write(
+        &file,
+        "comparisons:\n  - a: {mean: 1, sd: 1, n: 5}\n    b: {mean: 2, sdev: 1, n: 5}\n    p: 0.5\n    tset: welch\n    decimals: {mean: 0, sd: 0, p: 1, dof: 1}\n",
+    )
+    .unwrap();
+    let out = sb.run(&["audit", "claims", file.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = stderr(&out);
+    assert!(
+        err.contains("claims.yaml:3:")
+            && err.contains("comparisons[0].b.sdev")
+            && err.contains("did you mean `sd`?"),
+        "{err}"
+    );
+    assert!(
+        err.contains("claims.yaml:5:")
+            && err.contains("comparisons[0].tset")
+            && err.contains("did you mean `test`?"),
+        "{err}"
+    );
+    assert!(err.contains("comparisons[0].decimals.dof"), "{err}");
+}

@@ -233,3 +233,96 @@ fn missing_file() {
         stderr(&out)
     );
 }
+
+/// Nine levels of ten aliases each: 10⁹ values once expanded.
+fn alias_bomb(indent: &str) -> String {
+    let mut text = format!("{indent}l0: &l0 [lol, lol, lol, lol, lol, lol, lol, lol, lol, lol]\n");
+    for level in 1..=9 {
+        let prev = format!("*l{}", level - 1);
+        let items = [prev.as_str(); 10].join(", ");
+        text.push_str(&format!("{indent}l{level}: &l{level} [{items}]\n"));
+    }
+    text
+}
+
+/// The largest resident set of any child this test process has waited for,
+/// in KiB (Linux reports ru_maxrss in KiB).
+#[cfg(target_os = "linux")]
+fn children_max_rss_kib() -> i64 {
+    let mut usage = std::mem::MaybeUninit::<nix::libc::rusage>::zeroed();
+    // SAFETY: getrusage writes a complete rusage into the pointer.
+    let rc = unsafe { nix::libc::getrusage(nix::libc::RUSAGE_CHILDREN, usage.as_mut_ptr()) };
+    assert_eq!(rc, 0);
+    unsafe { usage.assume_init() }.ru_maxrss
+}
+
+/// Issue 14: alias bombs used 4–8 GB before an allocation failure.
+#[test]
+fn alias_bombs_are_refused_with_a_position_in_bounded_memory() {
+    rejects(
+        &format!(
+            "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\n{}{{worker}}\n",
+            alias_bomb("")
+        ),
+        &[
+            "exp.yaml:",
+            "invalid YAML: the document holds more than 200000 values once its aliases are expanded",
+        ],
+    );
+    rejects(
+        &format!(
+            "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams:\n{}{{worker}}\n",
+            alias_bomb("  ")
+        ),
+        &["alias bomb"],
+    );
+    #[cfg(target_os = "linux")]
+    {
+        let kib = children_max_rss_kib();
+        assert!(kib < 200 * 1024, "a sweep process used {kib} KiB");
+    }
+}
+
+#[test]
+fn huge_and_negative_seed_counts_get_one_true_message() {
+    let sb = Sandbox::new();
+    for (count, expected) in [
+        (
+            "1000000000",
+            "exp.yaml:2:16: key `seeds.count`: 1000000000 seeds is more than the 100000 a plan may hold",
+        ),
+        (
+            "-3",
+            "exp.yaml:2:16: key `seeds.count`: must not be negative",
+        ),
+        (
+            "100000000000000000000",
+            "exp.yaml:2:16: key `seeds.count`: is too large for a 64-bit integer",
+        ),
+    ] {
+        sb.experiment(&format!(
+            "name: t\nseeds: {{count: {count}}}\nenvs: [a]\nmethods: [m]\n{{worker}}\n"
+        ));
+        let out = sb.run(&["plan", "exp.yaml", "--store", "store"]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains(expected), "expected {expected:?} in:\n{err}");
+        assert!(!err.contains("missing"), "{err}");
+        assert!(!err.contains("found a float"), "{err}");
+        assert_eq!(err.matches("error:").count(), 1, "one message: {err}");
+    }
+}
+
+#[test]
+fn a_byte_that_is_not_utf8_is_named_by_line_and_column() {
+    let sb = Sandbox::new();
+    let path = sb.path().join("exp.yaml");
+    std::fs::write(&path, b"name: t\nenvs: [caf\xe9]\n").unwrap();
+    let out = sb.run(&["plan", "exp.yaml", "--store", "store"]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("exp.yaml:2:11: this byte is not UTF-8"),
+        "{err}"
+    );
+}

@@ -287,16 +287,55 @@ fn bad_spec_exit_is_not_retried() {
     assert_eq!(status["attempts"][0]["reason"], "bad_spec");
 }
 
+/// Protocol violations are the worker's deterministic bugs: one attempt,
+/// its own reason, never retried (issue 14).
 #[test]
-fn exit_zero_without_done_is_a_failure() {
+fn exit_zero_without_done_is_a_protocol_error_and_not_retried() {
     let sb = Sandbox::new();
-    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {no_done: true}\nretry: {retries: 0}\n{worker}\n");
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {no_done: true}\nretry: {retries: 2, backoff: 0s}\n{worker}\n");
     assert_eq!(sb.sweep_run(&[]).status.code(), Some(1));
     let status = sb.status(&sb.run_dirs()[0]);
+    assert_eq!(status["attempts"].as_array().unwrap().len(), 1);
+    assert_eq!(status["attempts"][0]["reason"], "protocol_error");
     assert_eq!(
         status["attempts"][0]["message"],
-        "exited 0 without a `done` event"
+        "exited 0 without a `done` event (a protocol error: not retried)"
     );
+    // A second sweep does not spend the budget on it either.
+    let again = sb.sweep_run(&[]);
+    assert_eq!(again.status.code(), Some(1));
+    assert!(
+        stderr(&again).contains("protocol error: not retried"),
+        "{}",
+        stderr(&again)
+    );
+    assert_eq!(
+        sb.status(&sb.run_dirs()[0])["attempts"]
+            .as_array()
+            .unwrap()
+            .len(),
+        1
+    );
+}
+
+#[test]
+fn a_nan_in_events_names_the_line_column_and_nan() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {raw_line: '{\"event\": \"episode\", \"env_return\": NaN}'}\nretry: {retries: 2, backoff: 0s}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(1));
+    let status = sb.status(&sb.run_dirs()[0]);
+    assert_eq!(status["attempts"].as_array().unwrap().len(), 1);
+    assert_eq!(status["attempts"][0]["reason"], "protocol_error");
+    // The fixture writes start, 3 x (progress, episode), metric and a
+    // custom event (9 lines) before the raw one; NaN starts at column 36.
+    let message = status["attempts"][0]["message"].as_str().unwrap();
+    assert!(
+        message.starts_with("events.jsonl line 10, column 36: NaN is not JSON"),
+        "{message}"
+    );
+    assert!(!message.contains("line 1 column"), "{message}");
 }
 
 #[test]

@@ -117,8 +117,15 @@ pub fn t_test(a: &[f64], b: &[f64], variance: Variance) -> TTest {
             ci_high: diff,
         };
     }
+    // An infinite value makes the variance (so se and df) NaN: undefined,
+    // as promised, rather than a panic in the distribution's constructor.
+    let Ok(dist) = StudentsT::new(0.0, 1.0, df) else {
+        return TTest::undefined(diff);
+    };
+    if se.is_nan() {
+        return TTest::undefined(diff);
+    }
     let t = diff / se;
-    let dist = StudentsT::new(0.0, 1.0, df).expect("df > 0");
     let half = dist.inverse_cdf(0.975) * se;
     TTest {
         diff,
@@ -142,6 +149,11 @@ mod tests {
         assert!(small.t.is_nan() && small.p.is_nan());
         let nan = welch(&[1.0, f64::NAN], &[1.0, 2.0]);
         assert!(nan.p.is_nan());
+        // Issue 14: an infinite value made df NaN and panicked.
+        for variance in [Variance::Unequal, Variance::Pooled] {
+            let inf = t_test(&[1.0, f64::INFINITY], &[1.0, 2.0], variance);
+            assert!(inf.p.is_nan() && inf.t.is_nan(), "{variance:?}: {inf:?}");
+        }
         let exact = welch(&[2.0, 2.0], &[1.0, 1.0, 1.0]);
         assert_eq!(
             (exact.t, exact.p, exact.ci_low, exact.ci_high),

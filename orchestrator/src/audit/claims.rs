@@ -73,6 +73,26 @@ impl Reader<'_> {
         });
     }
 
+    /// A typo'd key is an error, not a silently dropped number.
+    fn only(&mut self, node: &Node, allowed: &[&str], path: &str) {
+        let Value::Map(entries) = &node.value else {
+            return;
+        };
+        for (k, _) in entries {
+            if !allowed.contains(&k.name.as_str()) {
+                self.errors.push(ConfigError {
+                    source: self.source.to_string(),
+                    pos: Some(k.pos),
+                    key: format!("{path}.{}", k.name),
+                    message: format!("unknown key `{}`", k.name),
+                    hint: crate::config::did_you_mean(&k.name, allowed.iter().copied())
+                        .map(|s| format!("did you mean `{s}`?"))
+                        .or_else(|| Some(format!("known keys: {}", allowed.join(", ")))),
+                });
+            }
+        }
+    }
+
     fn number(&mut self, parent: &Node, key: &str, path: &str) -> Option<f64> {
         let node = self.required(parent, key, path)?;
         match node.value {
@@ -123,6 +143,7 @@ impl Reader<'_> {
     fn group(&mut self, row: &Node, key: &str, path: &str) -> Option<(String, GroupStats)> {
         let node = self.required(row, key, path)?;
         let here = format!("{path}.{key}");
+        self.only(node, &["label", "mean", "sd", "n"], &here);
         let mean = self.number(node, "mean", &here);
         let sd = self.number(node, "sd", &here);
         let n = match self.required(node, "n", &here) {
@@ -201,6 +222,28 @@ impl Reader<'_> {
 
     fn row(&mut self, node: &Node, i: usize) -> Option<Row> {
         let path = format!("comparisons[{i}]");
+        self.only(
+            node,
+            &[
+                "name",
+                "a",
+                "b",
+                "t",
+                "df",
+                "p",
+                "test",
+                "decimals",
+                "integer_data",
+            ],
+            &path,
+        );
+        if let Some(d) = node.get("decimals") {
+            self.only(
+                d,
+                &["mean", "sd", "t", "df", "p"],
+                &format!("{path}.decimals"),
+            );
+        }
         let name = match node.get("name").map(|n| &n.value) {
             Some(Value::Str(s)) => s.clone(),
             _ => format!("comparison {}", i + 1),
@@ -265,8 +308,8 @@ pub fn load(path: &Path) -> Result<Vec<Row>, ConfigErrors> {
             hint: None,
         }])
     };
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| fail(None, format!("cannot read the claims file: {e}")))?;
+    let text = crate::config::read_text(path, "claims file")
+        .map_err(|(pos, message)| fail(pos, message))?;
     let root = yaml::parse(&text)
         .map_err(|e| fail(Some(e.pos), format!("invalid YAML: {}", e.message)))?;
     let Some(Node {
@@ -361,15 +404,15 @@ fn finding(c: &Checked) -> String {
             .map(|r| reading_name(*r))
             .collect();
         parts.push(format!("consistent: {}", names.join("; ")));
-        if let Some(test) = c.row.test {
-            if !v.consistent_under.iter().any(|r| r.variance == test) {
-                let claimed = if test == Variance::Unequal {
-                    "Welch"
-                } else {
-                    "Student"
-                };
-                parts.push(format!("but not with the {claimed} test the paper names"));
-            }
+        if let Some(test) = c.row.test
+            && !v.consistent_under.iter().any(|r| r.variance == test)
+        {
+            let claimed = if test == Variance::Unequal {
+                "Welch"
+            } else {
+                "Student"
+            };
+            parts.push(format!("but not with the {claimed} test the paper names"));
         }
     }
     if let Some(g) = c.grim {

@@ -13,7 +13,7 @@ use serde_json::Value as Json;
 
 use super::store::{Check, Level};
 use crate::exec::process;
-use crate::exec::runner::{Slot, worker_env};
+use crate::exec::runner::{Slot, WorkerCommand, worker_env};
 use crate::plan::{Job, Plan};
 use crate::store::{self, Store, StoreError};
 use crate::worker;
@@ -49,10 +49,12 @@ fn episodes(events: &[Json], steps: Option<u64>) -> Vec<Episode> {
 pub fn sample<'a>(store: &Store, plan: &'a Plan, k: usize) -> Result<Vec<&'a Job>, StoreError> {
     let mut complete = Vec::new();
     for job in &plan.jobs {
-        if let Some(s) = store.read_status(&job.id)? {
-            if store.is_complete(&job.id, &s) {
-                complete.push(job);
-            }
+        if let Some(s) = store
+            .read_status(&job.id)
+            .or_else(crate::store::no_damage)?
+            && store.is_complete(&job.id, &s)
+        {
+            complete.push(job);
         }
     }
     if k == 0 || complete.is_empty() {
@@ -67,8 +69,7 @@ pub fn check(
     store: &Store,
     plan: &Plan,
     jobs: &[&Job],
-    argv: &[String],
-    env: &[(String, String)],
+    worker: &WorkerCommand,
     experiment: &str,
     steps: Option<u64>,
     scratch: &Path,
@@ -96,7 +97,7 @@ pub fn check(
             &worker::job_file(job, experiment, 1, &needs),
             false,
         )?;
-        let ran = runtime.block_on(rerun(job, &dir, argv, env, steps));
+        let ran = runtime.block_on(rerun(job, &dir, &worker.argv, &worker.env, steps));
         let original = read_events(&store.run_dir(&job.id).join("events.jsonl"));
         let again = read_events(&dir.join("events.jsonl"));
         if let Err(e) = ran {

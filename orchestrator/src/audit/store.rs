@@ -78,7 +78,17 @@ fn completeness(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
     let mut c = Check::new("completeness");
     let mut complete = 0;
     for job in &plan.jobs {
-        match store.read_status(&job.id)? {
+        let status = match store.read_status(&job.id) {
+            Err(StoreError::Damaged { path, problem }) => {
+                c.note(
+                    Level::Fail,
+                    format!("damaged: {} ({problem})", path.display()),
+                );
+                continue;
+            }
+            other => other?,
+        };
+        match status {
             None => c.note(Level::Fail, format!("missing: {} (no run)", job.id)),
             Some(s) if store.is_complete(&job.id, &s) => {
                 complete += 1;
@@ -96,7 +106,7 @@ fn completeness(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
                         .iter()
                         .map(|a| {
                             a.reason
-                                .map(|r| format!("{r:?}").to_lowercase())
+                                .map(|r| r.word().to_string())
                                 .unwrap_or_else(|| "open".into())
                         })
                         .collect();
@@ -174,7 +184,11 @@ fn identity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
     for job in &plan.jobs {
         let path = store.run_dir(&job.id).join("job.json");
         let Some(spec) = read_json::<Json>(&path)?.and_then(|j| j.get("spec").cloned()) else {
-            if store.read_status(&job.id)?.is_some() {
+            if store
+                .read_status(&job.id)
+                .or_else(crate::store::no_damage)?
+                .is_some()
+            {
                 c.note(
                     Level::Fail,
                     format!("{}: job.json or its spec is missing", job.id),
@@ -239,7 +253,11 @@ fn provenance(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
         let mut dirty = Seen::default();
         for job in jobs {
             let Some(m) = read_json::<Json>(&store.run_dir(&job.id).join("manifest.json"))? else {
-                if store.read_status(&job.id)?.is_some() {
+                if store
+                    .read_status(&job.id)
+                    .or_else(crate::store::no_damage)?
+                    .is_some()
+                {
                     c.note(Level::Fail, format!("{}: no manifest.json", job.id));
                 }
                 continue;
@@ -307,7 +325,10 @@ fn integrity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
     let mut c = Check::new("integrity");
     let mut checked = 0;
     for job in &plan.jobs {
-        let Some(status) = store.read_status(&job.id)? else {
+        let Some(status) = store
+            .read_status(&job.id)
+            .or_else(crate::store::no_damage)?
+        else {
             continue;
         };
         if status.state != State::Succeeded {

@@ -86,7 +86,7 @@ fn determinism(
         );
         return Ok(c);
     }
-    let (argv, env) = super::run::worker_command(&loaded, true)?;
+    let worker = super::run::worker_command(&loaded, true)?;
     let jobs = determinism::sample(st, &loaded.plan, k)?;
     let scratch = out.join("rerun");
     if scratch.exists() {
@@ -96,8 +96,7 @@ fn determinism(
         st,
         &loaded.plan,
         &jobs,
-        &argv,
-        &env,
+        &worker,
         &loaded.exp.name,
         steps,
         &scratch,

@@ -90,16 +90,15 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
         .out
         .clone()
         .unwrap_or_else(|| store.root.join("report"));
-    let files = report::write(
-        &loaded,
-        &analysis,
-        &opts,
-        &out,
-        &formats,
-        !args.no_figures,
-        args.smooth,
-        !args.no_band,
-    )?;
+    let output = report::Output {
+        dir: &out,
+        formats: &formats,
+        figures: (!args.no_figures).then_some(report::FigureStyle {
+            smoothing: args.smooth,
+            band: !args.no_band,
+        }),
+    };
+    let files = report::write(&loaded, &analysis, &opts, &output)?;
     if !args.quiet {
         for env in &analysis.envs {
             println!("{}", report::tables::markdown_env(env, &opts));

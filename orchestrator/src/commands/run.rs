@@ -9,8 +9,10 @@ use tokio::sync::mpsc;
 use super::{EXIT_INTERRUPTED, EXIT_JOBS_FAILED, EXIT_OK, Error, load};
 use crate::cli::{ExecutorArgs, ExecutorKind, RunArgs};
 use crate::config::Worker;
+use crate::exec::Cancel;
 use crate::exec::local::{LocalExecutor, Summary};
-use crate::exec::runner::{Context, Placement};
+use crate::exec::runner::{Context, Placement, WorkerCommand};
+use crate::exec::signals::{self, Signals};
 use crate::exec::slurm::{self, client, records, scripts::SlurmOptions};
 use crate::plan::PROTOCOL;
 use crate::progress;
@@ -63,12 +65,12 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
     let mut states = store.job_states(plan, false)?;
     if args.retry_failed {
         for (job, state) in plan.jobs.iter().zip(states.iter_mut()) {
-            if let JobState::Failed(why) = state {
-                if let Some(mut status) = store.read_status(&job.id)? {
-                    status.budget_from = status.attempts.len();
-                    store::write_json(&store.run_dir(&job.id).join("status.json"), &status, true)?;
-                    *state = JobState::Rerun(format!("--retry-failed: {why}"));
-                }
+            if let JobState::Failed(why) = state
+                && let Some(mut status) = store.read_status(&job.id)?
+            {
+                status.budget_from = status.attempts.len();
+                store::write_json(&store.run_dir(&job.id).join("status.json"), &status, true)?;
+                *state = JobState::Rerun(format!("--retry-failed: {why}"));
             }
         }
     }
@@ -88,12 +90,13 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
     // Shared stages (e.g. an environment's dataset) reuse what a sibling
     // store already finished under the same id.
     for (job, state) in plan.jobs.iter().zip(states.iter_mut()) {
-        if job.shared && matches!(state, JobState::Pending | JobState::Changed(_)) {
-            if let Some(from) = store.find_in_siblings(&job.id) {
-                store.adopt(&job.id, &from)?;
-                eprintln!("sweep: reused {} from {}", job.id, from.display());
-                *state = JobState::Done;
-            }
+        if job.shared
+            && matches!(state, JobState::Pending | JobState::Changed(_))
+            && let Some(from) = store.find_in_siblings(&job.id)
+        {
+            store.adopt(&job.id, &from)?;
+            eprintln!("sweep: reused {} from {}", job.id, from.display());
+            *state = JobState::Done;
         }
     }
     let index: std::collections::HashMap<&str, usize> = plan
@@ -127,7 +130,7 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
         }
     }
 
-    let (argv, env) = worker_command(&loaded, !to_run.is_empty())?;
+    let WorkerCommand { argv, env } = worker_command(&loaded, !to_run.is_empty())?;
     let ctx = Arc::new(Context {
         store: store.clone(),
         experiment: exp.name.clone(),
@@ -280,35 +283,34 @@ fn run_on_slurm(
     let summary = runtime.block_on(async {
         let (tx, rx) = mpsc::unbounded_channel();
         let reporter = tokio::spawn(progress::report(args.progress, rx));
+        let signals = Signals::install(signals::Options {
+            grace: ctx.grace,
+            usr1: false,
+            events: None,
+        });
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-        let cancel_store = store.clone();
-        let cancel_ids = ids.clone();
-        let signals = tokio::spawn(async move {
-            use tokio::signal::unix::{SignalKind, signal};
-            let (Ok(mut int), Ok(mut term)) = (
-                signal(SignalKind::interrupt()),
-                signal(SignalKind::terminate()),
-            ) else {
+        let (cancel_store, cancel_ids) = (store.clone(), ids.clone());
+        let mut cancel = signals.subscribe();
+        // First stop: cancel the arrays and follow their tasks to the end;
+        // a second: leave them and exit.
+        let canceller = tokio::spawn(async move {
+            if cancel.wait_for(|c| *c != Cancel::None).await.is_err() {
                 return;
-            };
-            tokio::select! {
-                _ = int.recv() => {}
-                _ = term.recv() => {}
             }
             eprintln!("sweep: cancelling the Slurm arrays; waiting for their tasks to stop (again: leave them)");
             let _ = store::atomic_write(&records::cancelled_path(&cancel_store), b"", true);
-            if let Err(e) = client::scancel(&cancel_ids) {
+            let scancel = tokio::task::spawn_blocking(move || client::scancel(&cancel_ids));
+            if let Ok(Err(e)) = scancel.await {
                 eprintln!("sweep: {e}");
             }
             stop_tx.send_replace(true);
-            tokio::select! {
-                _ = int.recv() => {}
-                _ = term.recv() => {}
+            if cancel.wait_for(|c| *c == Cancel::Now).await.is_ok() {
+                std::process::exit(EXIT_INTERRUPTED);
             }
-            std::process::exit(EXIT_INTERRUPTED);
         });
         let result = slurm::follow(store, plan, &arrays, already_done, tx, stop_rx).await;
-        signals.abort();
+        canceller.abort();
+        drop(signals);
         let _ = reporter.await;
         result
     })?;
@@ -325,7 +327,12 @@ fn reap_leftovers(store: &store::Store) -> Result<(), Error> {
     store.remove_stale_temp_files()?;
     let host = crate::provenance::hostname();
     for id in store.run_ids()? {
-        let Some(status) = store.read_status(&id)? else {
+        let status = match store.read_status(&id) {
+            // Its runner moves the files aside under the run's claim.
+            Err(store::StoreError::Damaged { .. }) => continue,
+            other => other?,
+        };
+        let Some(status) = status else {
             continue;
         };
         let Some(last) = status.attempts.last() else {
@@ -351,10 +358,7 @@ fn reap_leftovers(store: &store::Store) -> Result<(), Error> {
 }
 
 /// The argv jobs start with and the environment it needs.
-pub(crate) fn worker_command(
-    loaded: &super::Loaded,
-    needed: bool,
-) -> Result<(Vec<String>, Vec<(String, String)>), Error> {
+pub(crate) fn worker_command(loaded: &super::Loaded, needed: bool) -> Result<WorkerCommand, Error> {
     match &loaded.exp.worker {
         Worker::Command(argv) => {
             // `./x` and `../x` are relative to the experiment file, not to
@@ -371,7 +375,10 @@ pub(crate) fn worker_command(
                     }
                 })
                 .collect();
-            Ok((argv, Vec::new()))
+            Ok(WorkerCommand {
+                argv,
+                env: Vec::new(),
+            })
         }
         Worker::Default => {
             let project = loaded
@@ -379,14 +386,14 @@ pub(crate) fn worker_command(
                 .as_ref()
                 .expect("the default worker was validated against the project");
             if !needed {
-                return Ok((Vec::new(), Vec::new()));
+                return Ok(WorkerCommand::default());
             }
             let python = python_env::interpreter(project)?;
             let mut pythonpath = project.python_dir().display().to_string();
-            if let Ok(existing) = std::env::var("PYTHONPATH") {
-                if !existing.is_empty() {
-                    pythonpath = format!("{pythonpath}:{existing}");
-                }
+            if let Ok(existing) = std::env::var("PYTHONPATH")
+                && !existing.is_empty()
+            {
+                pythonpath = format!("{pythonpath}:{existing}");
             }
             let argv = vec![
                 python.display().to_string(),
@@ -394,7 +401,10 @@ pub(crate) fn worker_command(
                 "sweep_workers".into(),
                 "run".into(),
             ];
-            Ok((argv, vec![("PYTHONPATH".into(), pythonpath)]))
+            Ok(WorkerCommand {
+                argv,
+                env: vec![("PYTHONPATH".into(), pythonpath)],
+            })
         }
     }
 }

@@ -8,7 +8,7 @@ use serde_json::json;
 use super::{EXIT_OK, Error, existing_store};
 use crate::cli::StatusArgs;
 use crate::exec::slurm::{client, records};
-use crate::store::Store;
+use crate::store::{Store, StoreError};
 
 pub fn status(args: StatusArgs) -> Result<i32, Error> {
     let store = existing_store(args.store_pos.as_deref(), args.store.as_deref())?;
@@ -26,8 +26,16 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
         client::queued(&submitted.job_ids())
     };
     let queued: &[client::QueuedTask] = queue.as_deref().unwrap_or(&[]);
+    let mut damaged = Vec::new();
     for job in &plan.jobs {
-        let status = store.read_status(&job.id)?;
+        let status = match store.read_status(&job.id) {
+            Err(StoreError::Damaged { path, problem }) => {
+                *counts.entry("damaged").or_default() += 1;
+                damaged.push(json!({"id": job.id, "file": path, "problem": problem}));
+                continue;
+            }
+            other => other?,
+        };
         // A run a detached Slurm task works on holds its claim.
         let live = active || store.run_is_claimed(&job.id);
         let mut word = store.condition(&job.id, status.as_ref(), live);
@@ -71,6 +79,7 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
             "counts": counts,
             "running": running,
             "failed": failed,
+            "damaged": damaged,
             "superseded": superseded,
             "slurm": slurm_json(&submitted, &queue),
         });
@@ -106,6 +115,14 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
         for l in f["stderr_tail"].as_array().into_iter().flatten() {
             println!("    | {}", l.as_str().unwrap_or(""));
         }
+    }
+    for d in &damaged {
+        println!(
+            "\ndamaged {}: {} does not parse ({}); the next `sweep run` moves its files aside under attempts/ and reruns it",
+            d["id"].as_str().unwrap_or(""),
+            d["file"].as_str().unwrap_or(""),
+            d["problem"].as_str().unwrap_or("")
+        );
     }
     if !superseded.is_empty() {
         println!(

@@ -8,15 +8,14 @@
 //! (cancelled, or killed by a requeue Slurm itself resubmits).
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use tokio::sync::{mpsc, watch};
+use tokio::sync::mpsc;
 
 use super::{EXIT_INTERRUPTED, EXIT_JOBS_FAILED, EXIT_OK, Error};
 use crate::cli::TaskArgs;
-use crate::exec::Cancel;
 use crate::exec::runner::{self, Context, Outcome, Placement, Slot};
+use crate::exec::signals::{self, Signals};
 use crate::exec::slurm::client::SlurmTask;
 use crate::exec::slurm::records::{self, TaskSpec};
 use crate::progress::{self, ProgressMode};
@@ -37,7 +36,8 @@ pub fn task(args: TaskArgs) -> Result<i32, Error> {
     let store = Store::new(&spec.store);
     for need in &job.needs {
         let ok = store
-            .read_status(need)?
+            .read_status(need)
+            .or_else(crate::store::no_damage)?
             .is_some_and(|s| s.state == State::Succeeded && store.is_complete(need, &s));
         if !ok {
             eprintln!(
@@ -78,10 +78,15 @@ pub fn task(args: TaskArgs) -> Result<i32, Error> {
         .enable_all()
         .build()
         .expect("tokio runtime");
-    let warned = Arc::new(AtomicBool::new(false));
-    let outcome = runtime.block_on(async {
-        let (cancel_tx, cancel_rx) = watch::channel(Cancel::None);
-        let signals = tokio::spawn(watch_signals(cancel_tx, warned.clone()));
+    let (outcome, warned) = runtime.block_on(async {
+        // USR1 is Slurm's end-of-allocation warning: the worker stops like
+        // on SIGTERM, and the stop is one to be requeued.
+        let signals = Signals::install(signals::Options {
+            grace: ctx.grace,
+            usr1: true,
+            events: None,
+        });
+        let cancel_rx = signals.subscribe();
         let (tx, rx) = mpsc::unbounded_channel();
         let reporter = tokio::spawn(progress::report(ProgressMode::Plain, rx));
         let _ = tx.send(crate::exec::RunEvent::Plan {
@@ -92,9 +97,9 @@ pub fn task(args: TaskArgs) -> Result<i32, Error> {
         });
         let outcome = runner::run_job(ctx, job.clone(), needs, slot, cancel_rx, tx).await;
         let _ = reporter.await;
-        signals.abort();
-        outcome
-    })?;
+        (outcome, signals.warned())
+    });
+    let outcome = outcome?;
     Ok(match outcome {
         Outcome::Succeeded => EXIT_OK,
         Outcome::Busy(holder) => {
@@ -114,7 +119,7 @@ pub fn task(args: TaskArgs) -> Result<i32, Error> {
                 .read_status(&job.id)?
                 .map(|s| runner::preemptions(&s) + interruptions(&s))
                 .unwrap_or(0);
-            if warned.load(Ordering::SeqCst) && requeues <= runner::MAX_REQUEUES {
+            if warned && requeues <= runner::MAX_REQUEUES {
                 REQUEUE
             } else {
                 EXIT_INTERRUPTED
@@ -142,34 +147,4 @@ fn gpus_given() -> Vec<String> {
                 .collect()
         })
         .unwrap_or_default()
-}
-
-/// USR1 (Slurm's warning before the allocation ends, `--signal=B:USR1@S`)
-/// stops the worker like SIGTERM does, and marks the stop as one to be
-/// requeued; a second signal of any kind kills the worker at once.
-async fn watch_signals(cancel: watch::Sender<Cancel>, warned: Arc<AtomicBool>) {
-    use tokio::signal::unix::{SignalKind, signal};
-    let (Ok(mut usr1), Ok(mut term), Ok(mut int)) = (
-        signal(SignalKind::user_defined1()),
-        signal(SignalKind::terminate()),
-        signal(SignalKind::interrupt()),
-    ) else {
-        return;
-    };
-    loop {
-        tokio::select! {
-            _ = usr1.recv() => {
-                eprintln!("sweep task: Slurm's end-of-allocation warning; stopping the worker to be requeued");
-                warned.store(true, Ordering::SeqCst);
-            }
-            _ = term.recv() => {}
-            _ = int.recv() => {}
-        }
-        let next = if *cancel.borrow() == Cancel::None {
-            Cancel::Graceful
-        } else {
-            Cancel::Now
-        };
-        cancel.send_replace(next);
-    }
 }

@@ -31,6 +31,10 @@ use yaml::{Key, Node, Pos, Value};
 
 use crate::catalog::Catalog;
 
+/// The most seeds a `seeds: {count}` may ask for: a bound on the plan, so
+/// a typo'd count is an error instead of gigabytes of jobs.
+pub const MAX_SEEDS: u64 = 100_000;
+
 /// Free-form parameters handed to workers; maps merge deeply.
 pub type Params = serde_json::Map<String, Json>;
 
@@ -267,18 +271,47 @@ impl Experiment {
 ///
 /// `catalog` is consulted only when the file uses the default worker: then
 /// environment, method and stage names must be ones the workers implement.
+/// The file as text, reading no more than [`yaml::MAX_BYTES`] of it; a
+/// byte that is not UTF-8 is named by its position.
+pub fn read_text(path: &Path, what: &str) -> Result<String, (Option<Pos>, String)> {
+    use std::io::Read;
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(yaml::MAX_BYTES as u64 + 1).read_to_end(&mut bytes))
+        .map_err(|e| (None, format!("cannot read the {what}: {e}")))?;
+    if bytes.len() > yaml::MAX_BYTES {
+        return Err((
+            None,
+            format!(
+                "the {what} is larger than {} bytes; such files are a few KiB",
+                yaml::MAX_BYTES
+            ),
+        ));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        let good = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        let line = 1 + good.iter().filter(|&&b| b == b'\n').count();
+        let line_start = good.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        let col = 1 + String::from_utf8_lossy(&good[line_start..]).chars().count();
+        (
+            Some(Pos { line, col }),
+            "this byte is not UTF-8: save the file as UTF-8".to_string(),
+        )
+    })
+}
+
 pub fn load(
     path: &Path,
     sets: &[String],
     catalog: impl FnOnce() -> Result<Catalog, String>,
 ) -> Result<Experiment, ConfigErrors> {
     let source = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| {
+    let text = read_text(path, "experiment file").map_err(|(pos, message)| {
         ConfigErrors(vec![ConfigError {
             source: source.clone(),
-            pos: None,
+            pos,
             key: String::new(),
-            message: format!("cannot read the experiment file: {e}"),
+            message,
             hint: None,
         }])
     })?;
@@ -298,21 +331,21 @@ pub fn load(
         }
     }
     let experiment = reader.experiment(&root, path, text, sets);
-    if let Some(exp) = &experiment {
-        if exp.worker == Worker::Default {
-            match catalog() {
-                Ok(catalog) => reader.check_catalog(exp, &root, &catalog),
-                Err(message) => reader.errors.push(ConfigError {
-                    source: source.clone(),
-                    pos: None,
-                    key: String::new(),
-                    message,
-                    hint: Some(
-                        "set SWEEP_HOME to the sweep checkout, or give `worker: {command: [...]}`"
-                            .into(),
-                    ),
-                }),
-            }
+    if let Some(exp) = &experiment
+        && exp.worker == Worker::Default
+    {
+        match catalog() {
+            Ok(catalog) => reader.check_catalog(exp, &root, &catalog),
+            Err(message) => reader.errors.push(ConfigError {
+                source: source.clone(),
+                pos: None,
+                key: String::new(),
+                message,
+                hint: Some(
+                    "set SWEEP_HOME to the sweep checkout, or give `worker: {command: [...]}`"
+                        .into(),
+                ),
+            }),
         }
     }
     match (experiment, reader.errors.is_empty()) {
@@ -478,6 +511,11 @@ impl<'s> Reader<'s> {
                 self.err(node.pos, key, "must not be negative", None);
                 None
             }
+            // An integer too long for i64 reads as a float.
+            Value::Float(f) if f.fract() == 0.0 && f.abs() >= 9.2e18 => {
+                self.err(node.pos, key, "is too large for a 64-bit integer", None);
+                None
+            }
             _ => {
                 self.expected(node, key, "a non-negative integer");
                 None
@@ -623,19 +661,47 @@ impl<'s> Reader<'s> {
                 let Some(entries) = self.map(node, "seeds", &["count", "start"]) else {
                     return Vec::new();
                 };
-                let mut count = None;
-                let mut start = 0;
+                let (mut count, mut start, mut given) = (None, Some(0), false);
                 for (k, v) in entries {
                     match k.name.as_str() {
-                        "count" => count = self.uint(v, "seeds.count"),
-                        "start" => start = self.uint(v, "seeds.start").unwrap_or(0),
+                        "count" => {
+                            given = true;
+                            count = self.uint(v, "seeds.count");
+                            if count.is_some_and(|c| c > MAX_SEEDS) {
+                                self.err(
+                                    v.pos,
+                                    "seeds.count",
+                                    format!(
+                                        "{} seeds is more than the {MAX_SEEDS} a plan may hold",
+                                        count.unwrap_or(0)
+                                    ),
+                                    None,
+                                );
+                                count = None;
+                            }
+                        }
+                        "start" => start = self.uint(v, "seeds.start"),
                         _ => {}
                     }
                 }
-                match count {
-                    Some(count) => (start..start + count).collect(),
-                    None => {
-                        self.err(node.pos, "seeds.count", "missing", None);
+                match (count, start) {
+                    (Some(count), Some(start)) if start.checked_add(count).is_some() => {
+                        (start..start + count).collect()
+                    }
+                    (Some(_), Some(_)) => {
+                        self.err(
+                            node.pos,
+                            "seeds.start",
+                            "start + count overflows a 64-bit seed",
+                            None,
+                        );
+                        return Vec::new();
+                    }
+                    _ => {
+                        // Each wrong value already has its own message.
+                        if !given {
+                            self.err(node.pos, "seeds.count", "missing", None);
+                        }
                         return Vec::new();
                     }
                 }
@@ -685,20 +751,17 @@ impl<'s> Reader<'s> {
                         continue;
                     }
                     let mut entry = Entry::named(k.name.clone());
-                    if v.value != Value::Null {
-                        if let Some(fields) = self.map(v, &path, &["use", "params", "resources"]) {
-                            for (fk, fv) in fields {
-                                match fk.name.as_str() {
-                                    "use" => entry.uses = self.name(fv, &join(&path, "use")),
-                                    "params" => {
-                                        entry.params = self.params(fv, &join(&path, "params"))
-                                    }
-                                    "resources" => {
-                                        entry.resources =
-                                            self.resources(fv, &join(&path, "resources"))
-                                    }
-                                    _ => {}
+                    if v.value != Value::Null
+                        && let Some(fields) = self.map(v, &path, &["use", "params", "resources"])
+                    {
+                        for (fk, fv) in fields {
+                            match fk.name.as_str() {
+                                "use" => entry.uses = self.name(fv, &join(&path, "use")),
+                                "params" => entry.params = self.params(fv, &join(&path, "params")),
+                                "resources" => {
+                                    entry.resources = self.resources(fv, &join(&path, "resources"))
                                 }
+                                _ => {}
                             }
                         }
                     }
@@ -1223,10 +1286,10 @@ fn find_cycle(stages: &[Stage]) -> Option<Vec<String>> {
         path.push(name);
         if let Some(stage) = stages.iter().find(|s| s.name == name) {
             for need in &stage.needs {
-                if need != name {
-                    if let Some(c) = visit(need, stages, path, done) {
-                        return Some(c);
-                    }
+                if need != name
+                    && let Some(c) = visit(need, stages, path, done)
+                {
+                    return Some(c);
                 }
             }
         }

@@ -91,8 +91,20 @@ pub struct SyntaxError {
     pub message: String,
 }
 
+/// The largest document read, in bytes: experiment files are a few KiB.
+pub const MAX_BYTES: usize = 4 << 20;
+
 /// Parses one YAML document. An empty document is `Null`.
 pub fn parse(text: &str) -> Result<Node, SyntaxError> {
+    if text.len() > MAX_BYTES {
+        return Err(SyntaxError {
+            pos: Pos { line: 1, col: 1 },
+            message: format!(
+                "the file is {} bytes; experiment files are read up to {MAX_BYTES}",
+                text.len()
+            ),
+        });
+    }
     let mut builder = Builder::default();
     for item in Parser::new_from_str(text) {
         let (event, span) = item.map_err(|e| SyntaxError {
@@ -137,12 +149,28 @@ enum Open {
     Map(Vec<(Key, Node)>, Option<Key>, Pos, usize),
 }
 
+/// The most values a document may hold once aliases are expanded: far
+/// above any experiment file, far below what exhausts memory (a "billion
+/// laughs" file of nine nested aliases would expand to 10⁹).
+pub const MAX_VALUES: usize = 200_000;
+
 #[derive(Default)]
 struct Builder {
     stack: Vec<Open>,
-    anchors: Vec<(usize, Node)>,
+    /// Anchored nodes with the number of values each holds.
+    anchors: Vec<(usize, Node, usize)>,
     root: Option<Node>,
     documents: usize,
+    /// Values built so far, aliases counted as copies.
+    values: usize,
+}
+
+fn count_values(node: &Node) -> usize {
+    1 + match &node.value {
+        Value::Seq(items) => items.iter().map(count_values).sum(),
+        Value::Map(entries) => entries.iter().map(|(_, v)| 1 + count_values(v)).sum(),
+        _ => 0,
+    }
 }
 
 impl Builder {
@@ -161,6 +189,7 @@ impl Builder {
                 }
             }
             Event::Scalar(text, style, anchor, _tag) => {
+                self.grow(1, pos)?;
                 let value = if style == ScalarStyle::Plain {
                     resolve_plain(&text)
                 } else {
@@ -169,20 +198,25 @@ impl Builder {
                 self.push(Node::new(value, pos), anchor)?;
             }
             Event::Alias(id) => {
-                let node = self
+                let found = self
                     .anchors
                     .iter()
-                    .rev()
-                    .find(|(a, _)| *a == id)
-                    .map(|(_, n)| n.clone())
+                    .rposition(|(a, ..)| *a == id)
                     .ok_or_else(|| SyntaxError {
                         pos,
                         message: "alias to an unknown anchor".into(),
                     })?;
+                // Counted before the copy is made, so a bomb never allocates.
+                self.grow(self.anchors[found].2, pos)?;
+                let node = self.anchors[found].1.clone();
                 self.push(node, 0)?;
             }
-            Event::SequenceStart(anchor, _) => self.stack.push(Open::Seq(Vec::new(), pos, anchor)),
+            Event::SequenceStart(anchor, _) => {
+                self.grow(1, pos)?;
+                self.stack.push(Open::Seq(Vec::new(), pos, anchor))
+            }
             Event::MappingStart(anchor, _) => {
+                self.grow(1, pos)?;
                 self.stack.push(Open::Map(Vec::new(), None, pos, anchor))
             }
             Event::SequenceEnd | Event::MappingEnd => {
@@ -203,9 +237,23 @@ impl Builder {
         Ok(false)
     }
 
+    fn grow(&mut self, by: usize, pos: Pos) -> Result<(), SyntaxError> {
+        self.values = self.values.saturating_add(by);
+        if self.values > MAX_VALUES {
+            return Err(SyntaxError {
+                pos,
+                message: format!(
+                    "the document holds more than {MAX_VALUES} values once its aliases are expanded; is this an alias bomb?"
+                ),
+            });
+        }
+        Ok(())
+    }
+
     fn push(&mut self, node: Node, anchor: usize) -> Result<(), SyntaxError> {
         if anchor != 0 {
-            self.anchors.push((anchor, node.clone()));
+            let size = count_values(&node);
+            self.anchors.push((anchor, node.clone(), size));
         }
         match self.stack.last_mut() {
             None => self.root = Some(node),
@@ -258,15 +306,16 @@ fn resolve_plain(text: &str) -> Value {
         _ => {}
     }
     let digits = text.strip_prefix(['-', '+']).unwrap_or(text);
-    if !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit()) {
-        if let Ok(i) = text.parse::<i64>() {
-            return Value::Int(i);
-        }
+    if !digits.is_empty()
+        && digits.bytes().all(|b| b.is_ascii_digit())
+        && let Ok(i) = text.parse::<i64>()
+    {
+        return Value::Int(i);
     }
-    if let Some(hex) = text.strip_prefix("0x") {
-        if let Ok(i) = i64::from_str_radix(hex, 16) {
-            return Value::Int(i);
-        }
+    if let Some(hex) = text.strip_prefix("0x")
+        && let Ok(i) = i64::from_str_radix(hex, 16)
+    {
+        return Value::Int(i);
     }
     let looks_numeric = digits
         .bytes()
@@ -275,10 +324,8 @@ fn resolve_plain(text: &str) -> Value {
         && digits
             .bytes()
             .all(|b| b.is_ascii_digit() || matches!(b, b'.' | b'e' | b'E' | b'-' | b'+'));
-    if looks_numeric {
-        if let Ok(f) = text.parse::<f64>() {
-            return Value::Float(f);
-        }
+    if looks_numeric && let Ok(f) = text.parse::<f64>() {
+        return Value::Float(f);
     }
     Value::Str(text.to_string())
 }

@@ -3,16 +3,19 @@
 //! Jobs are taken in plan order (stages in dependency order, seed-major
 //! within a stage); a job starts once every job it needs has succeeded, and
 //! is skipped when one of them failed. Ctrl-C and SIGTERM stop launching and
-//! stop the running workers; a second one kills them at once.
+//! stop the running workers; a second one kills them at once (see
+//! `signals`). A store that cannot be written stops the sweep the same way.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
-use tokio::sync::{mpsc, watch};
+use tokio::sync::mpsc;
 use tokio::task::JoinSet;
 
 use super::runner::{Context, Outcome, Slot, run_job};
+use super::signals::{self, Signals};
 use super::{Cancel, RunEvent};
+use crate::commands::EXIT_STORE;
 use crate::plan::{Job, Plan};
 use crate::store::StoreError;
 
@@ -55,6 +58,11 @@ pub struct LocalExecutor {
 impl LocalExecutor {
     /// Runs `to_run` (ids of jobs in `plan`; the others count as done or as
     /// failed according to `failed_before`).
+    ///
+    /// A store error in one runner stops the sweep: no new jobs start, the
+    /// other runners stop their workers the usual way (SIGTERM, grace,
+    /// SIGKILL) and record how they ended, and then the first error is
+    /// returned. A runner that panics is handled the same way.
     pub async fn run(
         &self,
         ctx: Arc<Context>,
@@ -64,8 +72,12 @@ impl LocalExecutor {
         already_done: usize,
         events: mpsc::UnboundedSender<RunEvent>,
     ) -> Result<Summary, StoreError> {
-        let (cancel_tx, cancel_rx) = watch::channel(Cancel::None);
-        let signals = tokio::spawn(watch_signals(cancel_tx, events.clone()));
+        let signals = Signals::install(signals::Options {
+            grace: ctx.grace,
+            usr1: false,
+            events: Some(events.clone()),
+        });
+        let cancel_rx = signals.subscribe();
 
         let jobs: BTreeMap<&str, &Job> = plan.jobs.iter().map(|j| (j.id.as_str(), j)).collect();
         let mut queue: Vec<&Job> = to_run.iter().map(|id| jobs[id.as_str()]).collect();
@@ -83,8 +95,16 @@ impl LocalExecutor {
             already_done,
             ..Summary::default()
         };
+        // The largest GPU count any queued job asks for: each slot owns
+        // that many GPUs, so jobs of different sizes never share one.
+        let gpus_per_slot = queue
+            .iter()
+            .map(|j| j.resources.gpus as usize)
+            .max()
+            .unwrap_or(0);
         let mut free: Vec<usize> = (0..self.slots).rev().collect();
         let mut running: JoinSet<(usize, String, Result<Outcome, StoreError>)> = JoinSet::new();
+        let mut fault: Option<StoreError> = None;
         let _ = events.send(RunEvent::Plan {
             total: plan.jobs.len(),
             to_run: queue.len(),
@@ -93,7 +113,7 @@ impl LocalExecutor {
         });
 
         loop {
-            let stopping = *cancel_rx.borrow() != Cancel::None;
+            let stopping = *cancel_rx.borrow() != Cancel::None || fault.is_some();
             if !stopping {
                 // Skip what can never run, then fill free slots in order.
                 let mut i = 0;
@@ -121,14 +141,13 @@ impl LocalExecutor {
                     };
                     let job = queue.remove(pos);
                     let slot_index = free.pop().expect("checked non-empty");
-                    let per_slot = job.resources.gpus as usize;
                     let slot = Slot {
                         index: slot_index,
                         gpus: self
                             .gpus
                             .iter()
-                            .skip(slot_index * per_slot)
-                            .take(per_slot)
+                            .skip(slot_index * gpus_per_slot)
+                            .take(job.resources.gpus as usize)
                             .cloned()
                             .collect(),
                     };
@@ -142,15 +161,38 @@ impl LocalExecutor {
                     });
                 }
             }
-            if running.is_empty() {
-                break;
-            }
             let Some(joined) = running.join_next().await else {
                 break;
             };
-            let (slot_index, id, result) = joined.expect("runner tasks do not panic");
+            let (slot_index, id, result) = match joined {
+                Ok(done) => done,
+                Err(panic) => {
+                    // The runner's worker group died with its task (see
+                    // `process::Spawned`); its status stays `running` and the
+                    // next sweep closes that attempt.
+                    let e = StoreError::Runner(panic.to_string());
+                    eprintln!("sweep: {e}; stopping the sweep");
+                    if fault.is_none() {
+                        signals.stop(Cancel::Graceful, EXIT_STORE);
+                        fault = Some(e);
+                    }
+                    continue;
+                }
+            };
             free.push(slot_index);
-            match result? {
+            let outcome = match result {
+                Ok(outcome) => outcome,
+                Err(e) => {
+                    // The error itself is the command's last word.
+                    if fault.is_none() {
+                        signals.stop(Cancel::Graceful, EXIT_STORE);
+                        fault = Some(e);
+                    }
+                    summary.interrupted.push(id);
+                    continue;
+                }
+            };
+            match outcome {
                 Outcome::Succeeded => {
                     summary.succeeded.push(id.clone());
                     finished_ok.insert(id);
@@ -163,46 +205,11 @@ impl LocalExecutor {
                 Outcome::Busy(holder) => summary.busy.push((id, holder)),
             }
         }
-        summary.stopped = *cancel_rx.borrow() != Cancel::None;
+        if let Some(e) = fault {
+            return Err(e);
+        }
+        summary.stopped = signals.level() != Cancel::None;
         summary.not_started = queue.len();
-        signals.abort();
         Ok(summary)
     }
-}
-
-async fn watch_signals(cancel: watch::Sender<Cancel>, events: mpsc::UnboundedSender<RunEvent>) {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{SignalKind, signal};
-        let (Ok(mut int), Ok(mut term)) = (
-            signal(SignalKind::interrupt()),
-            signal(SignalKind::terminate()),
-        ) else {
-            return;
-        };
-        loop {
-            tokio::select! {
-                _ = int.recv() => {}
-                _ = term.recv() => {}
-            }
-            escalate(&cancel, &events);
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        while tokio::signal::ctrl_c().await.is_ok() {
-            escalate(&cancel, &events);
-        }
-    }
-}
-
-/// The first signal stops gracefully, any later one at once.
-fn escalate(cancel: &watch::Sender<Cancel>, events: &mpsc::UnboundedSender<RunEvent>) {
-    let next = if *cancel.borrow() == Cancel::None {
-        Cancel::Graceful
-    } else {
-        Cancel::Now
-    };
-    let _ = events.send(RunEvent::Stopping(next));
-    cancel.send_replace(next);
 }

@@ -10,6 +10,7 @@
 pub mod local;
 pub mod process;
 pub mod runner;
+pub mod signals;
 pub mod slurm;
 
 use crate::store::EndReason;

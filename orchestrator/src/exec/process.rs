@@ -7,8 +7,10 @@
 //! (children a worker starts outside its group are beyond this; under Slurm
 //! the job's cgroup covers them).
 
+use std::collections::BTreeSet;
 use std::path::Path;
 use std::process::Stdio;
+use std::sync::Mutex;
 use std::time::Duration;
 
 use tokio::process::{Child, Command};
@@ -20,9 +22,44 @@ pub enum Exit {
     Signal(i32),
 }
 
+/// A running worker. Its group is SIGKILLed exactly once: by
+/// [`kill_group`] at the end of the attempt, or when this is dropped on any
+/// other way out (an error, a panic, a cancelled task), so no path leaves a
+/// worker's descendants running.
 pub struct Spawned {
     pub child: Child,
     pub pid: u32,
+    group_killed: bool,
+}
+
+impl Drop for Spawned {
+    fn drop(&mut self) {
+        if !self.group_killed {
+            #[cfg(unix)]
+            signal_group(self.pid, nix::sys::signal::Signal::SIGKILL);
+            let _ = self.child.start_kill();
+        }
+        live_groups().remove(&self.pid);
+    }
+}
+
+/// The groups of the workers this process runs now, for [`kill_all_groups`].
+static LIVE_GROUPS: Mutex<BTreeSet<u32>> = Mutex::new(BTreeSet::new());
+
+fn live_groups() -> std::sync::MutexGuard<'static, BTreeSet<u32>> {
+    // A panic elsewhere while holding it leaves the set itself intact.
+    LIVE_GROUPS.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// SIGKILLs every worker group still running: the last resort of a stop
+/// that did not finish in time. Returns how many groups it signalled.
+pub fn kill_all_groups() -> usize {
+    let groups: Vec<u32> = live_groups().iter().copied().collect();
+    for &pgid in &groups {
+        #[cfg(unix)]
+        signal_group(pgid, nix::sys::signal::Signal::SIGKILL);
+    }
+    groups.len()
 }
 
 pub fn spawn(
@@ -62,7 +99,12 @@ pub fn spawn(
     }
     let child = cmd.spawn()?;
     let pid = child.id().unwrap_or(0);
-    Ok(Spawned { child, pid })
+    live_groups().insert(pid);
+    Ok(Spawned {
+        child,
+        pid,
+        group_killed: false,
+    })
 }
 
 pub fn exit_of(status: std::process::ExitStatus) -> Exit {
@@ -155,4 +197,5 @@ pub async fn kill_group(spawned: &mut Spawned) {
     #[cfg(unix)]
     signal_group(spawned.pid, nix::sys::signal::Signal::SIGKILL);
     let _ = spawned.child.start_kill();
+    spawned.group_killed = true;
 }

@@ -20,6 +20,14 @@ use crate::store::{
 };
 use crate::worker::{self, EventTail, exit};
 
+/// The program a worker starts as (`job.json` is appended) and the
+/// environment it needs beyond its job's own.
+#[derive(Debug, Clone, Default)]
+pub struct WorkerCommand {
+    pub argv: Vec<String>,
+    pub env: Vec<(String, String)>,
+}
+
 /// What every job of one sweep shares.
 pub struct Context {
     pub store: Store,
@@ -81,15 +89,24 @@ pub async fn run_job(
         Placement::Local => format!("pid {} on {}", std::process::id(), ctx.provenance.host),
         Placement::Slurm(t) => format!("Slurm task {} on {}", t.name(), ctx.provenance.host),
     };
-    let _claim = match ctx.store.claim_run(&job.id, &holder)? {
+    let claim = match ctx.store.claim_run(&job.id, &holder)? {
         Ok(claim) => claim,
         Err(other) => return Ok(Outcome::Busy(other)),
     };
+    let status = match ctx.store.read_status(&job.id) {
+        Err(StoreError::Damaged { path, problem }) => {
+            let to = ctx.store.quarantine_run_files(&job.id, &claim)?;
+            eprintln!(
+                "sweep: {} is damaged ({problem}); moved the run's files to {} and running it afresh",
+                path.display(),
+                to.display()
+            );
+            None
+        }
+        other => other?,
+    };
+    let mut status = status.unwrap_or_else(|| Status::new(&job.id));
     fs::create_dir_all(run_dir.join("artifacts")).map_err(store::io_err(&run_dir))?;
-    let mut status = ctx
-        .store
-        .read_status(&job.id)?
-        .unwrap_or_else(|| Status::new(&job.id));
     match ctx.store.state_of(&job, &status) {
         JobState::Done => return Ok(Outcome::Succeeded),
         // Only a duplicated task gets here: executors never hand over a
@@ -98,13 +115,67 @@ pub async fn run_job(
         _ => {}
     }
     // A run left `running` belongs to a sweep that died: close its attempt.
-    if let Some(last) = status.attempts.last_mut() {
-        if last.ended.is_none() {
-            last.ended = Some(provenance::now());
-            last.reason = Some(EndReason::Interrupted);
-            last.message = Some("sweep stopped before the attempt ended".into());
+    if let Some(last) = status.attempts.last_mut()
+        && last.ended.is_none()
+    {
+        last.ended = Some(provenance::now());
+        last.reason = Some(EndReason::Interrupted);
+        last.message = Some("sweep stopped before the attempt ended".into());
+    }
+    let mut record = Record {
+        status,
+        open: false,
+    };
+    let result = attempts(&ctx, &job, &needs, &slot, &mut record, &mut cancel, &events).await;
+    let Record { mut status, open } = record;
+    if let Err(e) = &result {
+        // An attempt whose end could not be recorded ended for the store's
+        // fault, whatever the worker did (it may have failed for the same
+        // full disk). Say so where the store still takes a write; if it
+        // does not, the next sweep closes the open attempt itself.
+        if let Some(last) = status.attempts.last_mut().filter(|_| open) {
+            // The hint is for the person at the terminal, not the record.
+            let text = e.to_string();
+            let message = text.split("\n  hint:").next().unwrap_or(&text).to_string();
+            last.ended.get_or_insert_with(provenance::now);
+            last.reason = Some(EndReason::StoreError);
+            last.message = Some(message.clone());
+            let number = last.number;
+            status.state = State::Interrupted;
+            let _ = store::write_json(&run_dir.join("status.json"), &status, true);
+            let _ = events.send(RunEvent::Finished {
+                id: job.id.clone(),
+                attempt: number,
+                reason: EndReason::StoreError,
+                message: Some(message),
+                seconds: 0.0,
+                retrying: false,
+            });
         }
     }
+    result
+}
+
+/// A run's status as the runner holds it.
+struct Record {
+    status: Status,
+    /// Whether the last attempt started but its end is not yet recorded.
+    open: bool,
+}
+
+/// Attempts until one succeeds, the retry budget is spent, or the sweep
+/// stops.
+async fn attempts(
+    ctx: &Arc<Context>,
+    job: &Job,
+    needs: &[Job],
+    slot: &Slot,
+    record: &mut Record,
+    cancel: &mut watch::Receiver<Cancel>,
+    events: &mpsc::UnboundedSender<RunEvent>,
+) -> Result<Outcome, StoreError> {
+    let Record { status, open } = record;
+    let run_dir = ctx.store.run_dir(&job.id);
     let retries = ctx.retries.unwrap_or(job.retry.retries) as usize;
     let needs: Vec<(&Job, String)> = needs.iter().map(|d| (d, format!("../{}", d.id))).collect();
 
@@ -116,7 +187,7 @@ pub async fn run_job(
         archive_previous_attempt(&run_dir, number)?;
         store::write_json(
             &run_dir.join("job.json"),
-            &worker::job_file(&job, &ctx.experiment, number, &needs),
+            &worker::job_file(job, &ctx.experiment, number, &needs),
             false,
         )?;
         status.state = State::Running;
@@ -133,18 +204,10 @@ pub async fn run_job(
             message: None,
             seconds: None,
         });
+        *open = true;
 
         let started = Instant::now();
-        let result = attempt(
-            &ctx,
-            &job,
-            &run_dir,
-            &slot,
-            &mut status,
-            &mut cancel,
-            &events,
-        )
-        .await?;
+        let result = attempt(ctx, job, &run_dir, slot, status, cancel, events).await?;
         let seconds = started.elapsed().as_secs_f64();
         let (reason, message, tail) = result;
 
@@ -158,13 +221,15 @@ pub async fn run_job(
             EndReason::Interrupted | EndReason::Preempted => State::Interrupted,
             _ => State::Failed,
         };
-        write_manifest(&ctx, &job, &run_dir, &status, &tail, &slot)?;
-        store::write_json(&run_dir.join("status.json"), &status, true)?;
+        write_manifest(ctx, job, &run_dir, status, &tail, slot)?;
+        store::write_json(&run_dir.join("status.json"), &*status, true)?;
+        *open = false;
 
-        let bad_spec = reason == EndReason::BadSpec;
-        let requeue = reason == EndReason::Preempted && preemptions(&status) <= MAX_REQUEUES;
-        let retrying =
-            status.state == State::Failed && !bad_spec && status.failures() <= retries || requeue;
+        let requeue = reason == EndReason::Preempted && preemptions(status) <= MAX_REQUEUES;
+        let retrying = status.state == State::Failed
+            && !reason.is_deterministic()
+            && status.failures() <= retries
+            || requeue;
         let _ = events.send(RunEvent::Finished {
             id: job.id.clone(),
             attempt: number,
@@ -280,11 +345,10 @@ async fn attempt(
                 break stopped;
             }
             _ = tick.tick() => {
-                if tail.poll(&events_path) {
-                    if let Some((step, total)) = tail.progress {
+                if tail.poll(&events_path)
+                    && let Some((step, total)) = tail.progress {
                         let _ = events.send(RunEvent::Progress { id: job.id.clone(), step, total });
                     }
-                }
             }
         }
     };
@@ -328,16 +392,18 @@ async fn attempt(
     Ok(match exit {
         Some(Exit::Code(exit::OK)) => match (&tail.done, &tail.bad_line) {
             (_, Some((line, problem))) => (
-                EndReason::Error,
-                Some(format!("events.jsonl line {line}: {problem}")),
+                EndReason::ProtocolError,
+                Some(format!(
+                    "events.jsonl line {line}, {problem} (a protocol error: not retried)"
+                )),
                 tail,
             ),
             (None, None) => (
-                EndReason::Error,
-                Some("exited 0 without a `done` event".into()),
+                EndReason::ProtocolError,
+                Some("exited 0 without a `done` event (a protocol error: not retried)".into()),
                 tail,
             ),
-            (Some(_), None) => match ingest(job, run_dir, status) {
+            (Some(_), None) => match ingest(job, run_dir, status)? {
                 Ok(()) => (EndReason::Ok, None, tail),
                 Err(msg) => (EndReason::Error, Some(msg), tail),
             },
@@ -421,11 +487,19 @@ fn truncate(s: &str, n: usize) -> String {
     }
 }
 
-fn ingest(job: &Job, run_dir: &Path, status: &mut Status) -> Result<(), String> {
-    let bytes = crate::ingest::metrics_parquet(job, &run_dir.join("events.jsonl"))
-        .map_err(|e| e.to_string())?;
-    store::atomic_write(&run_dir.join("metrics.parquet"), &bytes, true)
-        .map_err(|e| e.to_string())?;
+/// Turns the events into `metrics.parquet`: `Ok(Err(why))` when the
+/// events do not make a table (the attempt failed), `Err` when the store
+/// does not take the file (the sweep stops).
+fn ingest(
+    job: &Job,
+    run_dir: &Path,
+    status: &mut Status,
+) -> Result<Result<(), String>, StoreError> {
+    let bytes = match crate::ingest::metrics_parquet(job, &run_dir.join("events.jsonl")) {
+        Ok(bytes) => bytes,
+        Err(e) => return Ok(Err(e.to_string())),
+    };
+    store::atomic_write(&run_dir.join("metrics.parquet"), &bytes, true)?;
     status.outputs.insert(
         "metrics.parquet".into(),
         OutputFile {
@@ -433,7 +507,7 @@ fn ingest(job: &Job, run_dir: &Path, status: &mut Status) -> Result<(), String> 
             sha256: sha256_hex(&bytes),
         },
     );
-    Ok(())
+    Ok(Ok(()))
 }
 
 /// The environment a worker starts with: `extra` (e.g. `PYTHONPATH`),
@@ -482,7 +556,8 @@ fn archive_previous_attempt(run_dir: &Path, number: u32) -> Result<(), StoreErro
             fs::rename(&from, dest.join(name)).map_err(store::io_err(&from))?;
         }
     }
-    for stale in ["metrics.parquet"] {
+    {
+        let stale = "metrics.parquet";
         let _ = fs::remove_file(run_dir.join(stale));
     }
     // Artifacts of a failed attempt are partial; the checkpoint directory is

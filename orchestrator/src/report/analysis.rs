@@ -397,7 +397,9 @@ fn compare(
 fn min_detectable_effect(na: usize, nb: usize, alpha: f64) -> f64 {
     use std::collections::HashMap;
     use std::sync::{Mutex, OnceLock};
-    static SEEN: OnceLock<Mutex<HashMap<(usize, usize, u64), f64>>> = OnceLock::new();
+    /// (n_a, n_b, α's bits) → effect.
+    type Answers = Mutex<HashMap<(usize, usize, u64), f64>>;
+    static SEEN: OnceLock<Answers> = OnceLock::new();
     let seen = SEEN.get_or_init(Default::default);
     let key = (na, nb, alpha.to_bits());
     if let Some(d) = seen.lock().expect("not poisoned").get(&key) {

@@ -113,13 +113,20 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
         let (Some(env), Some(method)) = (&job.env, &job.method) else {
             continue;
         };
-        let status = store.read_status(&job.id)?;
-        let condition = store.condition(&job.id, status.as_ref(), live);
+        // One damaged run is one incomplete run, never a failed report.
+        let (status, condition) = match store.read_status(&job.id) {
+            Err(crate::store::StoreError::Damaged { .. }) => (None, "incomplete"),
+            other => {
+                let status = other?;
+                let condition = store.condition(&job.id, status.as_ref(), live);
+                (status, condition)
+            }
+        };
         let failure = (condition == "failed")
             .then(|| status.as_ref().and_then(|s| s.last_attempt()))
             .flatten()
             .map(|a| {
-                let reason = a.reason.map(|r| format!("{r:?}").to_lowercase());
+                let reason = a.reason.map(|r| r.word().to_string());
                 match (&a.message, reason) {
                     (Some(m), Some(r)) => format!("{r}: {m}"),
                     (None, Some(r)) => r,
@@ -128,10 +135,10 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
             });
         let dir = store.run_dir(&job.id);
         let spec: Option<Json> = read_json(&dir.join("job.json")).ok().flatten();
-        if condition == "done" {
-            if let Some(m) = read_json::<Json>(&dir.join("manifest.json")).ok().flatten() {
-                provenance.add(&m);
-            }
+        if condition == "done"
+            && let Some(m) = read_json::<Json>(&dir.join("manifest.json")).ok().flatten()
+        {
+            provenance.add(&m);
         }
         runs.push(Run {
             id: job.id.clone(),

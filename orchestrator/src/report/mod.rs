@@ -29,27 +29,47 @@ pub enum Format {
     Json,
 }
 
+/// Where a report goes and what it holds besides the numbers.
+pub struct Output<'a> {
+    pub dir: &'a Path,
+    pub formats: &'a [Format],
+    /// `None`: no figures.
+    pub figures: Option<FigureStyle>,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct FigureStyle {
+    /// Episodes of the moving average in learning curves.
+    pub smoothing: usize,
+    /// Whether curves carry the shaded mean ± 1 SE band.
+    pub band: bool,
+}
+
 /// Writes the report; returns the files written.
 pub fn write(
     loaded: &Loaded,
     analysis: &Analysis,
     opts: &Options,
-    out: &Path,
-    formats: &[Format],
-    figures: bool,
-    smoothing: usize,
-    band: bool,
+    output: &Output,
 ) -> Result<Vec<PathBuf>, StoreError> {
+    let (out, formats) = (output.dir, output.formats);
     std::fs::create_dir_all(out).map_err(crate::store::io_err(out))?;
     let mut files = Vec::new();
     let mut figure_files = Vec::new();
-    if figures {
+    if let Some(style) = output.figures {
         let dir = out.join("figures");
-        figure_files = figures::draw_all(loaded, analysis, &dir, opts.last, smoothing, band)
-            .map_err(|e| StoreError::Io {
-                path: dir.clone(),
-                source: std::io::Error::other(e.to_string()),
-            })?;
+        figure_files = figures::draw_all(
+            loaded,
+            analysis,
+            &dir,
+            opts.last,
+            style.smoothing,
+            style.band,
+        )
+        .map_err(|e| StoreError::Io {
+            path: dir.clone(),
+            source: std::io::Error::other(e.to_string()),
+        })?;
         files.extend(figure_files.iter().cloned());
     }
     let mut put = |name: &str, text: String| -> Result<(), StoreError> {

@@ -156,7 +156,9 @@ pub async fn follow(
     let mut squeue_failures = 0;
     loop {
         for (i, id) in ids.iter().enumerate() {
-            let Some(status) = store.read_status(id)? else {
+            // A damaged status is the task's to move aside; until then the
+            // run just shows no progress.
+            let Some(status) = store.read_status(id).or_else(store::no_damage)? else {
                 continue;
             };
             let job = by_id[id.as_str()];
@@ -164,14 +166,14 @@ pub async fn follow(
             report_changes(id, i, job, &status, before, &events);
             if status.state == State::Running {
                 let tail = tails.entry(id.clone()).or_default();
-                if tail.poll(&store.run_dir(id).join("events.jsonl")) {
-                    if let Some((step, total)) = tail.progress {
-                        let _ = events.send(RunEvent::Progress {
-                            id: id.clone(),
-                            step,
-                            total,
-                        });
-                    }
+                if tail.poll(&store.run_dir(id).join("events.jsonl"))
+                    && let Some((step, total)) = tail.progress
+                {
+                    let _ = events.send(RunEvent::Progress {
+                        id: id.clone(),
+                        step,
+                        total,
+                    });
                 }
             }
         }
@@ -206,7 +208,11 @@ pub async fn follow(
     let mut bad: BTreeSet<&str> = BTreeSet::new();
     for id in &ids {
         let job = by_id[id.as_str()];
-        match store.read_status(id)?.map(|s| s.state) {
+        match store
+            .read_status(id)
+            .or_else(store::no_damage)?
+            .map(|s| s.state)
+        {
             Some(State::Succeeded) => summary.succeeded.push(id.clone()),
             Some(State::Failed) => {
                 summary.failed.push(id.clone());
@@ -261,7 +267,7 @@ fn report_changes(
                 || status.state == State::Running
                 || status.state == State::Failed
                     && reason.counts_as_failure()
-                    && reason != store::EndReason::BadSpec
+                    && !reason.is_deterministic()
                     && status.failures() <= job.retry.retries as usize;
             let _ = events.send(RunEvent::Finished {
                 id: id.to_string(),

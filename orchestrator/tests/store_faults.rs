@@ -1,0 +1,296 @@
+//! A store that cannot be written (full disk, immutable directory) ends the
+//! sweep within seconds with exit 3, a message naming the path and the fix,
+//! and no worker left running; fixing the fault and running the same
+//! command finishes with nothing lost. A damaged index file of one run
+//! never blocks the others (issue 14).
+#![cfg(target_os = "linux")]
+
+mod common;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+
+fn wait_until(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !f() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Waits for the child with a hard limit, so a regression shows as a
+/// failed test instead of a hung suite.
+fn wait_with_limit(child: &mut std::process::Child, limit: Duration) -> Option<i32> {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status.code();
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("sweep did not exit within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn sweep_in_background(sb: &Sandbox, store: &Path) -> std::process::Child {
+    sb.cmd(&[
+        "run",
+        "exp.yaml",
+        "--store",
+        store.to_str().unwrap(),
+        "--jobs",
+        "2",
+        "--grace",
+        "2",
+        "--progress",
+        "plain",
+    ])
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap()
+}
+
+fn output_of(child: std::process::Child) -> String {
+    let out = child.wait_with_output().unwrap();
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn run_dir_of(store: &Path, seed: u64) -> std::path::PathBuf {
+    let runs = store.join("runs");
+    std::fs::read_dir(&runs)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| {
+            p.file_name()
+                .unwrap()
+                .to_str()
+                .unwrap()
+                .contains(&format!(".s{seed}-"))
+        })
+        .unwrap_or_else(|| panic!("no run of seed {seed} in {}", runs.display()))
+}
+
+/// A private tmpfs mounted for one test, unmounted when dropped.
+struct Tmpfs {
+    dir: tempfile::TempDir,
+}
+
+impl Tmpfs {
+    fn mount(size: &str) -> Result<Tmpfs, String> {
+        let dir = tempfile::tempdir().unwrap();
+        let out = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir.path())
+            .output()
+            .map_err(|e| format!("cannot run mount: {e}"))?;
+        if !out.status.success() {
+            return Err(String::from_utf8_lossy(&out.stderr).trim().to_string());
+        }
+        Ok(Tmpfs { dir })
+    }
+
+    fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    /// Writes a file until the file system refuses: no byte left.
+    fn fill(&self) {
+        let _ = Command::new("dd")
+            .args(["if=/dev/zero", "bs=64k"])
+            .arg(format!("of={}", self.path().join("filler").display()))
+            .stderr(Stdio::null())
+            .status();
+    }
+
+    fn unfill(&self) {
+        std::fs::remove_file(self.path().join("filler")).unwrap();
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount")
+            .arg("-l")
+            .arg(self.dir.path())
+            .status();
+    }
+}
+
+/// Seed 0 runs a minute on its first attempt only (so the rerun is quick);
+/// seed 1 ends after 2 s.
+const TWO_JOBS: &str = "name: t\nseeds: [0, 1]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 2}\noverrides:\n  - {when: {seed: 0}, params: {sleep: 0, sleep_first: 60}}\nretry: {retries: 0}\n{worker}\n";
+
+#[test]
+fn a_full_disk_ends_the_sweep_with_exit_3_and_a_rerun_finishes() {
+    let fs = match Tmpfs::mount("4m") {
+        Ok(fs) => fs,
+        Err(why) => {
+            eprintln!("skipped: cannot mount a tmpfs here ({why})");
+            return;
+        }
+    };
+    let sb = Sandbox::new();
+    sb.experiment(TWO_JOBS);
+    let store = fs.path().join("store");
+    let mut child = sweep_in_background(&sb, &store);
+    wait_until("both workers", Duration::from_secs(20), || {
+        store.join("runs").is_dir()
+            && std::fs::read_dir(store.join("runs"))
+                .unwrap()
+                .filter(|e| e.as_ref().unwrap().path().join("pid").exists())
+                .count()
+                == 2
+    });
+    let long_pid = read_pid(&run_dir_of(&store, 0).join("pid")).unwrap();
+    // Seed 1 finishes in ~2 s into a full disk; seed 0 would run a minute.
+    fs.fill();
+    let started = Instant::now();
+    let code = wait_with_limit(&mut child, Duration::from_secs(30));
+    let took = started.elapsed();
+    let err = output_of(child);
+    assert_eq!(code, Some(3), "{err}");
+    assert!(
+        took < Duration::from_secs(2 + 2 + 5 + 3),
+        "took {took:?}: {err}"
+    );
+    assert!(err.contains("No space left on device"), "{err}");
+    assert!(err.contains("hint: free space"), "{err}");
+    assert!(
+        !alive(long_pid),
+        "the other job's worker outlived the sweep"
+    );
+
+    fs.unfill();
+    let out = sb.run(&[
+        "run",
+        "exp.yaml",
+        "--store",
+        store.to_str().unwrap(),
+        "--jobs",
+        "2",
+        "--progress",
+        "plain",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    for seed in [0, 1] {
+        let status: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(run_dir_of(&store, seed).join("status.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(status["state"], "succeeded", "seed {seed}: {status}");
+        // The attempt the fault ended spent no retry (retries: 0 above).
+        let first = &status["attempts"][0]["reason"];
+        assert!(
+            first == "interrupted" || first == "store_error",
+            "seed {seed}: {status}"
+        );
+    }
+}
+
+#[test]
+fn an_immutable_run_directory_ends_the_sweep_and_a_rerun_finishes() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0, 1]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 1}\nretry: {retries: 0}\n{worker}\n",
+    );
+    let store = sb.store();
+    let mut child = sb
+        .cmd(&[
+            "run",
+            "exp.yaml",
+            "--store",
+            store.to_str().unwrap(),
+            "--jobs",
+            "1",
+            "--progress",
+            "plain",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_until("the first worker", Duration::from_secs(20), || {
+        store.join("runs").is_dir() && sb.run_dirs().iter().any(|d| d.join("pid").exists())
+    });
+    let run = sb
+        .run_dirs()
+        .into_iter()
+        .find(|d| d.join("pid").exists())
+        .unwrap();
+    let chattr = Command::new("chattr").arg("+i").arg(&run).output();
+    if !chattr.as_ref().is_ok_and(|o| o.status.success()) {
+        let _ = child.kill();
+        let _ = child.wait();
+        eprintln!("skipped: chattr +i refused here ({chattr:?})");
+        return;
+    }
+    let code = wait_with_limit(&mut child, Duration::from_secs(20));
+    let _ = Command::new("chattr").arg("-i").arg(&run).status();
+    let err = output_of(child);
+    assert_eq!(code, Some(3), "{err}");
+    assert!(err.contains(run.to_str().unwrap()), "names the path: {err}");
+    assert!(err.contains("make the store writable"), "{err}");
+
+    let out = sb.sweep_run(&["--jobs", "1"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    for dir in sb.run_dirs() {
+        assert_eq!(sb.status(&dir)["state"], "succeeded", "{}", dir.display());
+    }
+}
+
+#[test]
+fn a_damaged_status_is_moved_aside_and_only_that_run_reruns() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0, 1, 2]\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    assert_eq!(sb.sweep_run(&["--jobs", "2"]).status.code(), Some(0));
+    let dirs = sb.run_dirs();
+    let damaged = &dirs[1];
+    std::fs::write(damaged.join("status.json"), b"{\"id\": \"t").unwrap();
+    let untouched: Vec<Vec<u8>> = [&dirs[0], &dirs[2]]
+        .iter()
+        .map(|d| std::fs::read(d.join("status.json")).unwrap())
+        .collect();
+
+    let status = sb.run(&["status", sb.store().to_str().unwrap()]);
+    assert_eq!(status.status.code(), Some(0), "{}", stderr(&status));
+    let text = stdout(&status);
+    assert!(text.contains("1 damaged, 2 done"), "{text}");
+    assert!(text.contains("status.json does not parse"), "{text}");
+
+    let out = sb.sweep_run(&["--jobs", "2"]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(err.contains("1 succeeded"), "{err}");
+    assert!(err.contains("2 already done"), "{err}");
+    assert!(err.contains("is damaged"), "{err}");
+    let aside = damaged.join("attempts/damaged-1/status.json");
+    assert_eq!(std::fs::read(&aside).unwrap(), b"{\"id\": \"t");
+    assert_eq!(sb.status(damaged)["state"], "succeeded");
+    for (d, before) in [&dirs[0], &dirs[2]].iter().zip(untouched) {
+        assert_eq!(std::fs::read(d.join("status.json")).unwrap(), before);
+    }
+}
+
+#[test]
+fn a_garbled_plan_json_is_rewritten_by_the_next_run() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let plan = sb.store().join("plan.json");
+    let good = std::fs::read(&plan).unwrap();
+    std::fs::write(&plan, b"\x00\x01garbage").unwrap();
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("plan.json is damaged"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(std::fs::read(&plan).unwrap(), good);
+}
