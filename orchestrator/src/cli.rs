@@ -256,6 +256,17 @@ pub struct ReportArgs {
     /// Print nothing but the files written.
     #[arg(long, short)]
     pub quiet: bool,
+    /// What TAC is: the final reward model's (reports since version 2) or
+    /// over the episodes' logged learned returns (version 1); for `sweep
+    /// audit` recomputing an older report.
+    #[arg(long, value_enum, default_value = "final-model", hide = true)]
+    pub tac: TacArg,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TacArg {
+    FinalModel,
+    Episodes,
 }
 
 #[derive(Debug, Args)]

@@ -266,3 +266,35 @@ fn commits_that_differ_while_the_worker_source_is_the_same_are_flagged_not_faile
         "{c:#}"
     );
 }
+
+/// A report made before TAC meant the final model's (report version 1, no
+/// `report_version` field) recomputes by its own definition: over the
+/// episodes' logged learned returns (issue 13).
+#[test]
+fn a_version_1_report_is_recomputed_by_its_own_tac_definition() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0, 1, 2]\nenvs: [a]\nmethods: [r4]\nparams: {returns: [0, 1, 3], learned: [2, 1, 0], tac: 0.5}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let store = sb.store();
+    let out = sb.run(&[
+        "report",
+        store.to_str().unwrap(),
+        "--quiet",
+        "--no-figures",
+        "--tac",
+        "episodes",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let path = store.join("report/summary.json");
+    edit_json(&path, |v| {
+        // As version 1 wrote it: no version, no TAC option.
+        v.as_object_mut().unwrap().remove("report_version");
+        v["options"].as_object_mut().unwrap().remove("tac");
+        assert_eq!(v["envs"][0]["methods"][0]["tac"]["mean"], -1.0);
+    });
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(0), "{checks:#}");
+    assert!(evidence(check(&checks, "recompute")).contains("recomputed to 1e-12"));
+}

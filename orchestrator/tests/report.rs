@@ -14,9 +14,9 @@ envs: [a]
 methods: [r4, rbrl, env_reward]
 retry: {retries: 0}
 overrides:
-  - {when: {method: r4, seed: 0}, params: {returns: [0, 1, 2, 4], learned: [3, 2, 1, 0]}}
-  - {when: {method: r4, seed: 1}, params: {returns: [0, 2, 3, 5], learned: [0, 1, 2, 3]}}
-  - {when: {method: r4, seed: 2}, params: {returns: [1, 1, 4, 4], learned: [0, 1, 2, 3]}}
+  - {when: {method: r4, seed: 0}, params: {returns: [0, 1, 2, 4], learned: [3, 2, 1, 0], tac: 0.5}}
+  - {when: {method: r4, seed: 1}, params: {returns: [0, 2, 3, 5], learned: [0, 1, 2, 3], tac: 0.25}}
+  - {when: {method: r4, seed: 2}, params: {returns: [1, 1, 4, 4], learned: [0, 1, 2, 3], tac: -0.125}}
   - {when: {method: rbrl, seed: 0}, params: {returns: [0, 0, 1, 1]}}
   - {when: {method: rbrl, seed: 1}, params: {returns: [0, 1, 1, 2]}}
   - {when: {method: rbrl, seed: 2}, params: {returns: [1, 0, 2, 2]}}
@@ -84,7 +84,13 @@ fn a_complete_store_gives_the_scipy_numbers_tables_and_figures() {
     close(&r4["final_return"]["mean"], 3.6666666666666665);
     close(&r4["final_return"]["sd"], 0.5773502691896258);
     close(&r4["auc"]["mean"], 6.666666666666667);
-    close(&r4["tac"]["mean"], (-1.0 + 1.0 + 0.8164965809277261) / 3.0);
+    // TAC is the final model's, as the worker logged it (issue 13), not
+    // the per-episode learned returns' τ-b.
+    close(&r4["tac"]["mean"], (0.5 + 0.25 - 0.125) / 3.0);
+    assert_eq!(s["report_version"], 2);
+    assert_eq!(s["options"]["tac"], "final_model");
+    let md = std::fs::read_to_string(sb.store().join("report/report.md")).unwrap();
+    assert!(md.contains("under a run's final reward model"), "{md}");
     assert!(
         method(&s, "rbrl")["tac"].is_null(),
         "no learned returns logged"
@@ -267,4 +273,19 @@ methods:
     assert!(std::fs::read(png).unwrap().starts_with(b"\x89PNG"));
     let md = std::fs::read_to_string(sb.store().join("report/report.md")).unwrap();
     assert!(md.contains("## Sweep: r4 `x` in a"), "{md}");
+}
+
+/// Report version 1's TAC, over each episode's logged learned return,
+/// stays available for recomputing old stores (scipy's kendalltau of the
+/// overrides' returns and learned returns: -1, 1, 0.8165).
+#[test]
+fn the_version_1_tac_over_logged_episodes_is_kept_for_old_stores() {
+    let sb = store_with("");
+    let (out, s) = report(&sb, &["--tac", "episodes"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    close(
+        &method(&s, "r4")["tac"]["mean"],
+        (-1.0 + 1.0 + 0.8164965809277261) / 3.0,
+    );
+    assert_eq!(s["options"]["tac"], "episodes");
 }

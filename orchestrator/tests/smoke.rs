@@ -85,7 +85,28 @@ fn smoke_experiment_runs_real_workers_end_to_end() {
                         .iter()
                         .any(|e| e["event"] == "episode" && e["learned_return"].is_f64())
                 );
-                assert!(done["summary"]["tac"].is_f64() || done["summary"]["tac"].is_null());
+                // The worker's TAC is Kendall's τ-b of the episodes it
+                // played on the fixed learned reward: recomputed here by
+                // the plain O(n²) definition, apart from the stats crate.
+                let pairs: Vec<(f64, f64)> = events
+                    .iter()
+                    .filter(|e| e["event"] == "episode")
+                    .map(|e| {
+                        (
+                            e["env_return"].as_f64().unwrap(),
+                            e["learned_return"].as_f64().unwrap(),
+                        )
+                    })
+                    .collect();
+                let tac = done["summary"]["tac"]
+                    .as_f64()
+                    .unwrap_or_else(|| panic!("{}: no TAC in {}", dir.display(), done["summary"]));
+                let want = tau_b_by_definition(&pairs);
+                assert!(
+                    (tac - want).abs() < 1e-9,
+                    "{}: TAC {tac}, τ-b of its episodes {want}",
+                    dir.display()
+                );
                 assert!(dir.join("artifacts/tac_pairs.npz").is_file());
                 assert!(dir.join("artifacts/reward_model.pt").is_file());
             }
@@ -95,4 +116,30 @@ fn smoke_experiment_runs_real_workers_end_to_end() {
     let stages: std::collections::BTreeSet<&str> =
         jobs.iter().filter_map(|j| j["stage"].as_str()).collect();
     assert_eq!(stages, ["collect", "train"].into_iter().collect());
+}
+
+/// τ-b = (C − D) / √((n₀ − n₁)(n₀ − n₂)) over all pairs, n₁ and n₂ the
+/// pairs tied in the first and in the second value.
+fn tau_b_by_definition(pairs: &[(f64, f64)]) -> f64 {
+    let (mut concordant, mut discordant) = (0.0f64, 0.0f64);
+    let (mut ties_x, mut ties_y, mut n0) = (0.0f64, 0.0f64, 0.0f64);
+    for i in 0..pairs.len() {
+        for j in i + 1..pairs.len() {
+            let dx = pairs[i].0 - pairs[j].0;
+            let dy = pairs[i].1 - pairs[j].1;
+            n0 += 1.0;
+            if dx == 0.0 {
+                ties_x += 1.0;
+            }
+            if dy == 0.0 {
+                ties_y += 1.0;
+            }
+            if dx * dy > 0.0 {
+                concordant += 1.0;
+            } else if dx * dy < 0.0 {
+                discordant += 1.0;
+            }
+        }
+    }
+    (concordant - discordant) / ((n0 - ties_x) * (n0 - ties_y)).sqrt()
 }

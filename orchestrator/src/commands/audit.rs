@@ -164,6 +164,13 @@ fn recompute(st: &store::Store, out: &Path) -> Result<store_audit::Check, Error>
         bootstrap: o["bootstrap_resamples"].as_u64().unwrap_or(10_000) as usize,
         seed: o["seed"].as_u64().unwrap_or(0),
         quiet: true,
+        // A store's report is recomputed by the definitions it was made with.
+        tac: match crate::report::analysis::TacDefinition::of_version(
+            stored["report_version"].as_u64().unwrap_or(1) as u32,
+        ) {
+            crate::report::analysis::TacDefinition::FinalModel => crate::cli::TacArg::FinalModel,
+            crate::report::analysis::TacDefinition::Episodes => crate::cli::TacArg::Episodes,
+        },
     };
     super::report(args)?;
     let fresh: Value = store::read_json(&scratch.join("summary.json"))?.unwrap_or(Value::Null);

@@ -84,6 +84,10 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
         },
         bootstrap_resamples: args.bootstrap,
         seed: args.seed,
+        tac: match args.tac {
+            crate::cli::TacArg::FinalModel => analysis::TacDefinition::FinalModel,
+            crate::cli::TacArg::Episodes => analysis::TacDefinition::Episodes,
+        },
     };
     let analysis = analysis::analyze(&loaded, &opts);
     let out = args

@@ -28,6 +28,39 @@ pub struct Options {
     pub auc_axis: AucAxis,
     pub bootstrap_resamples: usize,
     pub seed: u64,
+    pub tac: TacDefinition,
+}
+
+/// What a run's TAC is. Reports since version 2 ([`REPORT_VERSION`]) use
+/// the final model's; version 1 used the episodes' logged learned returns,
+/// which for online runs mixes the models of every moment of the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TacDefinition {
+    /// The worker's `tac` metric: Kendall's τ-b between true and learned
+    /// returns under its final reward model (offline: over the episodes SAC
+    /// played on that fixed model; online: over a reservoir of the run's
+    /// episodes, rescored at the end).
+    FinalModel,
+    /// τ-b over the `learned_return` each episode event carried (report
+    /// version 1; online, each under the model of its moment).
+    Episodes,
+}
+
+/// The version of what `summary.json` means; `sweep audit` recomputes an
+/// older store's report by that store's definitions.
+/// 1: TAC over the episodes' logged learned returns. 2: the final model's.
+pub const REPORT_VERSION: u32 = 2;
+
+impl TacDefinition {
+    /// The definition a report of `version` used.
+    pub fn of_version(version: u32) -> TacDefinition {
+        if version >= 2 {
+            TacDefinition::FinalModel
+        } else {
+            TacDefinition::Episodes
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -257,7 +290,7 @@ fn analyze_env(env: &str, runs: &[&Run], opts: &Options) -> EnvReport {
             let numbers: Vec<RunNumbers> = cell
                 .iter()
                 .filter(|r| r.is_done())
-                .map(|r| run_numbers(r, axis, opts.last))
+                .map(|r| run_numbers(r, axis, opts.last, opts.tac))
                 .collect();
             let finals: Vec<f64> = numbers.iter().map(|n| n.final_return).collect();
             let aucs: Vec<f64> = numbers.iter().map(|n| n.auc).collect();
@@ -294,7 +327,7 @@ fn analyze_env(env: &str, runs: &[&Run], opts: &Options) -> EnvReport {
     }
 }
 
-fn run_numbers(run: &Run, axis: &str, last: usize) -> RunNumbers {
+fn run_numbers(run: &Run, axis: &str, last: usize, tac: TacDefinition) -> RunNumbers {
     let returns: Vec<f64> = run.episodes.iter().map(|e| e.env_return).collect();
     let auc = if axis == "step" {
         let x: Vec<f64> = run
@@ -306,12 +339,17 @@ fn run_numbers(run: &Run, axis: &str, last: usize) -> RunNumbers {
     } else {
         stats::auc_episodes(&returns)
     };
-    let (t, l): (Vec<f64>, Vec<f64>) = run
-        .episodes
-        .iter()
-        .filter_map(|e| e.learned_return.map(|l| (e.env_return, l)))
-        .unzip();
-    let tac = stats::tau_b(&t, &l);
+    let tac = match tac {
+        TacDefinition::FinalModel => run.final_tac.unwrap_or(f64::NAN),
+        TacDefinition::Episodes => {
+            let (t, l): (Vec<f64>, Vec<f64>) = run
+                .episodes
+                .iter()
+                .filter_map(|e| e.learned_return.map(|l| (e.env_return, l)))
+                .unzip();
+            stats::tau_b(&t, &l)
+        }
+    };
     RunNumbers {
         id: run.id.clone(),
         seed: run.seed,

@@ -46,6 +46,9 @@ pub struct Run {
     pub failure: Option<String>,
     /// In episode order; empty unless the run is done.
     pub episodes: Vec<Episode>,
+    /// The TAC the worker computed with its final reward model (its `tac`
+    /// metric), if it logged one.
+    pub final_tac: Option<f64>,
     /// The worker method it ran and its resolved params (from `job.json`).
     pub worker_method: Option<String>,
     pub params: Json,
@@ -148,6 +151,7 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
             condition,
             failure,
             episodes: Vec::new(),
+            final_tac: None,
             worker_method: spec
                 .as_ref()
                 .and_then(|s| s.get("method"))
@@ -172,8 +176,8 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
     })
 }
 
-/// Fills the episodes of every done run from one lazy scan of all their
-/// `metrics.parquet` files.
+/// Fills the episodes and the final-model TAC of every done run from one
+/// lazy scan of all their `metrics.parquet` files.
 fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
     let paths: Vec<PlRefPath> = runs
         .iter()
@@ -188,19 +192,27 @@ fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
     }
     let df =
         LazyFrame::scan_parquet_files(paths.into_iter().collect(), ScanArgsParquet::default())?
-            .filter(col("event").eq(lit("episode")))
+            .filter(
+                col("event").eq(lit("episode")).or(col("event")
+                    .eq(lit("metric"))
+                    .and(col("name").eq(lit("tac")))),
+            )
             .select([
                 col("job_id"),
+                col("event"),
                 col("episode"),
                 col("step").cast(DataType::Float64),
                 col("env_return"),
                 col("learned_return"),
+                col("value"),
             ])
             .collect()?;
     // No sort: a scan keeps its files' order and each file is in event
     // order, so a run's rows come together and in episode order; a run
     // whose rows are not (a hand-made file) is sorted on its own below.
     let ids = df.column("job_id")?.str()?;
+    let kinds = df.column("event")?.str()?;
+    let values = df.column("value")?.f64()?;
     let numbers = df.column("episode")?.i64()?;
     let steps = df.column("step")?.f64()?;
     let env_returns = df.column("env_return")?.f64()?;
@@ -212,19 +224,27 @@ fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
         .collect();
     let mut curves: Vec<Vec<(i64, Episode)>> = vec![Vec::new(); runs.len()];
     let mut current: (Option<&str>, Option<usize>) = (None, None);
+    let mut tacs: Vec<Option<f64>> = vec![None; runs.len()];
     let rows = ids
         .iter()
+        .zip(kinds.iter())
+        .zip(values.iter())
         .zip(numbers.iter())
         .zip(steps.iter())
         .zip(env_returns.iter())
         .zip(learned.iter());
-    for ((((id, number), step), ret), l) in rows {
-        let (Some(id), Some(ret)) = (id, ret) else {
-            continue;
-        };
+    for ((((((id, kind), value), number), step), ret), l) in rows {
+        let Some(id) = id else { continue };
         if current.0 != Some(id) {
             current = (Some(id), index.get(id).copied());
         }
+        if kind == Some("metric") {
+            if let Some(i) = current.1 {
+                tacs[i] = value;
+            }
+            continue;
+        }
+        let Some(ret) = ret else { continue };
         if let Some(i) = current.1 {
             let episode = Episode {
                 step,
@@ -234,7 +254,8 @@ fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
             curves[i].push((number.unwrap_or(0), episode));
         }
     }
-    for (run, mut curve) in runs.iter_mut().zip(curves) {
+    for ((run, mut curve), tac) in runs.iter_mut().zip(curves).zip(tacs) {
+        run.final_tac = tac;
         if !curve.is_sorted_by_key(|(n, _)| *n) {
             curve.sort_by_key(|(n, _)| *n);
         }

@@ -102,6 +102,7 @@ pub fn write(
 
 fn summary_json(loaded: &Loaded, analysis: &Analysis, opts: &Options) -> serde_json::Value {
     json!({
+        "report_version": analysis::REPORT_VERSION,
         "experiment": loaded.experiment,
         "stage": loaded.stage,
         "sweep_active": loaded.sweep_active,
@@ -117,6 +118,7 @@ fn summary_json(loaded: &Loaded, analysis: &Analysis, opts: &Options) -> serde_j
             "sd": "sample (ddof = 1)",
             "bootstrap_resamples": opts.bootstrap_resamples,
             "seed": opts.seed,
+            "tac": opts.tac,
         },
         "envs": analysis.envs,
         "ablations": analysis.ablations,
@@ -148,8 +150,16 @@ fn methods_paragraph(analysis: &Analysis, opts: &Options) -> String {
          by {test} t-test (two-sided, α = {alpha}); the {corr} correction runs over the family of those comparisons \
          {oracle}, and its size m is printed beside each adjusted p. Hedges' g (small-sample corrected, normal-approximation \
          interval), the probability that a `{base}` run beats a run of the other method (Mann–Whitney U / n₁n₂), and the \
-         minimum detectable effect at this n, α/m and 80% power (exact noncentral t) go with each test. TAC is Kendall's \
-         τ-b between the true and the learned return of the episodes a run played, scored by its final reward model.",
+         minimum detectable effect at this n, α/m and 80% power (exact noncentral t) go with each test. {tac}",
+        tac = match opts.tac {
+            analysis::TacDefinition::FinalModel =>
+                "TAC is Kendall's τ-b between the true and the learned return under a run's \
+                final reward model, as its worker scored it at the end: offline over the episodes SAC played on that fixed \
+                reward, online over a reservoir of the run's episodes rescored by the final ensemble.",
+            analysis::TacDefinition::Episodes =>
+                "TAC is Kendall's τ-b between the true return and the learned return each \
+                episode logged (report version 1: online, each episode under the reward model of its moment).",
+        },
         last = opts.last,
         axes = axes.join(", "),
         boot = opts.bootstrap_resamples,
