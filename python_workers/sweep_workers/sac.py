@@ -12,7 +12,7 @@ import gymnasium as gym
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
-from .protocol import Events
+from .protocol import BadSpec, Events
 
 
 @dataclass
@@ -46,7 +46,17 @@ class SacParams:
     alpha_learning_rate: float = 0.0
     """Adam learning rate of α; 0 uses `learning_rate` (SB3; PEBBLE: 1e-4)."""
     target_update_interval: int = 1
-    """Gradient updates between Polyak updates of the target critics (PEBBLE: 2)."""
+    """Gradient updates between Polyak updates of the target critics (PEBBLE:
+    2, the paper's "Critic target update freq", r4-paper.tex:1463; B-Pref
+    `agent/sac.py:273` tests the env step, one update per step)."""
+    target_update_counting: str = "run"
+    """What `target_update_interval` counts. `run`: gradient updates over the
+    whole run, so interval 2 moves the targets at every other update.
+    `call`: SB3's own test, `gradient_step % interval` on the index within
+    one `train()` call (stable_baselines3/sac/sac.py), which SB3's loop
+    calls with one gradient step per env step, so the index is always 0 and
+    every update moves the targets whatever the interval (sweep before
+    this was fixed; kept to reproduce such runs)."""
     checkpoint_seconds: float = 600.0
     """Wall seconds between checkpoints (0: only when asked to stop); see `checkpoint.py`."""
 
@@ -58,9 +68,25 @@ class SacParams:
 
 class _SAC(SAC):
     """SB3's SAC with α's own learning rate: SB3 sets one schedule on all
-    three optimizers at every update, so α's is reset after it."""
+    three optimizers at every update, so α's is reset after it; and with
+    target updates every `target_every` gradient updates of the run."""
 
     alpha_learning_rate: float = 0.0
+    target_every: int = 1
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        if self.target_every <= 1:
+            return super().train(gradient_steps, batch_size)
+        # SB3 Polyak-averages after every update here (its interval is set
+        # to 1); an update that must leave the targets as they are runs
+        # with τ = 0, which makes SB3's average an exact no-op.
+        tau = self.tau
+        try:
+            for _ in range(gradient_steps):
+                self.tau = tau if self._n_updates % self.target_every == 0 else 0.0
+                super().train(1, batch_size)
+        finally:
+            self.tau = tau
 
     def _update_learning_rate(self, optimizers) -> None:
         super()._update_learning_rate(optimizers)
@@ -70,6 +96,11 @@ class _SAC(SAC):
 
 
 def make_sac(env: gym.Env, params: SacParams, seed: int, device: str, replay_buffer_class=None) -> SAC:
+    if params.target_update_counting not in ("run", "call"):
+        raise BadSpec(f"params.target_update_counting: {params.target_update_counting!r}; use run or call")
+    if params.target_update_interval < 1:
+        raise BadSpec(f"params.target_update_interval: {params.target_update_interval}; use at least 1")
+    by_run = params.target_update_counting == "run"
     agent = _SAC(
         "MlpPolicy",
         env,
@@ -83,13 +114,14 @@ def make_sac(env: gym.Env, params: SacParams, seed: int, device: str, replay_buf
         gradient_steps=params.gradient_steps,
         policy_kwargs={"net_arch": list(params.net_arch)},
         ent_coef=f"auto_{params.init_temperature}" if params.init_temperature > 0 else "auto",
-        target_update_interval=params.target_update_interval,
+        target_update_interval=1 if by_run else params.target_update_interval,
         replay_buffer_class=replay_buffer_class,
         seed=seed,
         device=device,
         verbose=0,
     )
     agent.alpha_learning_rate = params.alpha_learning_rate
+    agent.target_every = params.target_update_interval if by_run else 1
     return agent
 
 

@@ -80,6 +80,18 @@ JOBS: dict[str, tuple[str, str, str | None, dict, bool]] = {
 # Settings that undo a fix, per golden run, each naming the fix it undoes.
 FIXES_OFF: dict[str, dict] = {}
 
+
+def fix_off(names: list[str], params: dict) -> None:
+    for name in names:
+        FIXES_OFF[name] = merged(FIXES_OFF.get(name, {}), params)
+
+
+ONLINE_LEARNERS = ["pebble", "surf", "qpa", "r4_online", "rbrl_online"]
+# Fix 1: target critics every `target_update_interval` updates of the run;
+# SB3's in-call count made every update move them.
+fix_off(["env_reward_online"], {"target_update_counting": "call"})
+fix_off(ONLINE_LEARNERS, {"sac": {"target_update_counting": "call"}})
+
 # Runs whose values were recorded again after a fix changed them, and why.
 REPINNED: dict[str, str] = {}
 
