@@ -119,19 +119,22 @@ def window_sums(member: torch.nn.Module, segments: torch.Tensor, start: torch.Te
 
 @dataclass
 class Crops:
-    """Temporal cropping: each time a pair is drawn, each side is summed over
-    a window of uniform length in [min_length, max_length] at a uniform
-    start. SURF stores segments wider than the labelled window and crops
-    around it; QPA crops inside it. (The reference QPA draws 20 fixed crops
-    per pair per update; a fresh draw each time has the same distribution.)"""
+    """Temporal cropping: each time a pair is drawn, both sides are summed
+    over windows of one length, uniform in [min_length, max_length], each
+    at its own uniform start. SURF (`reward_model_semi_dataaug.py:436-447`)
+    and QPA (`reward_model.py:680-695`) draw one length per pair and two
+    starts. SURF stores segments wider than the labelled window and crops
+    around it; QPA crops inside it."""
 
     min_length: int
     max_length: int
 
-    def draw(self, n: int, stored: int, rng: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    def draw(self, n: int, stored: int, rng: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Starts of the first and second windows and their shared length, for `n` pairs."""
         length = torch.randint(self.min_length, self.max_length + 1, (n,), generator=rng)
-        start = (torch.rand(n, generator=rng) * (stored - length + 1)).long()
-        return start, length
+        start_1 = (torch.rand(n, generator=rng) * (stored - length + 1)).long()
+        start_2 = (torch.rand(n, generator=rng) * (stored - length + 1)).long()
+        return start_1, start_2, length
 
 
 @dataclass
@@ -189,18 +192,23 @@ class PreferenceLearner(_Learner):
             first, second = torch.cat([self.u_first, first]), torch.cat([self.u_second, second])
         self.u_first, self.u_second = first[-self.unlabelled_capacity :], second[-self.unlabelled_capacity :]
 
-    def _sums(self, member, segments: torch.Tensor, crop: bool) -> torch.Tensor:
+    def _central(self, member, segments: torch.Tensor) -> torch.Tensor:
+        """Σ r̂ over the window the teacher judged."""
         n = len(segments)
-        if crop and self.crops is not None:
-            start, length = self.crops.draw(n, self.stored, self.rng)
-        else:
-            start, length = torch.full((n,), self.window), torch.full((n,), self.length)
-        return window_sums(member, segments, start, length)
+        return window_sums(member, segments, torch.full((n,), self.window), torch.full((n,), self.length))
+
+    def _pair_sums(self, member, first: torch.Tensor, second: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Σ r̂ of both sides of each pair as training sees them: over a
+        crop of one length per pair, else over the judged window."""
+        if self.crops is None:
+            return self._central(member, first), self._central(member, second)
+        start_1, start_2, length = self.crops.draw(len(first), self.stored, self.rng)
+        return window_sums(member, first, start_1, length), window_sums(member, second, start_2, length)
 
     def pseudo_labels(self, member, first: torch.Tensor, second: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Confident-enough mask and hard labels on the central windows."""
         with torch.no_grad():
-            p_first = torch.sigmoid(self._sums(member, first, False) - self._sums(member, second, False))
+            p_first = torch.sigmoid(self._central(member, first) - self._central(member, second))
         confident = torch.maximum(p_first, 1 - p_first) >= self.semi.threshold
         return confident, (p_first >= 0.5).float()
 
@@ -208,7 +216,7 @@ class PreferenceLearner(_Learner):
         return self._epochs(len(self), self._batch_loss)
 
     def _batch_loss(self, member, idx: torch.Tensor) -> tuple[torch.Tensor, int, int]:
-        s1, s2 = self._sums(member, self.first[idx], True), self._sums(member, self.second[idx], True)
+        s1, s2 = self._pair_sums(member, self.first[idx], self.second[idx])
         y = self.labels[idx]
         loss = bradley_terry_loss(s1, s2, y) + self._l2(member, torch.cat([s1, s2]))
         decided = y != 0.5
@@ -216,7 +224,7 @@ class PreferenceLearner(_Learner):
         if self.semi is not None and self.u_first is not None:
             u = torch.randint(0, len(self.u_first), (self.semi.ratio * len(idx),), generator=self.rng)
             confident, pseudo = self.pseudo_labels(member, self.u_first[u], self.u_second[u])
-            u1, u2 = self._sums(member, self.u_first[u], True), self._sums(member, self.u_second[u], True)
+            u1, u2 = self._pair_sums(member, self.u_first[u], self.u_second[u])
             # As SURF: the mean over the whole unlabelled batch, the
             # unconfident pairs counting zero.
             unlabelled = (bradley_terry_loss(u1, u2, pseudo, reduction="none") * confident).mean()

@@ -93,7 +93,10 @@ fix_off(["env_reward_online"], {"target_update_counting": "call"})
 fix_off(ONLINE_LEARNERS, {"sac": {"target_update_counting": "call"}})
 
 # Runs whose values were recorded again after a fix changed them, and why.
-REPINNED: dict[str, str] = {}
+REPINNED: dict[str, str] = {
+    "surf": "fix 2: both crops of a pair have one length (each side drew its own)",
+    "qpa": "fix 2: both crops of a pair have one length (each side drew its own)",
+}
 
 
 def job_spec(name: str, run_dir: Path, collect_artifacts: Path | None, fixes_off: bool = True) -> dict:

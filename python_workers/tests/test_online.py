@@ -284,7 +284,7 @@ def test_pseudo_labels_only_where_confident():
 
 def test_crops_stay_inside_the_stored_segment():
     crops = Crops(45, 55)
-    start, length = crops.draw(5000, 60, torch.Generator().manual_seed(0))
+    start, _, length = crops.draw(5000, 60, torch.Generator().manual_seed(0))
     assert length.min() == 45 and length.max() == 55
     assert (start >= 0).all() and (start + length <= 60).all()
     # Each start is uniform over what fits: the last possible start occurs.

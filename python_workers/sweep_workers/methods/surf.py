@@ -36,7 +36,7 @@ class SurfParams(PebbleParams):
     window: int = 5
     """Extra steps stored either side of a segment for cropping."""
     crop: int = 5
-    """Crops are segment ± crop steps long."""
+    """Crops are segment ± crop steps long, one length per pair (`reward_model_semi_dataaug.py:436-447`)."""
 
 
 def run(job: Job, events: Events) -> dict:
