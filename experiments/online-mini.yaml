@@ -14,8 +14,8 @@
 # - reward learning: R4 at most 120 steps per update (paper 1000); the
 #   baselines' B-Pref networks 3 × 64 (B-Pref: 3 × 256); SURF 60 sample-
 #   epochs with μ = 2 and 10 unlabelled pairs per query item (SURF: 1000,
-#   4, 100); QPA 200 sample-epochs (QPA: 2000). These keep reward learning
-#   near or below 15% of a run.
+#   4, 100); QPA 300 sample-epochs of 20 crops per pair (QPA: 2000). These
+#   keep reward learning near or below 15% of a run.
 # - every learned reward is divided by its SD over the replay buffer after
 #   each update (`normalize_reward`; the references use the raw r̂): in a
 #   30k-step run, R4's rMSE reward (about one unit of segment return per
@@ -68,8 +68,13 @@ overrides:
       reward_net: {hidden: [64, 64, 64]}
   - when: {method: surf}
     params: {train: {epochs: 60}, unlabelled_ratio: 2, unlabelled_per_label: 10}
+  # QPA counts each labelled pair as 20 crops (its data_aug_ratio): per
+  # step the network runs once, the 20 crops' sums ~1.6x the work of one.
+  # 300 sample-epochs: at most ~1,300 steps over the 10 updates (~36 s on
+  # one loaded core, ~10% of a 30k-step run) if its 0.98 accuracy stop
+  # never fires; with it, ~2-3% (measured; QPA: 2000).
   - when: {method: qpa}
-    params: {train: {epochs: 200}}
+    params: {train: {epochs: 300}}
   - when: {method: rbrl_online}
     params:
       teacher: {start_edges: [0, 200, 400, 600, 800, 1000], end_edges: []}

@@ -36,7 +36,13 @@ class TrainParams:
     labels drawn in all (SURF, QPA). With fewer labels than a batch, a
     pass is one step, so the two differ by a factor of batch/N."""
     stop_accuracy: float = 0.97
-    """Stop an update once a pass's training accuracy exceeds this (B-Pref: 0.97; > 1 never)."""
+    """Stop an update once the training accuracy `stop_rule` names reaches this (B-Pref: 0.97; > 1 never)."""
+    stop_rule: str = "pass"
+    """`pass`: after each pass over the labels, stop if that pass's accuracy
+    exceeds `stop_accuracy` (B-Pref `train_PEBBLE.py` learn_reward, RbRL
+    `on_policy_with_reward_algorithm.py:204-205`); `cumulative`: after each
+    step, stop if the accuracy over every batch of this update so far is at
+    least `stop_accuracy` (QPA `reward_model.py:761`)."""
     l2: float = 0.0
     """β of the L2 term."""
     l2_form: str = "returns"
@@ -51,6 +57,8 @@ class _Learner:
             raise ValueError(f"l2_form: {p.l2_form!r}; use returns or params")
         if p.counting not in ("passes", "samples"):
             raise ValueError(f"counting: {p.counting!r}; use passes or samples")
+        if p.stop_rule not in ("pass", "cumulative"):
+            raise ValueError(f"stop_rule: {p.stop_rule!r}; use pass or cumulative")
         self.members = members
         self.p = p
         self.optimizer = self._new_optimizer()
@@ -83,13 +91,14 @@ class _Learner:
     def _epochs(self, n: int, batch_loss) -> dict:
         """Minibatch steps over `n` labelled items, each member on its own
         shuffle; `batch_loss(member, indices)` gives (loss, correct,
-        judged). Stops after a pass whose accuracy exceeds `stop_accuracy`."""
+        judged). Stops early as `stop_rule` says."""
         if n == 0:  # every pair asked so far was skipped
             return {"loss": None, "gradient_steps": 0, "labelled": 0}
         self._begin()
         per_pass = math.ceil(n / self.p.batch)
         steps = self._steps(n)
         correct = judged = 0
+        seen_correct = seen_judged = 0
         loss = torch.zeros(())
         for step in range(steps):
             at = (step % per_pass) * self.p.batch
@@ -101,7 +110,13 @@ class _Learner:
                 loss = loss + member_loss
                 correct, judged = correct + member_correct, judged + member_judged
             self._step(loss)
-            if (step + 1) % per_pass == 0:
+            if self.p.stop_rule == "cumulative":
+                seen_correct, seen_judged = seen_correct + correct, seen_judged + judged
+                correct = judged = 0
+                if seen_judged and seen_correct / seen_judged >= self.p.stop_accuracy:
+                    steps = step + 1
+                    break
+            elif (step + 1) % per_pass == 0:
                 accuracy = correct / judged if judged else 1.0
                 correct = judged = 0
                 if accuracy > self.p.stop_accuracy:
@@ -128,6 +143,10 @@ class Crops:
 
     min_length: int
     max_length: int
+    copies: int = 1
+    """Crops per drawn pair, each a pair of its own in the loss (QPA's
+    `data_aug_ratio` 20, `reward_model.py:723-737`: the batch's per-step r̂
+    is computed once and summed under 20 masks; SURF: 1)."""
 
     def draw(self, n: int, stored: int, rng: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Starts of the first and second windows and their shared length, for `n` pairs."""
@@ -198,12 +217,21 @@ class PreferenceLearner(_Learner):
         return window_sums(member, segments, torch.full((n,), self.window), torch.full((n,), self.length))
 
     def _pair_sums(self, member, first: torch.Tensor, second: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Σ r̂ of both sides of each pair as training sees them: over a
-        crop of one length per pair, else over the judged window."""
+        """Σ r̂ of both sides of each pair as training sees them: over one
+        crop length per pair (`crops.copies` crops of each pair, one after
+        another), else over the judged window."""
         if self.crops is None:
             return self._central(member, first), self._central(member, second)
-        start_1, start_2, length = self.crops.draw(len(first), self.stored, self.rng)
-        return window_sums(member, first, start_1, length), window_sums(member, second, start_2, length)
+        copies, n = self.crops.copies, len(first)
+        r1, r2 = member(first), member(second)  # (n, S) per-step r̂, computed once
+        start_1, start_2, length = self.crops.draw(n * copies, self.stored, self.rng)
+        steps = torch.arange(self.stored)
+
+        def masked(r: torch.Tensor, start: torch.Tensor) -> torch.Tensor:
+            mask = (steps[None, :] >= start[:, None]) & (steps[None, :] < (start + length)[:, None])
+            return (r.repeat(copies, 1) * mask).sum(1)
+
+        return masked(r1, start_1), masked(r2, start_2)
 
     def pseudo_labels(self, member, first: torch.Tensor, second: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Confident-enough mask and hard labels on the central windows."""
@@ -217,7 +245,7 @@ class PreferenceLearner(_Learner):
 
     def _batch_loss(self, member, idx: torch.Tensor) -> tuple[torch.Tensor, int, int]:
         s1, s2 = self._pair_sums(member, self.first[idx], self.second[idx])
-        y = self.labels[idx]
+        y = self.labels[idx].repeat(len(s1) // len(idx))
         loss = bradley_terry_loss(s1, s2, y) + self._l2(member, torch.cat([s1, s2]))
         decided = y != 0.5
         correct = int(((s1 > s2).float() == y)[decided].sum())
@@ -225,6 +253,7 @@ class PreferenceLearner(_Learner):
             u = torch.randint(0, len(self.u_first), (self.semi.ratio * len(idx),), generator=self.rng)
             confident, pseudo = self.pseudo_labels(member, self.u_first[u], self.u_second[u])
             u1, u2 = self._pair_sums(member, self.u_first[u], self.u_second[u])
+            confident, pseudo = confident.repeat(len(u1) // len(u)), pseudo.repeat(len(u1) // len(u))
             # As SURF: the mean over the whole unlabelled batch, the
             # unconfident pairs counting zero.
             unlabelled = (bradley_terry_loss(u1, u2, pseudo, reduction="none") * confident).mean()

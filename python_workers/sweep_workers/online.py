@@ -112,7 +112,8 @@ class OnlineParams:
     reward_net: RewardNetParams = field(default_factory=RewardNetParams)
     hybrid_fraction: float = 0.0
     """QPA's hybrid replay: this share of each SAC batch comes from the
-    newest `hybrid_episodes` episodes, while feedback is still being collected."""
+    newest `hybrid_episodes` episodes, from the first reward update until
+    the budget is spent (QPA `train_QPA.py:229-262`)."""
     hybrid_episodes: int = 10
     normalize_reward: bool = False
     """After each reward update, SAC's reward (stored and new) is r̂ divided
@@ -214,7 +215,6 @@ class FeedbackLoop(EpisodeLogger):
         buffer: OnlineReplayBuffer = self.model.replay_buffer
         if self.p.unsupervised_steps > 0:
             buffer.intrinsic = StateEntropy(self.p.entropy_k)
-        buffer.recent_fraction = self.p.hybrid_fraction
 
     def _on_rollout_end(self) -> None:
         step = int(self.num_timesteps)
@@ -253,6 +253,9 @@ class FeedbackLoop(EpisodeLogger):
             if self.p.reset_critic:
                 reset_critic(self.model)
                 self.model.train(gradient_steps=self.p.reset_updates, batch_size=self.model.batch_size)
+            # QPA's hybrid replay begins after pre-training and the reset
+            # updates, which sample uniformly (`train_QPA.py:195-262`).
+            buffer.recent_fraction = self.p.hybrid_fraction
         if self.used >= self.p.schedule.budget:
             buffer.recent_fraction = 0.0  # QPA: hybrid replay only while feedback is collected
 

@@ -1,11 +1,21 @@
 """The preference and rating baselines' details that their reference code
-fixes: crops of one length per pair (SURF, QPA)."""
+fixes: crops of one length per pair (SURF, QPA), QPA's 20 crops per pair,
+its cumulative-accuracy stop and when its hybrid replay runs."""
 
+from collections import deque
+from types import SimpleNamespace
+
+import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 
 from sweep_workers import learners
 from sweep_workers.learners import Crops, PreferenceLearner, SemiSupervised, TrainParams
+from sweep_workers.online import FeedbackLoop, OnlineParams, ScheduleParams
+from sweep_workers.replay import OnlineReplayBuffer
+from sweep_workers.reward_models import Scaled
+from sweep_workers.segments import Episode
 
 
 class Ones(torch.nn.Module):
@@ -88,9 +98,102 @@ def test_qpa_crops_both_sides_of_every_pair_to_one_length(monkeypatch):
         assert s1.min() >= 35 and s1.max() <= 45
 
 
+def test_qpa_counts_each_pair_as_twenty_crops_of_one_length(monkeypatch):
+    learner = PreferenceLearner(
+        [Ones()], TrainParams(epochs=1, batch=8, counting="passes", stop_accuracy=2.0), length=50, crops=Crops(35, 45, copies=20)
+    )
+    first, second = pairs(8, 50)
+    labels = np.array([1, 0, 1, 1, 0, 0, 1, 0], dtype=float)
+    learner.add(first, second, labels)
+    ((s1, s2, y),) = captured_pairs(monkeypatch, learner)
+    assert s1.shape == (8 * 20,)
+    assert torch.equal(s1, s2)
+    assert s1.min() >= 35 and s1.max() <= 45
+    # The labels follow their pairs through the copies.
+    order_free = sorted(y.reshape(20, 8).sum(0).tolist())
+    assert order_free == [0.0] * 4 + [20.0] * 4
+
+
 def test_crop_starts_are_independent_within_a_pair():
     start_1, start_2, length = Crops(35, 45).draw(4000, 50, torch.Generator().manual_seed(0))
     assert (start_1 + length <= 50).all() and (start_2 + length <= 50).all()
     assert (start_1 != start_2).float().mean() > 0.8
 
 
+# --- stopping ------------------------------------------------------------------
+
+
+def separable(n: int = 10):
+    first, second = pairs(n, 5)
+    first[:, :, 0], second[:, :, 0] = 1.0, -1.0  # r̂ = x0 prefers the first side by 10
+    return first, second
+
+
+@pytest.mark.parametrize("rule, steps", [("pass", 3), ("cumulative", 1)])
+def test_an_update_stops_as_its_rule_says(rule, steps):
+    # 10 pairs in batches of 4: a pass is 3 steps. The member already ranks
+    # every pair right: B-Pref's rule waits for the end of a pass, QPA's
+    # stops after the first step.
+    learner = PreferenceLearner([Feature(1.0)], TrainParams(epochs=50, batch=4, stop_accuracy=0.97, stop_rule=rule), length=5)
+    learner.add(*separable(), np.ones(10))
+    assert learner.train()["gradient_steps"] == steps
+
+
+def test_the_cumulative_rule_counts_every_batch_of_the_update():
+    # All pairs wrong at first: accuracy so far stays 0, so it never stops.
+    learner = PreferenceLearner(
+        [Feature(1.0)], TrainParams(epochs=2, batch=4, stop_accuracy=0.98, stop_rule="cumulative", learning_rate=0.0), length=5
+    )
+    learner.add(*separable(), np.zeros(10))
+    assert learner.train()["gradient_steps"] == 6
+
+
+# --- QPA's hybrid replay -----------------------------------------------------
+
+
+class Quiet:
+    def emit(self, *a, **k):
+        pass
+
+    def metric(self, *a, **k):
+        pass
+
+    def progress(self, *a, **k):
+        pass
+
+
+class Asks:
+    def query(self, pool, n, recent):
+        return {"asked": n, "answered": n}
+
+    def train(self):
+        return {"loss": None}
+
+
+def test_hybrid_replay_runs_from_the_first_reward_update_until_the_budget_is_spent():
+    obs_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    buffer = OnlineReplayBuffer(100, obs_space, gym.spaces.Box(-1, 1, (1,), np.float32), device="cpu")
+    for i in range(20):
+        buffer.add(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 1)), np.zeros(1), np.array([False]), [{}])
+    p = OnlineParams(
+        unsupervised_steps=500, hybrid_fraction=0.5, schedule=ScheduleParams(first=1000, interval=100, per_query=2, budget=4)
+    )
+    pool = deque([Episode(np.zeros((20, 3), np.float32), np.zeros(20, np.float32))])
+    loop = FeedbackLoop(Quiet(), p, Asks(), Scaled(Feature(1.0), 1.0), pool)
+    loop.model = SimpleNamespace(num_timesteps=0, replay_buffer=buffer, batch_size=8)
+    loop._on_training_start()
+    assert buffer.recent_fraction == 0.0, "pre-training samples uniformly"
+    loop.num_timesteps = 1000
+    loop._on_rollout_end()
+    assert loop.used == 2 and buffer.recent_fraction == 0.5
+    loop.num_timesteps = 1100
+    loop._on_rollout_end()
+    assert loop.used == 4 and buffer.recent_fraction == 0.0
+
+
+def test_qpa_states_its_own_pretraining_and_critic_reset():
+    from sweep_workers.methods.qpa import QpaParams
+
+    own = QpaParams.__annotations__
+    assert "unsupervised_steps" in own and "reset_critic" in own
+    assert (QpaParams().unsupervised_steps, QpaParams().reset_critic) == (9000, True)

@@ -95,7 +95,8 @@ fix_off(ONLINE_LEARNERS, {"sac": {"target_update_counting": "call"}})
 # Runs whose values were recorded again after a fix changed them, and why.
 REPINNED: dict[str, str] = {
     "surf": "fix 2: both crops of a pair have one length (each side drew its own)",
-    "qpa": "fix 2: both crops of a pair have one length (each side drew its own)",
+    "qpa": "fix 2: both crops of a pair have one length (each side drew its own); "
+    "fix 5: 20 crops per pair, the cumulative-accuracy stop, hybrid replay only after pre-training",
 }
 
 
