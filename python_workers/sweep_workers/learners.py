@@ -182,7 +182,7 @@ class PreferenceLearner(_Learner):
         window: int = 0,
         crops: Crops | None = None,
         semi: SemiSupervised | None = None,
-        unlabelled_capacity: int = 10_000,
+        unlabelled_capacity: int = 500_000,
         seed: int = 0,
     ):
         super().__init__(members, p)

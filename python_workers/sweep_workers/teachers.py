@@ -115,16 +115,23 @@ class PreferenceTeacherParams:
     """Skip pairs whose better return is below eps_skip × the typical segment return."""
     eps_equal: float = 0.0
     """Call pairs closer than eps_equal × the typical segment return equally good (label ½)."""
+    tie: str = "first"
+    """The rational label of a pair of equal (γ-weighted) returns. `first`:
+    the first segment is preferred, B-Pref's hard label 1·(R1 < R2) (BPref
+    `reward_model.py:403`, QPA `reward_model.py:529`); `half`: label ½
+    (sweep before it followed B-Pref)."""
 
 
 class PreferenceTeacher:
-    """Labels are P(first segment preferred): 1, 0, or ½ for "equal".
+    """Labels are P(first segment preferred): 1, 0, or ½ for "equal" (and, with `tie: half`, for equal returns).
 
     The skip and equal thresholds are ε × the mean true return of recent
     episodes scaled to a segment (`set_margin`). B-Pref multiplies by ε a
     second time after the first query; we do not."""
 
     def __init__(self, p: PreferenceTeacherParams):
+        if p.tie not in ("first", "half"):
+            raise ValueError(f"tie: {p.tie!r}; use first or half")
         self.p = p
         self.margin = 0.0
 
@@ -147,8 +154,9 @@ class PreferenceTeacher:
             p_second = 1.0 / (1.0 + np.exp(-self.p.beta * (m2 - m1)))
             labels = (rng.random(len(r1)) >= p_second).astype(float)
         else:
-            labels = (m1 > m2).astype(float)
-            labels[m1 == m2] = 0.5
+            labels = (m1 >= m2).astype(float) if self.p.tie == "first" else (m1 > m2).astype(float)
+            if self.p.tie == "half":
+                labels[m1 == m2] = 0.5
         if self.p.eps_mistake > 0:
             flip = rng.random(len(r1)) < self.p.eps_mistake
             labels[flip] = 1.0 - labels[flip]

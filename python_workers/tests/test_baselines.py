@@ -1,6 +1,7 @@
 """The preference and rating baselines' details that their reference code
 fixes: crops of one length per pair (SURF, QPA), QPA's 20 crops per pair,
-its cumulative-accuracy stop and when its hybrid replay runs."""
+its cumulative-accuracy stop and when its hybrid replay runs, SURF's
+unlabelled buffer and B-Pref's tie label."""
 
 from collections import deque
 from types import SimpleNamespace
@@ -16,6 +17,7 @@ from sweep_workers.online import FeedbackLoop, OnlineParams, ScheduleParams
 from sweep_workers.replay import OnlineReplayBuffer
 from sweep_workers.reward_models import Scaled
 from sweep_workers.segments import Episode
+from sweep_workers.teachers import PreferenceTeacher, PreferenceTeacherParams
 
 
 class Ones(torch.nn.Module):
@@ -189,6 +191,24 @@ def test_hybrid_replay_runs_from_the_first_reward_update_until_the_budget_is_spe
     loop.num_timesteps = 1100
     loop._on_rollout_end()
     assert loop.used == 4 and buffer.recent_fraction == 0.0
+
+
+# --- SURF's unlabelled buffer, B-Pref's ties ----------------------------------
+
+
+def test_surfs_unlabelled_buffer_keeps_more_than_ten_thousand_pairs():
+    learner = PreferenceLearner([Ones()], TrainParams(), length=2, semi=SemiSupervised())
+    for _ in range(3):
+        learner.add_unlabelled(torch.zeros(5000, 2, 1), torch.zeros(5000, 2, 1))
+    assert len(learner.u_first) == 15_000
+
+
+def test_a_tie_is_the_first_segments_as_in_b_pref():
+    same = np.array([[0.5, 0.5]]), np.array([[0.25, 0.75]])
+    _, labels = PreferenceTeacher(PreferenceTeacherParams()).label(*same, np.random.default_rng(0))
+    assert labels.tolist() == [1.0]
+    _, labels = PreferenceTeacher(PreferenceTeacherParams(tie="half")).label(*same, np.random.default_rng(0))
+    assert labels.tolist() == [0.5]
 
 
 def test_qpa_states_its_own_pretraining_and_critic_reset():

@@ -91,6 +91,8 @@ ONLINE_LEARNERS = ["pebble", "surf", "qpa", "r4_online", "rbrl_online"]
 # SB3's in-call count made every update move them.
 fix_off(["env_reward_online"], {"target_update_counting": "call"})
 fix_off(ONLINE_LEARNERS, {"sac": {"target_update_counting": "call"}})
+# Fix 5: a tie is the first segment's (B-Pref's hard label), not ½.
+fix_off(["pebble", "surf", "qpa"], {"teacher": {"tie": "half"}})
 
 # Runs whose values were recorded again after a fix changed them, and why.
 REPINNED: dict[str, str] = {

@@ -31,8 +31,10 @@ class SurfParams(PebbleParams):
     """μ: unlabelled pairs per labelled pair in a batch."""
     unlabelled_per_label: int = 100
     """Unlabelled pairs drawn per pair asked (SURF's `inv_label_ratio`)."""
-    unlabelled_capacity: int = 10_000
-    """Newest unlabelled pairs kept."""
+    unlabelled_capacity: int = 500_000
+    """Newest unlabelled pairs kept (SURF's `capacity` 5e5,
+    `reward_model_semi_dataaug.py:22,86-87`; its training script does not
+    override it)."""
     window: int = 5
     """Extra steps stored either side of a segment for cropping."""
     crop: int = 5
