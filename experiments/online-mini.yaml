@@ -11,8 +11,10 @@
 # - feedback: the same budget (100) and query size (10), asked within 30k
 #   steps: R4's dynamic waits shrunk about tenfold, the baselines' uniform
 #   interval 2,600 steps after 1,000 seed and 1,000 unsupervised steps.
+# - pre-training: 1,000 state-entropy steps for PEBBLE, SURF, QPA and RbRL
+#   (B-Pref: 9,000).
 # - reward learning: R4 at most 120 steps per update (paper 1000); the
-#   baselines' B-Pref networks 3 × 64 (B-Pref: 3 × 256); SURF 60 sample-
+#   baselines' B-Pref networks 3 × 64 (B-Pref, RbRL: 3 × 256); SURF 60 sample-
 #   epochs with μ = 2 and 10 unlabelled pairs per query item (SURF: 1000,
 #   4, 100); QPA 300 sample-epochs of 20 crops per pair (QPA: 2000). These
 #   keep reward learning near or below 15% of a run.
@@ -62,7 +64,7 @@ overrides:
         end_edges: [0, 100, 140, 160, 200, 300, 400, 500, 600, 800, 1000]
   - when: {method: [pebble, surf, qpa, rbrl_online]}
     params: {schedule: {kind: uniform, first: 2000, interval: 2600}}
-  - when: {method: [pebble, surf, qpa]}
+  - when: {method: [pebble, surf, qpa, rbrl_online]}
     params:
       unsupervised_steps: 1000
       reward_net: {hidden: [64, 64, 64]}

@@ -27,12 +27,10 @@ overrides:
       segment: 20
       # Queries at steps 1000, 1700 and 2400, 6 items each, budget 18.
       schedule: {first: 1000, interval: 700, intervals: [1000, 700], per_query: 6, budget: 18}
-  - when: {method: [pebble, surf, qpa]}
+  - when: {method: [pebble, surf, qpa, rbrl_online]}
     params: {unsupervised_steps: 500, reset_updates: 10, train: {epochs: 5}}
   - when: {method: surf}
     params: {unlabelled_per_label: 5}
-  - when: {method: rbrl_online}
-    params: {train: {epochs: 5}}
   - when: {method: r4_online}
     params: {max_updates: 30, normalize_reward: true}
 resources:

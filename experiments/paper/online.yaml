@@ -18,6 +18,11 @@
 #   scripts: a query every 20k steps (quadruped 30k, humanoid 5k) of 10
 #   pairs (humanoid 50); PEBBLE 50 epochs, SURF 1000 and QPA 2000 (both
 #   counted in samples); 9000 unsupervised steps after 1000 seed steps.
+# - RbRL on PEBBLE's SAC (its code runs on PPO; see
+#   python_workers/sweep_workers/methods/rbrl_online.py for each source):
+#   9000 state-entropy steps after the 1000 seed steps and a critic reset,
+#   as PEBBLE (its code pre-trains too); the first query uniform, then
+#   disagreement; its code's reward ensemble, three 3 × 256 nets.
 # - RbRL's classes: its code takes the number of classes as an argument;
 #   we give it 5 equal-width classes on the episode-scaled segment return
 #   [0, 1000], fixed (extended if a return passes 1000).
@@ -161,9 +166,12 @@ overrides:
       train: {epochs: 2000, counting: samples, stop_accuracy: 0.98}
   - when: {method: rbrl_online}
     params:
+      unsupervised_steps: 9000
+      reset_critic: true
+      reset_updates: 100
       pool: 100
-      reward_net: {architecture: large, members: 3, tanh_output: true}
-      selection: {how: disagreement, candidates: 10}
+      reward_net: {architecture: bpref, members: 3, tanh_output: true}
+      selection: {how: disagreement, first: uniform, candidates: 10}
       train: {epochs: 100, counting: passes, stop_accuracy: 0.97}
       k: 30
       teacher: {start_edges: [0, 200, 400, 600, 800, 1000], end_edges: []}

@@ -68,6 +68,11 @@ class PreferenceFeedback:
 class SegmentSelection:
     how: str = "stratified"
     """`stratified` (R4), `disagreement` (RbRL's default) or `uniform`."""
+    first: str = ""
+    """How the first query chooses; empty: as `how`. RbRL's code, like
+    B-Pref's, asks its first query uniformly, since an untrained ensemble's
+    disagreement means nothing yet (RbRL
+    `stable_baselines3/common/on_policy_with_reward_algorithm.py:181-182`)."""
     candidates: int = 10
     """Disagreement: random segments scored per segment asked."""
     top_fraction: float = 0.3
@@ -80,15 +85,19 @@ class SegmentSelection:
 
 class RatingFeedback:
     def __init__(self, learner, teacher: RatingTeacher, selection: SegmentSelection, segment: int, rng: np.random.Generator):
-        if selection.how not in SEGMENT_SELECTIONS:
-            raise ValueError(f"selection.how: {selection.how!r}; use {', '.join(SEGMENT_SELECTIONS)}")
+        for field, how in (("how", selection.how), ("first", selection.first or selection.how)):
+            if how not in SEGMENT_SELECTIONS:
+                raise ValueError(f"selection.{field}: {how!r}; use {', '.join(SEGMENT_SELECTIONS)}")
         self.learner, self.teacher, self.selection = learner, teacher, selection
         self.segment, self.rng = segment, rng
+        self.queries = 0
 
     def query(self, pool: list[Episode], n: int, recent_returns: list[float]) -> dict:
         s = self.selection
+        how = (s.first or s.how) if self.queries == 0 else s.how
+        self.queries += 1
         windows = select_segments(
-            s.how, pool, self.learner.members, n, self.segment, self.rng, s.candidates, s.top_fraction, s.top_share, s.best_window
+            how, pool, self.learner.members, n, self.segment, self.rng, s.candidates, s.top_fraction, s.top_share, s.best_window
         )
         segments, rewards = gather(pool, windows, self.segment)
         classes, remap = self.teacher.rate(rewards, len(pool[-1].rewards))
@@ -96,7 +105,7 @@ class RatingFeedback:
             self.learner.remap(remap)
         keep = classes >= 0
         self.learner.add(segments[torch.from_numpy(keep)], classes[keep])
-        return {"asked": n, "answered": int(keep.sum()), "classes": self.teacher.n_classes}
+        return {"asked": n, "answered": int(keep.sum()), "classes": self.teacher.n_classes, "selection": how}
 
     def train(self) -> dict:
         return self.learner.train()

@@ -1,7 +1,7 @@
 """The preference and rating baselines' details that their reference code
 fixes: crops of one length per pair (SURF, QPA), QPA's 20 crops per pair,
 its cumulative-accuracy stop and when its hybrid replay runs, SURF's
-unlabelled buffer and B-Pref's tie label."""
+unlabelled buffer, B-Pref's tie label, and online RbRL's setup."""
 
 from collections import deque
 from types import SimpleNamespace
@@ -12,12 +12,13 @@ import pytest
 import torch
 
 from sweep_workers import learners
-from sweep_workers.learners import Crops, PreferenceLearner, SemiSupervised, TrainParams
-from sweep_workers.online import FeedbackLoop, OnlineParams, ScheduleParams
+from sweep_workers.feedback import RatingFeedback, SegmentSelection
+from sweep_workers.learners import Crops, PreferenceLearner, RatingLearner, SemiSupervised, TrainParams
+from sweep_workers.online import FeedbackLoop, OnlineParams, ScheduleParams, make_ensemble
 from sweep_workers.replay import OnlineReplayBuffer
 from sweep_workers.reward_models import Scaled
 from sweep_workers.segments import Episode
-from sweep_workers.teachers import PreferenceTeacher, PreferenceTeacherParams
+from sweep_workers.teachers import PreferenceTeacher, PreferenceTeacherParams, RatingTeacher, RatingTeacherParams
 
 
 class Ones(torch.nn.Module):
@@ -217,3 +218,35 @@ def test_qpa_states_its_own_pretraining_and_critic_reset():
     own = QpaParams.__annotations__
     assert "unsupervised_steps" in own and "reset_critic" in own
     assert (QpaParams().unsupervised_steps, QpaParams().reset_critic) == (9000, True)
+
+
+# --- online RbRL ---------------------------------------------------------------
+
+
+def test_online_rbrl_asks_its_first_query_uniformly_then_by_disagreement():
+    pool = [Episode(np.full((30, 3), float(v), np.float32), np.full(30, v / 30, np.float32)) for v in range(10)]
+    teacher = RatingTeacher(RatingTeacherParams(start_edges=[0, 250, 500, 750, 1000]))
+    members = [Feature(1.0), Feature(-1.0)]
+    feedback = RatingFeedback(
+        RatingLearner(members, TrainParams(), lambda: teacher.n_classes),
+        teacher,
+        SegmentSelection(how="disagreement", first="uniform"),
+        10,
+        np.random.default_rng(0),
+    )
+    assert [feedback.query(pool, 4, [])["selection"] for _ in range(3)] == ["uniform", "disagreement", "disagreement"]
+
+
+def test_online_rbrl_pretrains_first_and_asks_from_ten_episodes_with_its_own_net():
+    from sweep_workers.methods.rbrl_online import RbRLOnlineParams
+
+    p = RbRLOnlineParams()
+    loop = FeedbackLoop(Quiet(), p, Asks(), Scaled(Feature(1.0), 1.0), deque())
+    # 1000 seed steps and 9000 of pre-training: ten 1000-step DMC episodes.
+    assert loop.schedule.next == 10_000
+    assert p.reset_critic
+    ensemble = make_ensemble(30, p.reward_net)
+    assert len(ensemble.members) == 3
+    widths = [m.out_features for m in ensemble.members[0].net if isinstance(m, torch.nn.Linear)]
+    assert widths == [256, 256, 256, 1]
+    assert isinstance(ensemble.members[0].net[-1], torch.nn.Tanh)

@@ -93,6 +93,12 @@ fix_off(["env_reward_online"], {"target_update_counting": "call"})
 fix_off(ONLINE_LEARNERS, {"sac": {"target_update_counting": "call"}})
 # Fix 5: a tie is the first segment's (B-Pref's hard label), not ½.
 fix_off(["pebble", "surf", "qpa"], {"teacher": {"tie": "half"}})
+# Fix 3: online RbRL pre-trains, resets its critic, asks its first query
+# uniformly and uses RbRL's 3 × 256 nets; before, none of these.
+fix_off(
+    ["rbrl_online"],
+    {"unsupervised_steps": 0, "reset_critic": False, "selection": {"first": ""}, "reward_net": {"architecture": "large"}},
+)
 
 # Runs whose values were recorded again after a fix changed them, and why.
 REPINNED: dict[str, str] = {
