@@ -183,8 +183,15 @@ def tac(true: np.ndarray, learned: np.ndarray) -> float | None:
 HUMAN_FOLDERS = {"reacher": "Reacher_Human", "hopper": "Hopper_Human"}
 
 
-def human_ratings(job: Job, p: RaterParams) -> tuple[datasets.Dataset, RatedSet]:
-    """One annotator's rated trajectories as a dataset, with their classes."""
+def human_ratings(job: Job, p: RaterParams, rng: np.random.Generator) -> tuple[datasets.Dataset, RatedSet]:
+    """One annotator's rated trajectories as a dataset, and the rated set
+    both methods learn from: `trajectories // K` of each of the annotator's
+    K classes, oversampled where a class is short, as the reference does
+    (R4 `main.py:81-119`: `t_per_bin = num_trajectories // n_labels`); the
+    paper's human study "followed the offline feedback setting"
+    (r4-paper.tex:421), whose classes are balanced too. Without it RbRL
+    would learn from the annotator's own class imbalance while R4's stacks
+    are balanced by construction."""
     from .human import load_human
 
     if job.env not in HUMAN_FOLDERS:
@@ -203,7 +210,10 @@ def human_ratings(job: Job, p: RaterParams) -> tuple[datasets.Dataset, RatedSet]
         returns=a.returns,
         discounted_returns=a.returns,
     )
-    return data, RatedSet(np.arange(len(a.classes)), a.classes, a.n_classes)
+    per_class = p.trajectories // a.n_classes if a.n_classes else 0
+    if per_class < 1:
+        raise BadSpec(f"params.rater.trajectories: {p.trajectories}; give at least one per class ({a.n_classes})")
+    return data, balanced_sample(a.classes, a.n_classes, per_class * a.n_classes, rng)
 
 
 def run(job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn: Loss) -> dict:
@@ -245,7 +255,7 @@ def rate_and_learn_reward(
     """The learned reward SAC trains on, scaled if `reward.normalize`, and the summary's facts about it."""
     rng = np.random.default_rng(job.seed)
     if params.rater.source == "human":
-        data, rated = human_ratings(job, params.rater)
+        data, rated = human_ratings(job, params.rater, rng)
         edges: list[float] = []
     elif params.rater.source == "simulated":
         needed = job.needed_artifacts("collect")

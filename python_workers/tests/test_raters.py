@@ -130,10 +130,16 @@ def test_human_ratings_become_a_rated_dataset(tmp_path):
     run_dir = tmp_path / "store" / "runs" / "train.reacher.r4.s0-x"
     run_dir.mkdir(parents=True)
     job = Job(path=run_dir / "job.json", id="x", experiment="t", stage="train", env="reacher", method="r4", seed=0, params={}, threads=1, device="cpu", attempt=1)
-    data, rated = human_ratings(job, RaterParams(source="human", human_root="../../../human", participant=2))
+    p = RaterParams(source="human", human_root="../../../human", participant=2, trajectories=100)
+    data, rated = human_ratings(job, p, np.random.default_rng(0))
     annotator = load_human(tmp_path / "human" / "Reacher_Human")[1]
-    assert data.n_episodes == len(annotator.classes) == len(rated.classes)
+    assert data.n_episodes == len(annotator.classes)
     assert rated.n_classes == annotator.n_classes
     assert data.obs_act.shape == (sum(len(t) for t in annotator.trajectories), 12)
+    # Balanced as the reference and the offline setting are: 100 // K of
+    # every class, whatever the annotator's own imbalance.
+    assert len(set(np.bincount(annotator.classes).tolist())) > 1, "the annotator's classes are imbalanced"
+    assert np.bincount(rated.classes).tolist() == [100 // rated.n_classes] * rated.n_classes
+    assert np.array_equal(annotator.classes[rated.indices], rated.classes)
     with pytest.raises(BadSpec, match="no participant p9"):
-        human_ratings(job, RaterParams(source="human", human_root="../../../human", participant=9))
+        human_ratings(job, RaterParams(source="human", human_root="../../../human", participant=9), np.random.default_rng(0))
