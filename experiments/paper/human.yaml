@@ -13,6 +13,7 @@
 # The paper's pilot used 100 rated trajectories per rater and 5 SAC seeds.
 # Reward updates and model follow the offline table for Reacher; Hopper is
 # not in that table: we use the Large model and 3000 updates (our choice).
+# SAC as offline: SB3's defaults, 100 random warm-up steps.
 name: paper-human
 seeds: {count: 5}
 envs: [reacher, hopper]
@@ -33,15 +34,15 @@ overrides:
   - when: {env: reacher, method: [r4, rbrl]}
     params:
       reward: {updates: 15000, model: medium}
-      sac: {total_episodes: 5000, total_steps: 250000, learning_starts: 1000}
+      sac: {total_episodes: 5000, total_steps: 250000, learning_starts: 100}
   - when: {env: hopper, method: [r4, rbrl]}
     params:
       reward: {updates: 3000, model: large}
-      sac: {total_steps: 1000000, learning_starts: 1000}
+      sac: {total_steps: 1000000, learning_starts: 100}
   - when: {env: reacher, method: env_reward}
-    params: {total_episodes: 5000, total_steps: 250000, learning_starts: 1000}
+    params: {total_episodes: 5000, total_steps: 250000, learning_starts: 100}
   - when: {env: hopper, method: env_reward}
-    params: {total_steps: 1000000, learning_starts: 1000}
+    params: {total_steps: 1000000, learning_starts: 100}
 resources:
   threads: 1
   time_limit: 8h

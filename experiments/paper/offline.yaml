@@ -16,6 +16,10 @@
 #   offline uses no L2 term, as here (reward.l2: 0).
 # - SAC sees the raw learned reward, as in the reference (reward.normalize:
 #   false); our shorter files scale it to unit spread (see offline.py).
+# - SAC's random warm-up: 100 steps (learning_starts), SB3's default, which
+#   the paper says it uses ("default SB3 SAC parameters", r4-paper.tex:1436)
+#   and the R4 code's SAC test trains from (`num_timesteps >= 100`); the
+#   collect job's SAC uses the same.
 name: paper-offline
 seeds: {count: 5}
 envs: [reacher, inverted_double_pendulum, half_cheetah]
@@ -30,9 +34,9 @@ stages:
 overrides:
   # The dataset: SB3 SAC (default hyperparameters) on the true reward.
   - when: {stage: collect, env: [reacher, inverted_double_pendulum]}
-    params: {total_steps: 100000, learning_starts: 1000}
+    params: {total_steps: 100000, learning_starts: 100}
   - when: {stage: collect, env: half_cheetah}
-    params: {total_steps: 1000000, learning_starts: 1000}
+    params: {total_steps: 1000000, learning_starts: 100}
 
   # Reward learning, common: B = 64, paper bins, 1000 rated trajectories.
   - when: {stage: train, method: [r4, rbrl]}
@@ -49,21 +53,21 @@ overrides:
   - when: {stage: train, env: reacher, method: [r4, rbrl]}
     params:
       reward: {updates: 15000, model: medium}
-      sac: {total_episodes: 5000, total_steps: 250000, learning_starts: 1000}
+      sac: {total_episodes: 5000, total_steps: 250000, learning_starts: 100}
   - when: {stage: train, env: inverted_double_pendulum, method: [r4, rbrl]}
     params:
       reward: {updates: 3000, model: medium}
-      sac: {total_episodes: 650, total_steps: 650000, learning_starts: 1000}
+      sac: {total_episodes: 650, total_steps: 650000, learning_starts: 100}
   - when: {stage: train, env: half_cheetah, method: [r4, rbrl]}
     params:
       reward: {updates: 1000, model: large}
-      sac: {total_episodes: 1000, total_steps: 1000000, learning_starts: 1000}
+      sac: {total_episodes: 1000, total_steps: 1000000, learning_starts: 100}
   - when: {stage: train, env: reacher, method: env_reward}
-    params: {total_episodes: 5000, total_steps: 250000, learning_starts: 1000}
+    params: {total_episodes: 5000, total_steps: 250000, learning_starts: 100}
   - when: {stage: train, env: inverted_double_pendulum, method: env_reward}
-    params: {total_episodes: 650, total_steps: 650000, learning_starts: 1000}
+    params: {total_episodes: 650, total_steps: 650000, learning_starts: 100}
   - when: {stage: train, env: half_cheetah, method: env_reward}
-    params: {total_episodes: 1000, total_steps: 1000000, learning_starts: 1000}
+    params: {total_episodes: 1000, total_steps: 1000000, learning_starts: 100}
 resources:
   threads: 1
   memory: 8G

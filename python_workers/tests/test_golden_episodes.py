@@ -93,6 +93,9 @@ fix_off(["env_reward_online"], {"target_update_counting": "call"})
 fix_off(ONLINE_LEARNERS, {"sac": {"target_update_counting": "call"}})
 # Fix 5: a tie is the first segment's (B-Pref's hard label), not ½.
 fix_off(["pebble", "surf", "qpa"], {"teacher": {"tie": "half"}})
+# Fix 6: offline, env_reward trains on seed + 1000 as R4 and RbRL do; on
+# the collect job's own seed it replayed the dataset's SAC run.
+fix_off(["env_reward_offline"], {"eval_seed_offset": 0})
 # Fix 3: online RbRL pre-trains, resets its critic, asks its first query
 # uniformly and uses RbRL's 3 × 256 nets; before, none of these.
 fix_off(

@@ -1,10 +1,15 @@
 """`env_reward`: SAC on the environment's true reward.
 
 The upper baseline every reward-learning method is compared with: the same
-SAC, the same environment seed, but the reward the environment gives.
+SAC, the same environment seed, but the reward the environment gives. In
+the offline setting (a job that needs a `collect` job) that seed is the
+job's seed plus `eval_seed_offset`, as R4's and RbRL's SAC runs
+(`offline.py`): seed 0 of the collect job is the dataset's own SAC run.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 from ..checkpoint import run_sac
 from ..envs import make_env
@@ -13,11 +18,21 @@ from ..protocol import Job, Events
 from ..sac import EpisodeLogger, SacParams, describe, make_sac, parameters_sha256
 
 
+@dataclass
+class EnvRewardParams(SacParams):
+    eval_seed_offset: int = 1000
+    """Where the job needs a `collect` job (the offline setting), SAC runs on
+    env/agent seed `seed + eval_seed_offset`, the seed R4 and RbRL train
+    on (`OfflineParams.eval_seed_offset`), unseen by the dataset; online,
+    the job's own seed."""
+
+
 def run(job: Job, events: Events) -> dict:
-    params = parse(SacParams, job.params)
+    params = parse(EnvRewardParams, job.params)
+    seed = job.seed + params.eval_seed_offset if job.needs.get("collect") else job.seed
 
     def build() -> dict:
-        model = make_sac(make_env(job.env), params, seed=job.seed, device=job.device)
+        model = make_sac(make_env(job.env), params, seed=seed, device=job.device)
         return {"agent": model, "callback": EpisodeLogger(events, params.total_steps, params.total_episodes)}
 
     state = run_sac(job, events, build, params.total_steps, params.checkpoint_seconds)
@@ -31,5 +46,6 @@ def run(job: Job, events: Events) -> dict:
         "seconds": seconds,
         "steps_per_second": model.num_timesteps / seconds if seconds > 0 else None,
         "mean_return_last_10": sum(last) / len(last) if last else None,
+        "seed": seed,
         "sac": describe(params),
     }
