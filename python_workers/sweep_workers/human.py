@@ -97,8 +97,9 @@ def write_synthetic_annotators(
     clips_per_participant: int = 100,
     skip_rate: float = 0.05,
     confusion: float = 0.1,
-) -> None:
-    """Writes `n_participants` annotators in the released format.
+) -> list[int]:
+    """Writes `n_participants` annotators in the released format; returns
+    each one's number of classes (a class may go unused).
 
     Each annotator rates a random subset of the given trajectories on a
     scale of their own: 4-12 classes, an arbitrary (possibly negative)
@@ -108,8 +109,10 @@ def write_synthetic_annotators(
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    scales = []
     for p in range(1, n_participants + 1):
         k = int(rng.integers(4, 13))
+        scales.append(k)
         pick = rng.choice(len(returns), size=min(clips_per_participant, len(returns)), replace=False)
         g = returns[pick]
         cuts = np.sort(rng.uniform(0.05, 0.95, size=k - 1))
@@ -128,3 +131,4 @@ def write_synthetic_annotators(
         ):
             with open(folder / f"p{p}_{kind}.pkl", "wb") as f:
                 pickle.dump(values, f)
+    return scales

@@ -40,11 +40,13 @@ def test_rbrl_loss_by_hand():
     labels = torch.tensor([0, 0, 1, 1])
     bounds = rbrl_boundaries((pred - 0) / 4, labels, 2)
     assert torch.allclose(bounds, torch.tensor([0.25, 1.0]))
-    x = torch.tensor([0.0, 0.25, 0.5, 1.0])
-    lower, upper = torch.tensor([0.0, 0.25]), torch.tensor([0.25, 1.0])
-    q = -30 * (x[:, None] - lower) * (x[:, None] - upper)
-    expected = -torch.log_softmax(q, 1)[torch.arange(4), labels].mean()
-    assert torch.isclose(rbrl_loss(pred, labels, 2), expected)
+    # By hand, x = (0, .25, .5, 1), Q_i(x) = -30 (x - lower_i)(x - upper_i)
+    # on [0, .25] and [.25, 1]: Q = (0, -7.5), (0, 0), (-3.75, 3.75),
+    # (-22.5, 0); the cross-entropy of labels (0, 0, 1, 1) per item is
+    # log(1 + e^-7.5), log 2, log(1 + e^-7.5), log(1 + e^-22.5).
+    expected = (2 * math.log1p(math.exp(-7.5)) + math.log(2) + math.log1p(math.exp(-22.5))) / 4
+    assert math.isclose(float(rbrl_loss(pred, labels, 2)), expected, rel_tol=1e-6)
+    assert math.isclose(expected, 0.1735633, rel_tol=1e-6)
     # With fixed boundaries, predictions inside their class's interval lose
     # less than the same predictions swapped between classes.
     fixed = torch.tensor([0.5, 1.0])

@@ -320,7 +320,45 @@ def test_r4_stacks_hold_one_segment_per_present_class():
     idx, classes = learner.stacks(16)
     assert idx.shape == (16, 3) and classes[0].tolist() == [0.0, 2.0, 5.0]
     assert set(learner.classes[idx[:, 1]].tolist()) == {2}
-    assert learner.train()["gradient_steps"] == int(100 * 6 / 40)
+
+
+def optimizer_steps(learner) -> int:
+    """Trains once; how many Adam steps the update took."""
+    count = 0
+    original = learner._step
+
+    def counted(loss):
+        nonlocal count
+        count += 1
+        original(loss)
+
+    learner._step = counted
+    reported = learner.train()["gradient_steps"]
+    assert reported == count
+    return count
+
+
+def test_r4_updates_grow_with_the_feedback_held():
+    # 1000 steps once the whole budget of 40 ratings is held: 6 ratings
+    # give 150 steps, 20 give 500, 40 give 1000.
+    learner = RankingLearner([RewardMLP(3, [4])], TrainParams(batch=4), max_steps=1000, budget=40)
+    learner.add(torch.randn(1, 4, 3), np.array([0]))
+    assert optimizer_steps(learner) == 0  # one class: nothing to rank
+    learner.add(torch.randn(5, 4, 3), np.array([1, 0, 1, 2, 2]))
+    assert optimizer_steps(learner) == 150
+    learner.add(torch.randn(14, 4, 3), np.arange(14) % 3)
+    assert optimizer_steps(learner) == 500
+    learner.add(torch.randn(20, 4, 3), np.arange(20) % 3)
+    assert optimizer_steps(learner) == 1000
+
+
+def test_preference_updates_count_passes_or_samples():
+    # 10 pairs in batches of 4, 3 epochs: 3 passes of 3 steps (B-Pref), or
+    # 30 pairs drawn in 8 steps (SURF, QPA).
+    for counting, steps in (("passes", 9), ("samples", 8)):
+        learner = PreferenceLearner([RewardMLP(3, [4])], TrainParams(epochs=3, batch=4, counting=counting, stop_accuracy=2.0), length=5)
+        learner.add(torch.randn(10, 5, 3), torch.randn(10, 5, 3), np.ones(10))
+        assert optimizer_steps(learner) == steps
 
 
 def test_remap_relabels_held_ratings():

@@ -107,15 +107,30 @@ def test_synthetic_annotators_round_trip(tmp_path):
     rng = np.random.default_rng(4)
     returns = rng.normal(-15, 9, size=400)
     trajectories = [rng.normal(size=(5, 12)).astype(np.float32) for _ in returns]
-    write_synthetic_annotators(tmp_path / "Reacher_Human", returns, trajectories, 6, rng)
-    annotators = load_human(tmp_path / "Reacher_Human")
-    assert len(annotators) == 6
-    for a in annotators:
-        assert 3 <= a.n_classes <= 12
-        assert a.skipped > 0 or len(a.classes) == 100
+    folder = tmp_path / "Reacher_Human"
+    scales = write_synthetic_annotators(folder, returns, trajectories, 6, rng)
+    annotators = load_human(folder)
+    assert [a.participant for a in annotators] == [1, 2, 3, 4, 5, 6]
+    for a, k in zip(annotators, scales):
+        assert 4 <= k <= 12, "the generator's scales have 4-12 classes"
+        # What the files hold, read without the loader.
+        with open(folder / f"p{a.participant}_labels.pkl", "rb") as f:
+            raw = pickle.load(f)
+        with open(folder / f"p{a.participant}_returns.pkl", "rb") as f:
+            raw_returns = pickle.load(f)
+        given = [i for i, label in enumerate(raw) if label is not None]
+        assert len(raw) == 100
+        assert a.skipped == 100 - len(given) and len(a.classes) == len(given)
+        # Classes are the sorted ranks of the annotator's distinct labels.
+        distinct = sorted({raw[i] for i in given})
+        assert a.n_classes == len(distinct) <= k
+        assert [distinct[c] for c in a.classes] == [raw[i] for i in given]
+        assert a.returns.tolist() == [raw_returns[i] for i in given]
         # Ordinal: higher classes have higher mean returns.
-        means = [a.returns[a.classes == c].mean() for c in range(a.n_classes) if np.any(a.classes == c)]
+        means = [a.returns[a.classes == c].mean() for c in range(a.n_classes)]
         assert np.corrcoef(np.arange(len(means)), means)[0, 1] > 0.8
+    assert sum(a.skipped for a in annotators) > 0, "5% of 600 clips skipped"
+    assert any(a.n_classes == k for a, k in zip(annotators, scales))
     assert len({a.n_classes for a in annotators}) > 1, "annotators use scales of their own"
 
 
