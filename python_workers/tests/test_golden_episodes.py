@@ -77,7 +77,8 @@ JOBS: dict[str, tuple[str, str, str | None, dict, bool]] = {
     "rbrl_online": ("train", "walker_stand", "rbrl_online", merged(ONLINE, {"train": {"epochs": 5}}), False),
 }
 
-# Settings that undo a fix, per golden run, each naming the fix it undoes.
+# Settings that undo a fix, per golden run, each naming the fix it undoes
+# (numbered as the defects of the issue this work answers).
 FIXES_OFF: dict[str, dict] = {}
 
 
@@ -91,17 +92,17 @@ ONLINE_LEARNERS = ["pebble", "surf", "qpa", "r4_online", "rbrl_online"]
 # SB3's in-call count made every update move them.
 fix_off(["env_reward_online"], {"target_update_counting": "call"})
 fix_off(ONLINE_LEARNERS, {"sac": {"target_update_counting": "call"}})
-# Fix 5: a tie is the first segment's (B-Pref's hard label), not ½.
-fix_off(["pebble", "surf", "qpa"], {"teacher": {"tie": "half"}})
-# Fix 6: offline, env_reward trains on seed + 1000 as R4 and RbRL do; on
-# the collect job's own seed it replayed the dataset's SAC run.
-fix_off(["env_reward_offline"], {"eval_seed_offset": 0})
 # Fix 3: online RbRL pre-trains, resets its critic, asks its first query
 # uniformly and uses RbRL's 3 × 256 nets; before, none of these.
 fix_off(
     ["rbrl_online"],
     {"unsupervised_steps": 0, "reset_critic": False, "selection": {"first": ""}, "reward_net": {"architecture": "large"}},
 )
+# Fix 5: a tie is the first segment's (B-Pref's hard label), not ½.
+fix_off(["pebble", "surf", "qpa"], {"teacher": {"tie": "half"}})
+# Fix 6: offline, env_reward trains on seed + 1000 as R4 and RbRL do; on
+# the collect job's own seed it replayed the dataset's SAC run.
+fix_off(["env_reward_offline"], {"eval_seed_offset": 0})
 
 # Runs whose values were recorded again after a fix changed them, and why.
 REPINNED: dict[str, str] = {
@@ -186,6 +187,12 @@ def collect_dir(tmp_path_factory) -> Path:
     run_dir = root / "collect"
     run_worker(job_spec("collect", run_dir, None), run_dir)
     return run_dir
+
+
+def test_only_the_named_runs_were_pinned_again(golden):
+    again = {name for name, run in golden["runs"].items() if run["recorded_at"] != "43004e4"}
+    assert again == set(REPINNED)
+    assert set(golden["runs"]) == set(JOBS)
 
 
 @pytest.mark.parametrize("name", list(JOBS))
