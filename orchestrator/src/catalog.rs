@@ -16,6 +16,10 @@ pub struct Catalog {
     pub methods: Vec<Method>,
     #[serde(deserialize_with = "keys")]
     pub stages: Vec<String>,
+    /// Each job kind's parameter schema (`collect`, `train/r4`, …), as the
+    /// workers export it (`python -m sweep_workers schema`).
+    #[serde(default)]
+    pub params: crate::config::params::Schemas,
 }
 
 #[derive(Debug, Clone, Deserialize)]

@@ -229,6 +229,7 @@ fn make_job(
         merge(&mut params, &o.params);
         resources.apply(&o.resources);
     }
+    merge(&mut params, &exp.param_sets);
     let resources = resources.resolve();
     let worker = match &exp.worker {
         Worker::Default => json!("default"),

@@ -326,3 +326,52 @@ fn a_byte_that_is_not_utf8_is_named_by_line_and_column() {
         "{err}"
     );
 }
+
+/// Issue 15: a typo in a worker parameter passed `sweep plan` and failed
+/// only when its job started, possibly hours into a sweep.
+#[test]
+fn worker_parameters_are_checked_against_the_workers_schema_at_plan_time() {
+    rejects(
+        "name: t\nenvs: [reacher]\nmethods: [r4, env_reward]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\noverrides:\n  - when: {method: r4}\n    params:\n      reward: {updates: 10.5}\n      sac: {learning_rat: 0.001}\n  - when: {method: env_reward}\n    params: {total_steps: many}\n",
+        &[
+            "exp.yaml:11:13: key `overrides[0].params.sac.learning_rat`: unknown parameter for method `r4` (stage `train`)",
+            "did you mean `learning_rate`?",
+            "exp.yaml:10:16: key `overrides[0].params.reward.updates`: expected an integer, found a float",
+            "exp.yaml:13:14: key `overrides[1].params.total_steps`: expected an integer, found a string for method `env_reward`",
+        ],
+    );
+}
+
+#[test]
+fn a_bad_parameter_from_set_is_named_as_the_set() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nenvs: [reacher]\nmethods: [env_reward]\n");
+    let out = sb.run(&[
+        "plan",
+        "exp.yaml",
+        "--store",
+        "store",
+        "--set",
+        "params.batch_sise=64",
+    ]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(
+            "--set: key `params.batch_sise=64`: unknown parameter for method `env_reward`"
+        ),
+        "{err}"
+    );
+    assert!(err.contains("did you mean `batch_size`?"), "{err}");
+}
+
+#[test]
+fn a_string_parameter_outside_its_choices_gets_a_suggestion() {
+    rejects(
+        "name: t\nenvs: [walker_walk]\nmethods: [pebble]\nparams:\n  selection: disagreemnt\n",
+        &[
+            "exp.yaml:5:3: key `params.selection`: `disagreemnt` is not one of: uniform, disagreement, entropy",
+            "did you mean `disagreement`?",
+        ],
+    );
+}

@@ -599,3 +599,20 @@ fn shared_stages_are_reused_across_stores_of_one_results_root() {
         .unwrap();
     assert_eq!(sb.status(&train)["state"], "succeeded");
 }
+
+/// Issue 15: `--set params.X` edited the file's lowest layer, so an
+/// override setting X beat it. It is the last layer now, as documented.
+#[test]
+fn a_set_parameter_wins_over_every_layer_of_the_file() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: {a: {params: {episodes: 3}}}\nmethods: {m: {params: {episodes: 4}}}\nparams: {episodes: 2}\noverrides:\n  - {when: {method: m}, params: {episodes: 6}}\n{worker}\n",
+    );
+    let out = sb.sweep_run(&["--set", "params.episodes=5"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let dir = &sb.run_dirs()[0];
+    let job: Value = serde_json::from_slice(&std::fs::read(dir.join("job.json")).unwrap()).unwrap();
+    assert_eq!(job["params"]["episodes"], 5);
+    let events = std::fs::read_to_string(dir.join("events.jsonl")).unwrap();
+    assert_eq!(events.matches("\"event\": \"episode\"").count(), 5);
+}

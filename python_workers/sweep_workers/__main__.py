@@ -1,16 +1,29 @@
-"""`python -m sweep_workers run <run_dir>/job.json`: run one job."""
+"""`python -m sweep_workers run <run_dir>/job.json`: run one job.
+
+`python -m sweep_workers schema`: write every job kind's parameter schema
+into `catalog.json` (see `schema.py`); run it after changing a params
+dataclass.
+"""
 
 from __future__ import annotations
 
 import importlib
 import sys
 
-USAGE = "usage: python -m sweep_workers run <run_dir>/job.json"
+USAGE = "usage: python -m sweep_workers run <run_dir>/job.json | schema"
 
 PACKAGES = ["torch", "stable-baselines3", "gymnasium", "mujoco", "numpy", "dm-control"]
 
 
 def main(argv: list[str]) -> int:
+    if argv == ["schema"]:
+        from pathlib import Path
+
+        from .schema import write_into
+
+        path = Path(__file__).parent / "catalog.json"
+        print(f"{path}: {'updated' if write_into(path) else 'already up to date'}")
+        return 0
     if len(argv) != 2 or argv[0] != "run":
         print(USAGE, file=sys.stderr)
         return 2

@@ -8,6 +8,8 @@ skipped, as B-Pref does); `RatingFeedback` counts rated segments.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,9 +68,9 @@ class PreferenceFeedback:
 
 @dataclass
 class SegmentSelection:
-    how: str = "stratified"
+    how: Literal["stratified", "disagreement", "uniform"] = "stratified"
     """`stratified` (R4), `disagreement` (RbRL's default) or `uniform`."""
-    first: str = ""
+    first: Literal["", "stratified", "disagreement", "uniform"] = ""
     """How the first query chooses; empty: as `how`. RbRL's code, like
     B-Pref's, asks its first query uniformly, since an untrained ensemble's
     disagreement means nothing yet (RbRL

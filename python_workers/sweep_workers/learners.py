@@ -12,6 +12,8 @@ the reward the agent sees.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import math
 from dataclasses import dataclass
 
@@ -30,14 +32,14 @@ class TrainParams:
     """Labelled items (pairs, rated segments or R4 stacks) per gradient step."""
     epochs: float = 50.0
     """Epochs per update (B-Pref's `reward_update`), counted as `counting` says."""
-    counting: str = "passes"
+    counting: Literal["passes", "samples"] = "passes"
     """`passes`: epochs × ceil(N/batch) steps, a pass over all N labels
     each (B-Pref, RbRL); `samples`: ceil(epochs·N/batch) steps, epochs × N
     labels drawn in all (SURF, QPA). With fewer labels than a batch, a
     pass is one step, so the two differ by a factor of batch/N."""
     stop_accuracy: float = 0.97
     """Stop an update once the training accuracy `stop_rule` names reaches this (B-Pref: 0.97; > 1 never)."""
-    stop_rule: str = "pass"
+    stop_rule: Literal["pass", "cumulative"] = "pass"
     """`pass`: after each pass over the labels, stop if that pass's accuracy
     exceeds `stop_accuracy` (B-Pref `train_PEBBLE.py` learn_reward, RbRL
     `on_policy_with_reward_algorithm.py:204-205`); `cumulative`: after each
@@ -45,7 +47,7 @@ class TrainParams:
     least `stop_accuracy` (QPA `reward_model.py:761`)."""
     l2: float = 0.0
     """β of the L2 term."""
-    l2_form: str = "returns"
+    l2_form: Literal["returns", "params"] = "returns"
     """`returns`: β·mean(R̂²) (the paper); `params`: β·Σ‖θ‖ (the reference code)."""
     fresh_optimizer: bool = False
     """A new Adam at every update (the R4 reference) instead of one kept across updates (B-Pref)."""

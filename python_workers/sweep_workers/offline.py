@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Callable
+from typing import Callable, Literal
 
 import numpy as np
 import torch
@@ -33,18 +33,18 @@ class RaterParams:
     """Where the ratings come from: a simulated rater on the collected
     dataset, or a human-ratings folder in the released format."""
 
-    source: str = "simulated"
+    source: Literal["simulated", "human"] = "simulated"
     """`simulated` (rate the `collect` dataset) or `human` (read `human_root`)."""
     human_root: str = ""
     """Folder holding `<Env_name>_Human/` folders (e.g. `Reacher_Human/`)."""
     participant: int = 1
     """Which annotator's ratings to learn from (`pX_*.pkl`)."""
 
-    bins: str = "paper"
+    bins: Literal["paper", "equal"] = "paper"
     """`paper`: the paper's return edges for the env; `equal`: `n_classes` equal-width classes."""
     n_classes: int = 4
     """Classes when `bins: equal`."""
-    span: str = "paper"
+    span: Literal["paper", "data"] = "paper"
     """Range the equal-width classes cover: `paper` (the paper's outer edges) or `data` (the dataset's returns)."""
     trajectories: int = 1000
     """Rated trajectories, spread evenly over the classes (oversampled where short)."""
@@ -58,7 +58,7 @@ class RaterParams:
 class RewardParams:
     """Reward-model training."""
 
-    model: str = "large"
+    model: Literal["medium", "large", "bpref"] = "large"
     """`medium` (1 hidden layer of 10) or `large` (1 of 100)."""
     tanh_output: bool = False
     members: int = 1
@@ -73,7 +73,7 @@ class RewardParams:
     gamma: float = 0.99
     l2: float = 0.0
     """β of the L2 term."""
-    l2_form: str = "returns"
+    l2_form: Literal["returns", "params"] = "returns"
     """`returns`: β·mean(Ĝ²) (the paper); `params`: β·Σ‖θ‖ (the reference code)."""
     ood: float = 0.0
     """Weight w of the out-of-distribution term w·(mean r̂ on uniform random

@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
-from typing import Protocol
+from typing import Literal, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -39,7 +39,7 @@ from .wrappers import LearnedReward
 class ScheduleParams:
     """When to ask for feedback and how much."""
 
-    kind: str = "uniform"
+    kind: Literal["uniform", "dynamic"] = "uniform"
     """`uniform`: every `interval` steps (the baselines); `dynamic`: after
     the waits in `intervals` (R4), frequent at first and then sparser."""
     first: int = 0
@@ -83,7 +83,7 @@ class Schedule:
 
 @dataclass
 class RewardNetParams:
-    architecture: str = "large"
+    architecture: Literal["medium", "large", "bpref"] = "large"
     """`large` (the paper's online model: 1 hidden layer of 100), `bpref` (3 × 256), or `medium`."""
     members: int = 3
     tanh_output: bool = True

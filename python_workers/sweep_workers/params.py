@@ -39,6 +39,11 @@ def parse(cls: type[T], params: dict[str, Any], where: str = "params", base: T |
 
 def _coerce(value: Any, hint: Any, where: str) -> Any:
     origin = typing.get_origin(hint)
+    if origin is typing.Literal:
+        choices = typing.get_args(hint)
+        if value not in choices or isinstance(value, bool) != isinstance(choices[0], bool):
+            raise BadSpec(f"{where}: {value!r}; use {', '.join(map(str, choices))}")
+        return value
     if origin is list:
         (inner,) = typing.get_args(hint)
         if not isinstance(value, list):

@@ -6,6 +6,8 @@ method differs from `env_reward` only in the reward it puts in the buffer.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from dataclasses import asdict, dataclass, field
 
 import gymnasium as gym
@@ -49,7 +51,7 @@ class SacParams:
     """Gradient updates between Polyak updates of the target critics (PEBBLE:
     2, the paper's "Critic target update freq", r4-paper.tex:1463; B-Pref
     `agent/sac.py:273` tests the env step, one update per step)."""
-    target_update_counting: str = "run"
+    target_update_counting: Literal["run", "call"] = "run"
     """What `target_update_interval` counts. `run`: gradient updates over the
     whole run, so interval 2 moves the targets at every other update.
     `call`: SB3's own test, `gradient_step % interval` on the index within

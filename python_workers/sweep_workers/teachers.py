@@ -13,6 +13,8 @@ skips and "equally good" answers.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -115,7 +117,7 @@ class PreferenceTeacherParams:
     """Skip pairs whose better return is below eps_skip × the typical segment return."""
     eps_equal: float = 0.0
     """Call pairs closer than eps_equal × the typical segment return equally good (label ½)."""
-    tie: str = "first"
+    tie: Literal["first", "half"] = "first"
     """The rational label of a pair of equal (γ-weighted) returns. `first`:
     the first segment is preferred, B-Pref's hard label 1·(R1 < R2) (BPref
     `reward_model.py:403`, QPA `reward_model.py:529`); `half`: label ½

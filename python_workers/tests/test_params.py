@@ -50,3 +50,21 @@ def test_online_methods_reject_a_bad_nested_type():
 
     with pytest.raises(BadSpec, match=r"params.schedule.intervals\[0\]: expected an integer"):
         parse(R4OnlineParams, {"schedule": {"intervals": ["10k"]}})
+
+
+def test_a_literal_field_takes_only_its_choices():
+    from dataclasses import dataclass
+    from typing import Literal
+
+    import pytest
+
+    from sweep_workers.params import parse
+    from sweep_workers.protocol import BadSpec
+
+    @dataclass
+    class P:
+        kind: Literal["uniform", "dynamic"] = "uniform"
+
+    assert parse(P, {"kind": "dynamic"}).kind == "dynamic"
+    with pytest.raises(BadSpec, match=r"params.kind: 'dynamc'; use uniform, dynamic"):
+        parse(P, {"kind": "dynamc"})

@@ -96,6 +96,13 @@ pub(crate) fn load(args: &ExperimentArgs) -> Result<Loaded, Error> {
     })?;
     let only = parse_only(&args.only, &exp)?;
     let plan = Plan::expand(&exp);
+    // Every job's resolved params against its worker's schema, before
+    // anything runs (custom worker commands bring no schema).
+    if exp.worker == config::Worker::Default
+        && let Some(Ok(catalog)) = project.as_ref().map(|p| p.catalog())
+    {
+        config::params::check_plan(&exp, &plan, &catalog.params)?;
+    }
     let store = Store::new(store_dir(args.store.as_deref(), &exp.name));
     Ok(Loaded {
         exp,

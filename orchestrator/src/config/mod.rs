@@ -20,6 +20,7 @@
 //! ```
 
 mod error;
+pub mod params;
 pub mod yaml;
 
 use std::path::{Path, PathBuf};
@@ -49,6 +50,9 @@ pub struct Experiment {
     pub text: String,
     /// `--set` overrides as given, recorded in manifests.
     pub sets: Vec<String>,
+    /// The `--set params.…` among them: applied to every job's resolved
+    /// params after all of the file's layers, so they win over each.
+    pub param_sets: Params,
     pub seeds: Vec<u64>,
     pub envs: Vec<Entry>,
     pub methods: Vec<Entry>,
@@ -325,12 +329,23 @@ pub fn load(
         }])
     })?;
     let mut reader = Reader::new(&source);
+    let mut param_sets = Params::new();
     for (i, set) in sets.iter().enumerate() {
-        if let Err(e) = apply_set(&mut root, set, i + 1) {
+        let result = match set.split_once('=') {
+            // A parameter wins over every layer of the file (README:
+            // params < stage < env < method < overrides < --set).
+            Some((key, value)) if key.starts_with("params.") => param_set(key, value, set, i + 1)
+                .map(|patch| crate::plan::merge(&mut param_sets, &patch)),
+            _ => apply_set(&mut root, set, i + 1),
+        };
+        if let Err(e) = result {
             reader.errors.push(e);
         }
     }
-    let experiment = reader.experiment(&root, path, text, sets);
+    let experiment = reader.experiment(&root, path, text, sets).map(|mut e| {
+        e.param_sets = param_sets;
+        e
+    });
     if let Some(exp) = &experiment
         && exp.worker == Worker::Default
     {
@@ -356,6 +371,33 @@ pub fn load(
 
 /// Applies `a.b.c=value` to the tree before validation, so overrides are
 /// checked exactly like the file itself.
+/// `--set params.a.b=VALUE` as a patch `{a: {b: VALUE}}`.
+fn param_set(key: &str, value: &str, set: &str, index: usize) -> Result<Params, ConfigError> {
+    let error = |message: String| ConfigError {
+        source: format!("--set #{index} ({set})"),
+        pos: None,
+        key: key.to_string(),
+        message,
+        hint: None,
+    };
+    let parts: Vec<&str> = key.split('.').skip(1).collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(error("empty key segment".into()));
+    }
+    let node = yaml::parse_value(value, Pos { line: 0, col: 0 })
+        .map_err(|e| error(format!("invalid value: {}", e.message)))?;
+    let mut value = to_json(&node).map_err(|(_, m)| error(m))?;
+    for part in parts.iter().rev() {
+        let mut map = Params::new();
+        map.insert(part.to_string(), value);
+        value = Json::Object(map);
+    }
+    match value {
+        Json::Object(map) => Ok(map),
+        _ => Err(error("name a parameter: params.NAME=VALUE".into())),
+    }
+}
+
 fn apply_set(root: &mut Node, set: &str, index: usize) -> Result<(), ConfigError> {
     let error = |message: String, hint: Option<String>| ConfigError {
         source: format!("--set #{index} ({set})"),
@@ -635,6 +677,7 @@ impl<'s> Reader<'s> {
             path: path.to_path_buf(),
             text,
             sets: sets.to_vec(),
+            param_sets: Params::new(),
             seeds,
             envs,
             methods,

@@ -9,6 +9,8 @@ query every `schedule.interval` steps. Defaults: B-Pref's DMC scripts.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from dataclasses import dataclass, field
 
 from .. import online
@@ -26,7 +28,7 @@ class PebbleParams(online.OnlineParams):
     pool: int = 100
     reward_net: online.RewardNetParams = field(default_factory=lambda: online.RewardNetParams("bpref", 3, True))
     train: TrainParams = field(default_factory=lambda: TrainParams(epochs=50, stop_accuracy=0.97))
-    selection: str = "disagreement"
+    selection: Literal["uniform", "disagreement", "entropy"] = "disagreement"
     """`disagreement`, `entropy` or `uniform`."""
     candidates: int = 10
     """Random pairs scored per pair asked (B-Pref's `large_batch`)."""

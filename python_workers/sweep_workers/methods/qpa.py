@@ -11,6 +11,8 @@ length. One reward network, as QPA's scripts use.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from dataclasses import dataclass, field
 
 from .. import online
@@ -33,7 +35,7 @@ class QpaParams(PebbleParams):
     )
     """ceil(2000·N/128) steps (QPA `train_QPA.py:143`, reward_update 2000),
     stopping once the update's accuracy so far is ≥ 0.98 (`reward_model.py:761`)."""
-    selection: str = "uniform"
+    selection: Literal["uniform", "disagreement", "entropy"] = "uniform"
     recent_episodes: int = 10
     """Queries come from this many newest episodes (QPA's `max_reward_buffer_size`)."""
     hybrid_fraction: float = 0.5

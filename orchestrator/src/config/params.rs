@@ -1,0 +1,387 @@
+//! Every job's resolved parameters checked against its worker's schema
+//! before anything runs.
+//!
+//! The workers export the dataclass each (stage, method) parses its params
+//! into (`python_workers/sweep_workers/schema.py` → `catalog.json`'s
+//! `params`). A key the worker does not know, a value of the wrong type or
+//! outside a field's choices is an error here, at the position of the key
+//! in the experiment file (or the `--set` that introduced it), instead of
+//! a worker's exit 2 hours into a sweep. The rules are the workers'
+//! `params.parse`: integers are not floats' superset in reverse (an int
+//! field takes only integers, a float field any number), booleans are never
+//! numbers, nested mappings merge field by field.
+
+use std::collections::BTreeMap;
+
+use serde::Deserialize;
+use serde_json::Value as Json;
+
+use super::yaml::{self, Node, Pos, Value};
+use super::{ConfigError, ConfigErrors, Experiment, did_you_mean};
+use crate::plan::Plan;
+
+/// One parameter of a job kind.
+#[derive(Debug, Clone, Deserialize)]
+pub struct Field {
+    #[serde(rename = "type")]
+    pub kind: Kind,
+    /// The element type of a list.
+    pub items: Option<Box<Field>>,
+    /// The fields of a nested mapping.
+    pub fields: Option<BTreeMap<String, Field>>,
+    /// The only values allowed, if the worker names them.
+    pub choices: Option<Vec<Json>>,
+    /// The worker's default (absent for nested mappings).
+    pub default: Option<Json>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Kind {
+    Int,
+    Float,
+    Bool,
+    Str,
+    List,
+    Object,
+    Any,
+}
+
+/// The schemas by job kind: `collect`, `train/r4`, ….
+pub type Schemas = BTreeMap<String, BTreeMap<String, Field>>;
+
+/// The schema key of a job: its stage, and the implementation its method
+/// runs (a variant's `use:`).
+pub fn kind_of(stage: &str, worker_method: Option<&str>) -> String {
+    match worker_method {
+        Some(m) => format!("{stage}/{m}"),
+        None => stage.to_string(),
+    }
+}
+
+/// A problem with one parameter: its dotted path under `params`, what is
+/// wrong, and a hint.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    pub path: Vec<String>,
+    pub message: String,
+    pub hint: Option<String>,
+}
+
+/// Checks `params` against `fields`.
+pub fn check(
+    params: &serde_json::Map<String, Json>,
+    fields: &BTreeMap<String, Field>,
+) -> Vec<Problem> {
+    let mut out = Vec::new();
+    check_map(params, fields, &mut Vec::new(), &mut out);
+    out
+}
+
+fn check_map(
+    params: &serde_json::Map<String, Json>,
+    fields: &BTreeMap<String, Field>,
+    path: &mut Vec<String>,
+    out: &mut Vec<Problem>,
+) {
+    for (key, value) in params {
+        path.push(key.clone());
+        match fields.get(key) {
+            None => out.push(Problem {
+                path: path.clone(),
+                message: "unknown parameter".into(),
+                hint: did_you_mean(key, fields.keys().map(String::as_str))
+                    .map(|s| format!("did you mean `{s}`?"))
+                    .or_else(|| {
+                        Some(format!(
+                            "the worker knows: {}",
+                            fields.keys().cloned().collect::<Vec<_>>().join(", ")
+                        ))
+                    }),
+            }),
+            Some(field) => check_value(value, field, path, out),
+        }
+        path.pop();
+    }
+}
+
+fn check_value(value: &Json, field: &Field, path: &mut Vec<String>, out: &mut Vec<Problem>) {
+    let wrong = |expected: &str| Problem {
+        path: path.clone(),
+        message: format!("expected {expected}, found {}", describe(value)),
+        hint: None,
+    };
+    match field.kind {
+        Kind::Int if !(value.is_i64() || value.is_u64()) => out.push(wrong("an integer")),
+        Kind::Float if !value.is_number() => out.push(wrong("a number")),
+        Kind::Bool if !value.is_boolean() => out.push(wrong("true or false")),
+        Kind::Str if !value.is_string() => out.push(wrong("a string")),
+        Kind::List => match (value, &field.items) {
+            (Json::Array(items), Some(inner)) => {
+                for (i, item) in items.iter().enumerate() {
+                    let last = path.pop().unwrap_or_default();
+                    path.push(format!("{last}[{i}]"));
+                    check_value(item, inner, path, out);
+                    path.pop();
+                    path.push(last);
+                }
+            }
+            (Json::Array(_), None) => {}
+            _ => out.push(wrong("a list")),
+        },
+        Kind::Object => match (value, &field.fields) {
+            (Json::Object(map), Some(fields)) => check_map(map, fields, path, out),
+            (Json::Object(_), None) => {}
+            _ => out.push(wrong("a mapping")),
+        },
+        _ => {}
+    }
+    if let Some(choices) = &field.choices {
+        let fits = choices.iter().any(|c| c == value)
+            || matches!(field.kind, Kind::Float)
+                && choices.iter().any(|c| c.as_f64() == value.as_f64());
+        if !fits && out.last().is_none_or(|p| p.path != *path) {
+            let names: Vec<String> = choices
+                .iter()
+                .map(|c| c.as_str().map_or_else(|| c.to_string(), str::to_string))
+                .collect();
+            let given = value
+                .as_str()
+                .map_or_else(|| value.to_string(), str::to_string);
+            out.push(Problem {
+                path: path.clone(),
+                message: format!("`{given}` is not one of: {}", names.join(", ")),
+                hint: value
+                    .as_str()
+                    .and_then(|v| did_you_mean(v, names.iter().map(String::as_str)))
+                    .map(|s| format!("did you mean `{s}`?")),
+            });
+        }
+    }
+}
+
+fn describe(value: &Json) -> &'static str {
+    match value {
+        Json::Null => "null",
+        Json::Bool(_) => "a boolean",
+        Json::Number(n) if n.is_f64() => "a float",
+        Json::Number(_) => "an integer",
+        Json::String(_) => "a string",
+        Json::Array(_) => "a list",
+        Json::Object(_) => "a mapping",
+    }
+}
+
+/// Every job of `plan` checked against `schemas`; each problem reported
+/// once, at the first place in the file that sets that key, with the jobs
+/// it affects.
+pub fn check_plan(exp: &Experiment, plan: &Plan, schemas: &Schemas) -> Result<(), ConfigErrors> {
+    // (kind, path, message) → (hint, the jobs it reaches).
+    type Found = BTreeMap<(String, Vec<String>, String), (Option<String>, Vec<String>)>;
+    let mut found = Found::new();
+    // Jobs that differ only in seed or env share their params: check once.
+    let mut checked: std::collections::HashMap<(String, String), Vec<Problem>> =
+        std::collections::HashMap::new();
+    for job in &plan.jobs {
+        let kind = kind_of(&job.stage, job.worker_method.as_deref());
+        let Some(fields) = schemas.get(&kind) else {
+            continue;
+        };
+        let fingerprint = (kind.clone(), Json::Object(job.params.clone()).to_string());
+        let problems = checked
+            .entry(fingerprint)
+            .or_insert_with(|| check(&job.params, fields));
+        for p in problems.iter() {
+            found
+                .entry((kind.clone(), p.path.clone(), p.message.clone()))
+                .or_insert_with(|| (p.hint.clone(), Vec::new()))
+                .1
+                .push(job.id.clone());
+        }
+    }
+    if found.is_empty() {
+        return Ok(());
+    }
+    let source = exp.path.display().to_string();
+    let tree = yaml::parse(&exp.text).ok();
+    let errors = found
+        .into_iter()
+        .map(|((kind, path, message), (hint, jobs))| {
+            // A `--set params.…` wins over the file, so it is the culprit.
+            let from_set = holds(&exp.param_sets, &path)
+                .then(|| exp.sets.iter().rev().find(|s| set_names(s, &path)))
+                .flatten();
+            let (source, pos, key) = match (from_set, tree.as_ref().and_then(|t| locate(t, &path)))
+            {
+                (Some(set), _) => ("--set".to_string(), None, set.clone()),
+                (None, Some((pos, key))) => (source.clone(), Some(pos), key),
+                (None, None) => (source.clone(), None, format!("params.{}", path.join("."))),
+            };
+            let (stage, method) = kind.split_once('/').unwrap_or((&kind, ""));
+            let whose = if method.is_empty() {
+                format!("stage `{stage}`")
+            } else {
+                format!("method `{method}` (stage `{stage}`)")
+            };
+            let of = if jobs.len() == 1 {
+                format!("job {}", jobs[0])
+            } else {
+                format!("{} jobs, e.g. {}", jobs.len(), jobs[0])
+            };
+            ConfigError {
+                source,
+                pos,
+                key,
+                message: format!("{message} for {whose}, in {of}"),
+                hint,
+            }
+        })
+        .collect();
+    Err(ConfigErrors(errors))
+}
+
+/// Whether the `--set` parameters hold `path`.
+fn holds(sets: &serde_json::Map<String, Json>, path: &[String]) -> bool {
+    let mut here = sets;
+    for (i, part) in path.iter().enumerate() {
+        let bare = part.split('[').next().unwrap_or(part);
+        match here.get(bare) {
+            Some(Json::Object(inner)) if i + 1 < path.len() => here = inner,
+            Some(_) => return true,
+            None => return false,
+        }
+    }
+    true
+}
+
+/// Whether `--set KEY=VALUE` sets the parameter at `path`.
+fn set_names(set: &str, path: &[String]) -> bool {
+    let key = set.split_once('=').map_or(set, |(k, _)| k);
+    let bare: Vec<&str> = path
+        .iter()
+        .map(|p| p.split('[').next().unwrap_or(p))
+        .collect();
+    key.ends_with(&bare.join("."))
+}
+
+/// The first place in the file, in reading order, where a `params` mapping
+/// holds `path`: its position and its key as the file spells it.
+fn locate(root: &Node, path: &[String]) -> Option<(Pos, String)> {
+    let bare: Vec<String> = path
+        .iter()
+        .map(|p| p.split('[').next().unwrap_or(p).to_string())
+        .collect();
+    let mut hits = Vec::new();
+    search(root, &mut Vec::new(), &bare, &mut hits);
+    hits.into_iter().min_by_key(|(pos, _)| (pos.line, pos.col))
+}
+
+fn search(node: &Node, at: &mut Vec<String>, path: &[String], hits: &mut Vec<(Pos, String)>) {
+    match &node.value {
+        Value::Map(entries) => {
+            for (key, value) in entries {
+                at.push(key.name.clone());
+                if key.name == "params"
+                    && let Some(pos) = descend(value, path)
+                {
+                    hits.push((pos, format!("{}.{}", at.join("."), path.join("."))));
+                }
+                search(value, at, path, hits);
+                at.pop();
+            }
+        }
+        Value::Seq(items) => {
+            for (i, item) in items.iter().enumerate() {
+                let last = at.pop().unwrap_or_default();
+                at.push(format!("{last}[{i}]"));
+                search(item, at, path, hits);
+                at.pop();
+                at.push(last);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// The position of the key at `path` under `node`, if it is there.
+fn descend(node: &Node, path: &[String]) -> Option<Pos> {
+    let (first, rest) = path.split_first()?;
+    let Value::Map(entries) = &node.value else {
+        return None;
+    };
+    let (key, value) = entries.iter().find(|(k, _)| k.name == *first)?;
+    if rest.is_empty() {
+        Some(key.pos)
+    } else {
+        descend(value, rest)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn schema() -> BTreeMap<String, Field> {
+        serde_json::from_value(serde_json::json!({
+            "total_steps": {"type": "int", "default": 100},
+            "sac": {"type": "object", "fields": {
+                "learning_rate": {"type": "float", "default": 3e-4},
+                "net_arch": {"type": "list", "items": {"type": "int"}, "default": [256, 256]},
+            }},
+            "kind": {"type": "str", "choices": ["uniform", "dynamic"], "default": "uniform"},
+            "normalize": {"type": "bool", "default": true},
+        }))
+        .unwrap()
+    }
+
+    fn problems(params: serde_json::Value) -> Vec<(String, String, Option<String>)> {
+        check(params.as_object().unwrap(), &schema())
+            .into_iter()
+            .map(|p| (p.path.join("."), p.message, p.hint))
+            .collect()
+    }
+
+    #[test]
+    fn good_params_pass_and_an_int_is_a_float() {
+        assert!(problems(serde_json::json!({"total_steps": 5, "sac": {"learning_rate": 1, "net_arch": [8]}, "kind": "dynamic", "normalize": false})).is_empty());
+    }
+
+    #[test]
+    fn each_kind_of_mistake_is_named_with_its_path() {
+        assert_eq!(
+            problems(serde_json::json!({
+                "sac": {"learning_rat": 1e-3, "net_arch": [8, 1.5]},
+                "total_steps": 1e3,
+                "kind": "dynamc",
+                "normalize": 1,
+            })),
+            vec![
+                (
+                    "kind".into(),
+                    "`dynamc` is not one of: uniform, dynamic".into(),
+                    Some("did you mean `dynamic`?".into())
+                ),
+                (
+                    "normalize".into(),
+                    "expected true or false, found an integer".into(),
+                    None
+                ),
+                (
+                    "sac.learning_rat".into(),
+                    "unknown parameter".into(),
+                    Some("did you mean `learning_rate`?".into())
+                ),
+                (
+                    "sac.net_arch[1]".into(),
+                    "expected an integer, found a float".into(),
+                    None
+                ),
+                (
+                    "total_steps".into(),
+                    "expected an integer, found a float".into(),
+                    None
+                ),
+            ]
+        );
+    }
+}

@@ -1,0 +1,73 @@
+"""The parameter schema sweep checks experiment files against is the one
+the workers parse with."""
+
+import inspect
+import json
+from pathlib import Path
+
+from sweep_workers import catalog as catalog_module
+from sweep_workers import schema
+
+
+def test_catalog_json_holds_the_current_schema():
+    on_disk = json.loads((Path(catalog_module.__file__).parent / "catalog.json").read_text())["params"]
+    assert on_disk == json.loads(json.dumps(schema.export())), (
+        "catalog.json's params are out of date: run `python -m sweep_workers schema`"
+    )
+
+
+def test_every_job_kind_has_the_class_its_run_parses():
+    kinds = {"collect"} | {f"train/{m}" for m in catalog_module.method_names()}
+    assert set(schema.PARAMS) == kinds
+    for key, target in schema.PARAMS.items():
+        module = "stages.collect" if key == "collect" else f"methods.{key.split('/')[1]}"
+        source = inspect.getsource(__import__(f"sweep_workers.{module}", fromlist=["run"]).run)
+        name = target.split(":")[1]
+        assert f"parse({name}," in source, f"{module}.run does not parse {name}"
+
+
+def test_types_nesting_literals_and_method_defaults_are_described():
+    from typing import Literal
+    from dataclasses import dataclass, field
+
+    @dataclass
+    class Inner:
+        epochs: float = 10.0
+        how: Literal["a", "b"] = "a"
+
+    @dataclass
+    class Outer:
+        steps: int = 5
+        arch: list[int] = field(default_factory=lambda: [4, 4])
+        inner: Inner = field(default_factory=lambda: Inner(epochs=3.0))
+        on: bool = True
+
+    assert schema.describe_fields(Outer) == {
+        "steps": {"type": "int", "default": 5},
+        "arch": {"type": "list", "items": {"type": "int"}, "default": [4, 4]},
+        "inner": {
+            "type": "object",
+            "fields": {
+                # The outer class's default for the nested field, not Inner's.
+                "epochs": {"type": "float", "default": 3.0},
+                "how": {"type": "str", "choices": ["a", "b"], "default": "a"},
+            },
+        },
+        "on": {"type": "bool", "default": True},
+    }
+
+
+def test_the_literal_choices_are_the_ones_the_code_dispatches_on():
+    import typing
+
+    from sweep_workers import feedback, offline, online, reward_models
+    from sweep_workers.methods import pebble
+
+    def choices(cls, name):
+        return list(typing.get_args(typing.get_type_hints(cls)[name]))
+
+    assert set(choices(offline.RewardParams, "model")) == set(reward_models.SIZES)
+    assert set(choices(online.RewardNetParams, "architecture")) == set(reward_models.SIZES)
+    assert set(choices(pebble.PebbleParams, "selection")) == set(feedback.PAIR_SELECTIONS)
+    assert set(choices(feedback.SegmentSelection, "how")) == set(feedback.SEGMENT_SELECTIONS)
+    assert set(choices(feedback.SegmentSelection, "first")) == {""} | set(feedback.SEGMENT_SELECTIONS)
