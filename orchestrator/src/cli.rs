@@ -159,6 +159,11 @@ pub struct PlanArgs {
     /// Print JSON for scripts.
     #[arg(long)]
     pub json: bool,
+    /// For each job (narrow with --only): every resolved parameter, the
+    /// layer that set it (params, stage, env, method, overrides[i], --set,
+    /// worker default) and where in the file.
+    #[arg(long)]
+    pub explain: bool,
     /// `--executor slurm`: print the batch scripts that `sweep run` would submit.
     #[command(flatten)]
     pub executor: ExecutorArgs,

@@ -18,6 +18,7 @@ pub mod cli;
 pub mod commands;
 pub mod config;
 pub mod exec;
+pub mod explain;
 pub mod ingest;
 pub mod plan;
 pub mod progress;

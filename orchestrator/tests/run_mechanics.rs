@@ -616,3 +616,86 @@ fn a_set_parameter_wins_over_every_layer_of_the_file() {
     let events = std::fs::read_to_string(dir.join("events.jsonl")).unwrap();
     assert_eq!(events.matches("\"event\": \"episode\"").count(), 5);
 }
+
+/// Issue 15: `sweep plan --explain` names the layer (and file position)
+/// that set each resolved parameter; the values are the job's own.
+#[test]
+fn explain_names_the_layer_and_position_of_every_parameter() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods:\n  m: {}\n  m-big: {use: m, params: {net: {width: 8}, lr: 0.1}}\nparams: {lr: 0.3, net: {width: 2, depth: 1}, episodes: 2}\nstages:\n  - {name: train, params: {episodes: 3}}\noverrides:\n  - when: {method: m-big}\n    params: {lr: 0.2}\n{worker}\n",
+    );
+    let out = sb.run(&[
+        "plan",
+        "exp.yaml",
+        "--store",
+        "store",
+        "--explain",
+        "--json",
+        "--only",
+        "method=m-big",
+        "--set",
+        "params.net.depth=4",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let jobs: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let lines = jobs[0]["params"].as_array().unwrap();
+    let got: Vec<(String, Value, String, Value)> = lines
+        .iter()
+        .map(|l| {
+            (
+                l["path"].as_str().unwrap().to_string(),
+                l["value"].clone(),
+                l["layer"].as_str().unwrap().to_string(),
+                serde_json::json!([l["line"], l["column"]]),
+            )
+        })
+        .collect();
+    use serde_json::json;
+    assert_eq!(
+        got,
+        vec![
+            (
+                "episodes".into(),
+                json!(3),
+                "stage `train`".into(),
+                json!([9, 28])
+            ),
+            (
+                "lr".into(),
+                json!(0.2),
+                "overrides[0]".into(),
+                json!([12, 14])
+            ),
+            (
+                "net.depth".into(),
+                json!(4),
+                "--set".into(),
+                json!([null, null])
+            ),
+            (
+                "net.width".into(),
+                json!(8),
+                "method `m-big` (use `m`)".into(),
+                json!([6, 34])
+            ),
+        ]
+    );
+    // The same values as the plan's resolved params.
+    let plan = sb.run(&[
+        "plan",
+        "exp.yaml",
+        "--store",
+        "store",
+        "--json",
+        "--only",
+        "method=m-big",
+        "--set",
+        "params.net.depth=4",
+    ]);
+    let plan: Value = serde_json::from_slice(&plan.stdout).unwrap();
+    assert_eq!(
+        plan["jobs"][0]["params"],
+        json!({"episodes": 3, "lr": 0.2, "net": {"depth": 4, "width": 8}})
+    );
+}

@@ -60,6 +60,32 @@ pub fn plan(args: PlanArgs) -> Result<i32, Error> {
         return Ok(EXIT_OK);
     }
 
+    if args.explain {
+        let catalog = loaded.project.as_ref().and_then(|p| p.catalog().ok());
+        let file = loaded.exp.path.display().to_string();
+        let mut out = Vec::new();
+        for (job, _) in &rows {
+            let kind = crate::config::params::kind_of(&job.stage, job.worker_method.as_deref());
+            let schema = catalog.as_ref().and_then(|c| c.params.get(&kind));
+            let lines = crate::explain::explain(&loaded.exp, job, schema);
+            if args.json {
+                out.push(json!({
+                    "id": job.id,
+                    "params": lines.iter().map(|l| json!({
+                        "path": l.path, "value": l.value, "layer": l.layer,
+                        "line": l.pos.map(|p| p.line), "column": l.pos.map(|p| p.col),
+                    })).collect::<Vec<_>>(),
+                }));
+            } else {
+                println!("{}", crate::explain::render(job, &lines, &file));
+            }
+        }
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&out).expect("json"));
+        }
+        return Ok(EXIT_OK);
+    }
+
     if args.json {
         let jobs: Vec<_> = rows
             .iter()

@@ -304,7 +304,7 @@ fn search(node: &Node, at: &mut Vec<String>, path: &[String], hits: &mut Vec<(Po
 }
 
 /// The position of the key at `path` under `node`, if it is there.
-fn descend(node: &Node, path: &[String]) -> Option<Pos> {
+pub(crate) fn descend(node: &Node, path: &[String]) -> Option<Pos> {
     let (first, rest) = path.split_first()?;
     let Value::Map(entries) = &node.value else {
         return None;
