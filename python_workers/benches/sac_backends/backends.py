@@ -1,0 +1,88 @@
+"""make_sac-compatible constructors for the candidate backends, and
+monkeypatching of sweep's worker modules to use one (scratch only)."""
+import hashlib
+
+import numpy as np
+
+
+def make_torchlean(bf16=False):
+    def make(env, params, seed, device, replay_buffer_class=None):
+        from torchlean import TorchLeanSAC
+
+        return TorchLeanSAC(
+            env, learning_rate=params.learning_rate, buffer_size=params.buffer_size,
+            learning_starts=params.learning_starts, batch_size=params.batch_size, tau=params.tau,
+            gamma=params.gamma, train_freq=params.train_freq, gradient_steps=params.gradient_steps,
+            net_arch=params.net_arch, init_temperature=params.init_temperature,
+            alpha_learning_rate=params.alpha_learning_rate, target_update_interval=params.target_update_interval,
+            replay_buffer_class=replay_buffer_class, seed=seed, bf16=bf16,
+        )
+    return make
+
+
+def make_sbx(env, params, seed, device, replay_buffer_class=None):
+    import optax
+    from flax.training.train_state import TrainState
+    from sbx import SAC
+
+    agent = SAC(
+        "MlpPolicy", env, learning_rate=params.learning_rate, buffer_size=params.buffer_size,
+        learning_starts=params.learning_starts, batch_size=params.batch_size, tau=params.tau, gamma=params.gamma,
+        train_freq=params.train_freq, gradient_steps=params.gradient_steps,
+        policy_kwargs={"net_arch": list(params.net_arch)},
+        ent_coef=f"auto_{params.init_temperature}" if params.init_temperature > 0 else "auto",
+        replay_buffer_class=replay_buffer_class, seed=seed, verbose=0,
+    )
+    if params.alpha_learning_rate:
+        s = agent.ent_coef_state
+        agent.ent_coef_state = TrainState.create(apply_fn=s.apply_fn, params=s.params, tx=optax.adam(params.alpha_learning_rate))
+    return agent
+
+
+def sha_any(agent):
+    if hasattr(agent, "parameters_sha256"):
+        return agent.parameters_sha256()
+    if hasattr(agent, "ent_coef_state"):  # SBX
+        import jax
+
+        h = hashlib.sha256()
+        p = agent.policy
+        for tree in (p.actor_state.params, p.qf_state.params, p.qf_state.target_params, agent.ent_coef_state.params):
+            for leaf in jax.tree_util.tree_leaves(tree):
+                h.update(np.asarray(leaf).tobytes())
+        return h.hexdigest()
+    from sweep_workers.sac import parameters_sha256
+
+    return parameters_sha256(agent)
+
+
+def reset_critic_any(agent):
+    if hasattr(agent, "reset_critic"):
+        return agent.reset_critic()
+    from sweep_workers.online import reset_critic
+
+    return reset_critic(agent)
+
+
+def patch_sweep(make):
+    import sweep_workers.methods.env_reward as er
+    import sweep_workers.online as on
+
+    er.make_sac = make
+    er.parameters_sha256 = sha_any
+    on.make_sac = make
+    on.parameters_sha256 = sha_any
+    on.reset_critic = reset_critic_any
+
+
+def make_jaxlean(env, params, seed, device, replay_buffer_class=None):
+    from leansac import LeanSAC
+
+    return LeanSAC(
+        env, learning_rate=params.learning_rate, buffer_size=params.buffer_size,
+        learning_starts=params.learning_starts, batch_size=params.batch_size, tau=params.tau,
+        gamma=params.gamma, train_freq=params.train_freq, gradient_steps=params.gradient_steps,
+        net_arch=params.net_arch, init_temperature=params.init_temperature,
+        alpha_learning_rate=params.alpha_learning_rate, target_update_interval=params.target_update_interval,
+        replay_buffer_class=replay_buffer_class, seed=seed,
+    )
