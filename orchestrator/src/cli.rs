@@ -144,6 +144,11 @@ pub struct RunArgs {
     /// Seconds between SIGTERM and SIGKILL when stopping a worker.
     #[arg(long, value_name = "SECONDS", default_value = "10")]
     pub grace: f64,
+    /// Bytes of each worker's stdout and of its stderr kept in the run's
+    /// log files: the first half and the last half, the middle cut with a
+    /// marker (K, M, G suffixes).
+    #[arg(long, value_name = "SIZE", default_value = "20M", value_parser = parse_size)]
+    pub log_limit: u64,
     #[command(flatten)]
     pub executor: ExecutorArgs,
     /// Slurm: submit and return; `sweep status` and `sweep report` read the
@@ -315,4 +320,30 @@ pub struct ClaimsArgs {
     /// Also write claims.md and claims.json here.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+}
+
+/// `20M`, `512K`, `1G` or a number of bytes.
+fn parse_size(text: &str) -> Result<u64, String> {
+    let t = text.trim();
+    let (digits, unit) = match t.char_indices().find(|(_, c)| !c.is_ascii_digit()) {
+        Some((i, _)) => (&t[..i], &t[i..]),
+        None => (t, ""),
+    };
+    let n: u64 = digits
+        .parse()
+        .map_err(|_| format!("`{text}`: give bytes, or a number with K, M or G"))?;
+    let scale: u64 = match unit.to_ascii_uppercase().as_str() {
+        "" | "B" => 1,
+        "K" | "KB" | "KIB" => 1 << 10,
+        "M" | "MB" | "MIB" => 1 << 20,
+        "G" | "GB" | "GIB" => 1 << 30,
+        _ => return Err(format!("`{text}`: unknown unit `{unit}`; use K, M or G")),
+    };
+    let bytes = n
+        .checked_mul(scale)
+        .ok_or_else(|| format!("`{text}` is too large"))?;
+    if bytes < 2 {
+        return Err(format!("`{text}`: keep at least 2 bytes"));
+    }
+    Ok(bytes)
 }

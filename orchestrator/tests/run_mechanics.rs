@@ -699,3 +699,36 @@ fn explain_names_the_layer_and_position_of_every_parameter() {
         json!({"episodes": 3, "lr": 0.2, "net": {"depth": 4, "width": 8}})
     );
 }
+
+/// Issue 14: a worker printing in a loop filled the disk with its log.
+/// Each stream keeps its first and last halves of --log-limit.
+#[test]
+fn a_runaway_log_is_cut_to_its_head_and_tail() {
+    let sb = Sandbox::new();
+    // 100,000 lines of 14 bytes: 1.4 MB against a 64 KiB limit.
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {spew: 100000}\n{worker}\n",
+    );
+    let out = sb.sweep_run(&["--log-limit", "64K"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let log = std::fs::read_to_string(sb.run_dirs()[0].join("stdout.log")).unwrap();
+    assert!(
+        log.starts_with("line 00000000\nline 00000001\n"),
+        "{}",
+        &log[..40]
+    );
+    assert!(
+        log.ends_with("line 00099999\n"),
+        "{}",
+        &log[log.len() - 40..]
+    );
+    let marker = "bytes of this stream were cut here; the first 32768 and the last 32768 are kept (--log-limit)]";
+    assert!(log.contains(marker));
+    // 1,400,000 bytes, 65,536 kept: the marker says how many went.
+    assert!(
+        log.contains("[sweep: 1334464 bytes"),
+        "{}",
+        log.lines().find(|l| l.contains("sweep:")).unwrap_or("")
+    );
+    assert!(log.len() < 65_536 + 200, "{} bytes", log.len());
+}

@@ -12,6 +12,7 @@ use std::time::Duration;
 use serde_json::Value as Json;
 
 use super::store::{Check, Level};
+use crate::exec::logs::LogLimit;
 use crate::exec::process;
 use crate::exec::runner::{Slot, WorkerCommand, worker_env};
 use crate::plan::{Job, Plan};
@@ -202,11 +203,17 @@ async fn rerun(
     let env = worker_env(env, job, dir, &Slot::default());
     let out = std::fs::File::create(dir.join("stdout.log"))?;
     let err = std::fs::File::create(dir.join("stderr.log"))?;
-    let mut spawned = process::spawn(&argv, dir, &env, out, err)?;
+    let mut spawned = process::spawn(&argv, dir, &env, out, err, LogLimit::default())?;
     let events = dir.join("events.jsonl");
+    // A rerun gets the job's own time limit, like the run it repeats.
+    let deadline = job
+        .resources
+        .time_limit
+        .map(|d| tokio::time::Instant::now() + d);
     loop {
         tokio::select! {
             _ = spawned.child.wait() => break,
+            _ = async { match deadline { Some(d) => tokio::time::sleep_until(d).await, None => std::future::pending().await } } => break,
             _ = tokio::time::sleep(Duration::from_millis(200)) => {
                 let past = steps.is_some_and(|n| {
                     read_events(&events).iter().any(|e| e["event"] == "episode" && e["step"].as_u64().is_some_and(|s| s > n))
@@ -218,6 +225,7 @@ async fn rerun(
         }
     }
     process::kill_group(&mut spawned).await;
+    spawned.finish_logs().await;
     Ok(())
 }
 

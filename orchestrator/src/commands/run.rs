@@ -143,6 +143,7 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
         env,
         grace: Duration::from_secs_f64(args.grace),
         retries: args.retries,
+        log_limit: crate::exec::logs::LogLimit(args.log_limit),
         placement: Placement::Local,
     });
     if args.executor.executor == ExecutorKind::Slurm {

@@ -66,6 +66,9 @@ pub fn task(args: TaskArgs) -> Result<i32, Error> {
         env: spec.env.clone(),
         grace: Duration::from_secs_f64(spec.grace_seconds),
         retries: spec.retries,
+        log_limit: spec
+            .log_limit
+            .map_or_else(Default::default, crate::exec::logs::LogLimit),
         placement,
     });
     let slot = Slot {

@@ -8,6 +8,7 @@
 //! second one kills them at once.
 
 pub mod local;
+pub mod logs;
 pub mod process;
 pub mod runner;
 pub mod signals;

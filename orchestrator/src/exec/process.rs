@@ -15,6 +15,8 @@ use std::time::Duration;
 
 use tokio::process::{Child, Command};
 
+use super::logs::{Copier, LogLimit};
+
 /// How a worker process ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Exit {
@@ -30,6 +32,8 @@ pub struct Spawned {
     pub child: Child,
     pub pid: u32,
     group_killed: bool,
+    /// The copiers of its stdout and stderr into their (capped) files.
+    logs: Vec<Copier>,
 }
 
 impl Drop for Spawned {
@@ -40,6 +44,16 @@ impl Drop for Spawned {
             let _ = self.child.start_kill();
         }
         live_groups().remove(&self.pid);
+    }
+}
+
+impl Spawned {
+    /// Ends the copying of the worker's output (after it exited): the log
+    /// files are complete once this returns.
+    pub async fn finish_logs(&mut self) {
+        for copier in std::mem::take(&mut self.logs) {
+            let _ = copier.finish().await;
+        }
     }
 }
 
@@ -62,20 +76,23 @@ pub fn kill_all_groups() -> usize {
     groups.len()
 }
 
+/// Starts `argv` in its own process group; its stdout and stderr go to
+/// the files through [`Copier`]s that keep at most `limit` bytes of each.
 pub fn spawn(
     argv: &[String],
     cwd: &Path,
     env: &[(String, String)],
     stdout: std::fs::File,
     stderr: std::fs::File,
+    limit: LogLimit,
 ) -> std::io::Result<Spawned> {
     let mut cmd = Command::new(&argv[0]);
     cmd.args(&argv[1..])
         .current_dir(cwd)
         .envs(env.iter().map(|(k, v)| (k, v)))
         .stdin(Stdio::null())
-        .stdout(stdout)
-        .stderr(stderr)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
         .kill_on_drop(true);
     #[cfg(unix)]
     {
@@ -97,13 +114,21 @@ pub fn spawn(
             });
         }
     }
-    let child = cmd.spawn()?;
+    let mut child = cmd.spawn()?;
     let pid = child.id().unwrap_or(0);
     live_groups().insert(pid);
+    let mut logs = Vec::new();
+    if let Some(out) = child.stdout.take() {
+        logs.push(Copier::start(out, stdout, limit));
+    }
+    if let Some(err) = child.stderr.take() {
+        logs.push(Copier::start(err, stderr, limit));
+    }
     Ok(Spawned {
         child,
         pid,
         group_killed: false,
+        logs,
     })
 }
 

@@ -41,6 +41,8 @@ pub struct Context {
     pub grace: Duration,
     /// Overrides every job's `retry.retries`.
     pub retries: Option<u32>,
+    /// Bytes of each worker output stream kept in its log file.
+    pub log_limit: super::logs::LogLimit,
     /// Where jobs run: recorded in manifests, and deciding what a
     /// checkpointed worker's exit 85 leads to.
     pub placement: Placement,
@@ -291,7 +293,7 @@ async fn attempt(
     argv.push(run_dir.join("job.json").display().to_string());
     let env = worker_env(&ctx.env, job, run_dir, slot);
 
-    let mut spawned = match process::spawn(&argv, run_dir, &env, stdout, stderr) {
+    let mut spawned = match process::spawn(&argv, run_dir, &env, stdout, stderr, ctx.log_limit) {
         Ok(s) => s,
         Err(e) => {
             let msg = format!("cannot start the worker `{}`: {e}", argv[0]);
@@ -353,6 +355,7 @@ async fn attempt(
         }
     };
     tail.poll(&events_path);
+    spawned.finish_logs().await;
     let exit = exit_status.map(process::exit_of);
     // Slurm signals every process of a job at once (scancel, requeue, time
     // limit): a worker can die of that SIGTERM a moment before the runner

@@ -78,6 +78,7 @@ pub fn prepare(
                 env: ctx.env.clone(),
                 grace_seconds: ctx.grace.as_secs_f64(),
                 retries: ctx.retries,
+                log_limit: Some(ctx.log_limit.0),
                 jobs: tasks,
                 needs,
             };

@@ -27,6 +27,9 @@ pub struct TaskSpec {
     pub env: Vec<(String, String)>,
     pub grace_seconds: f64,
     pub retries: Option<u32>,
+    /// `--log-limit` in bytes (older specs: the default).
+    #[serde(default)]
+    pub log_limit: Option<u64>,
     /// Array task `i` runs `jobs[i]`.
     pub jobs: Vec<Job>,
     /// The jobs those need, by id.
