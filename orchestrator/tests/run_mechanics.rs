@@ -391,7 +391,11 @@ fn a_second_sweep_on_the_same_store_is_refused() {
         .unwrap();
     let lock = sb.store().join("sweep.lock");
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
-    while !std::fs::read_to_string(&lock).is_ok_and(|s| s.contains("pid")) {
+    // The lock is taken a moment before plan.json is written; `sweep
+    // status` below needs both (a loaded machine widens that moment).
+    while !(std::fs::read_to_string(&lock).is_ok_and(|s| s.contains("pid"))
+        && sb.store().join("plan.json").is_file())
+    {
         assert!(std::time::Instant::now() < deadline);
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
@@ -731,4 +735,69 @@ fn a_runaway_log_is_cut_to_its_head_and_tail() {
         log.lines().find(|l| l.contains("sweep:")).unwrap_or("")
     );
     assert!(log.len() < 65_536 + 200, "{} bytes", log.len());
+}
+
+/// The per-job memory cgroup (where the kernel offers one, as here as
+/// root): `resources.memory` is enforced, and an OOM kill is `oom`, not
+/// "killed by a signal" (issue 14).
+#[cfg(target_os = "linux")]
+#[test]
+fn a_job_over_its_memory_limit_ends_as_oom() {
+    if !cgroups_writable() {
+        eprintln!("skipped: no writable memory cgroup here");
+        return;
+    }
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {hog_mb: 400}\nresources: {memory: 150M}\nretry: {retries: 0}\n{worker}\n");
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let status = sb.status(&sb.run_dirs()[0]);
+    assert_eq!(status["attempts"][0]["reason"], "oom", "{status}");
+    assert_eq!(status["attempts"][0]["signal"], 9);
+    assert_eq!(
+        status["attempts"][0]["message"],
+        "out of memory: the kernel killed the worker at its limit of 150 MB (resources.memory)"
+    );
+    // The same worker under the limit runs to the end.
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {hog_mb: 50}\nresources: {memory: 150M}\nretry: {retries: 0}\n{worker}\n");
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+}
+
+/// A descendant that left the worker's process group (setsid) used to
+/// outlive its job; the job's cgroup holds it, and the attempt's end kills it.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_descendant_that_left_the_process_group_dies_with_its_job() {
+    if !cgroups_writable() {
+        eprintln!("skipped: no writable memory cgroup here");
+        return;
+    }
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {escape: true}\n{worker}\n",
+    );
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let pid =
+        read_pid(&sb.run_dirs()[0].join("escaped.pid")).expect("the fixture wrote escaped.pid");
+    assert!(!alive(pid), "the setsid grandchild {pid} outlived its job");
+}
+
+#[cfg(target_os = "linux")]
+fn cgroups_writable() -> bool {
+    let table = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
+    table.lines().any(|l| {
+        let path = l.splitn(3, ':').nth(2).unwrap_or("");
+        let v1 = l
+            .split(':')
+            .nth(1)
+            .is_some_and(|c| c.split(',').any(|c| c == "memory"));
+        let dir = std::path::Path::new("/sys/fs/cgroup/memory").join(path.trim_start_matches('/'));
+        v1 && {
+            let probe = dir.join(format!("sweep-probe-{}", std::process::id()));
+            let ok = std::fs::create_dir(&probe).is_ok();
+            let _ = std::fs::remove_dir(&probe);
+            ok
+        }
+    })
 }

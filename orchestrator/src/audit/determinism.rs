@@ -203,7 +203,15 @@ async fn rerun(
     let env = worker_env(env, job, dir, &Slot::default());
     let out = std::fs::File::create(dir.join("stdout.log"))?;
     let err = std::fs::File::create(dir.join("stderr.log"))?;
-    let mut spawned = process::spawn(&argv, dir, &env, out, err, LogLimit::default())?;
+    let mut spawned = process::spawn(
+        &argv,
+        dir,
+        &env,
+        out,
+        err,
+        LogLimit::default(),
+        job.resources.memory_mb,
+    )?;
     let events = dir.join("events.jsonl");
     // A rerun gets the job's own time limit, like the run it repeats.
     let deadline = job

@@ -326,6 +326,13 @@ fn run_on_slurm(
 fn reap_leftovers(store: &store::Store) -> Result<(), Error> {
     // A sweep killed in the middle of an atomic write leaves its temporary.
     store.remove_stale_temp_files()?;
+    #[cfg(target_os = "linux")]
+    {
+        let killed = crate::exec::cgroup::remove_stale();
+        if killed > 0 {
+            eprintln!("sweep: killed {killed} process(es) left in the cgroups of sweeps that died");
+        }
+    }
     let host = crate::provenance::hostname();
     for id in store.run_ids()? {
         let status = match store.read_status(&id) {

@@ -7,6 +7,7 @@
 //! rises: first Ctrl-C asks workers to stop (SIGTERM, grace, SIGKILL), a
 //! second one kills them at once.
 
+pub mod cgroup;
 pub mod local;
 pub mod logs;
 pub mod process;

@@ -15,6 +15,7 @@ use std::time::Duration;
 
 use tokio::process::{Child, Command};
 
+use super::cgroup::JobGroup;
 use super::logs::{Copier, LogLimit};
 
 /// How a worker process ended.
@@ -34,6 +35,8 @@ pub struct Spawned {
     group_killed: bool,
     /// The copiers of its stdout and stderr into their (capped) files.
     logs: Vec<Copier>,
+    /// Its memory cgroup, where the kernel offers one (see `cgroup`).
+    group: Option<JobGroup>,
 }
 
 impl Drop for Spawned {
@@ -54,6 +57,12 @@ impl Spawned {
         for copier in std::mem::take(&mut self.logs) {
             let _ = copier.finish().await;
         }
+    }
+
+    /// Whether the kernel's OOM killer ended a process of the worker's
+    /// cgroup (always false without one).
+    pub fn oom_killed(&self) -> bool {
+        self.group.as_ref().is_some_and(JobGroup::oom_killed)
     }
 }
 
@@ -78,6 +87,8 @@ pub fn kill_all_groups() -> usize {
 
 /// Starts `argv` in its own process group; its stdout and stderr go to
 /// the files through [`Copier`]s that keep at most `limit` bytes of each.
+/// It runs in a memory cgroup of its own where one can be made, limited
+/// to `memory_mb` if given.
 pub fn spawn(
     argv: &[String],
     cwd: &Path,
@@ -85,7 +96,12 @@ pub fn spawn(
     stdout: std::fs::File,
     stderr: std::fs::File,
     limit: LogLimit,
+    memory_mb: Option<u64>,
 ) -> std::io::Result<Spawned> {
+    #[cfg(target_os = "linux")]
+    let group = JobGroup::create(memory_mb);
+    #[cfg(not(target_os = "linux"))]
+    let group: Option<JobGroup> = None;
     let mut cmd = Command::new(&argv[0]);
     cmd.args(&argv[1..])
         .current_dir(cwd)
@@ -101,10 +117,16 @@ pub fn spawn(
     #[cfg(target_os = "linux")]
     {
         let parent = std::process::id();
+        let procs = group.as_ref().map(|g| g.procs_path().clone());
         // SAFETY: between fork and exec only async-signal-safe calls are
-        // made (prctl, getppid, _exit).
+        // made (open, write, close, getpid, prctl, getppid, _exit).
         unsafe {
             cmd.pre_exec(move || {
+                // First, so that everything the worker starts is inside;
+                // a group that cannot be joined just goes unused.
+                if let Some(procs) = &procs {
+                    let _ = super::cgroup::join_in_child(procs);
+                }
                 nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL)?;
                 // sweep may have died before the prctl took effect.
                 if nix::unistd::getppid().as_raw() as u32 != parent {
@@ -129,6 +151,7 @@ pub fn spawn(
         pid,
         group_killed: false,
         logs,
+        group,
     })
 }
 
@@ -222,5 +245,9 @@ pub async fn kill_group(spawned: &mut Spawned) {
     #[cfg(unix)]
     signal_group(spawned.pid, nix::sys::signal::Signal::SIGKILL);
     let _ = spawned.child.start_kill();
+    // Descendants that left the process group are still in the cgroup.
+    if let Some(group) = &spawned.group {
+        group.kill_members();
+    }
     spawned.group_killed = true;
 }

@@ -293,7 +293,15 @@ async fn attempt(
     argv.push(run_dir.join("job.json").display().to_string());
     let env = worker_env(&ctx.env, job, run_dir, slot);
 
-    let mut spawned = match process::spawn(&argv, run_dir, &env, stdout, stderr, ctx.log_limit) {
+    let mut spawned = match process::spawn(
+        &argv,
+        run_dir,
+        &env,
+        stdout,
+        stderr,
+        ctx.log_limit,
+        job.resources.memory_mb,
+    ) {
         Ok(s) => s,
         Err(e) => {
             let msg = format!("cannot start the worker `{}`: {e}", argv[0]);
@@ -431,9 +439,19 @@ async fn attempt(
             Some(stderr_hint(run_dir, &format!("exit code {code}"))),
             tail,
         ),
+        Some(Exit::Signal(9)) if spawned.oom_killed() => (
+            EndReason::Oom,
+            Some(match job.resources.memory_mb {
+                Some(mb) => format!(
+                    "out of memory: the kernel killed the worker at its limit of {mb} MB (resources.memory)"
+                ),
+                None => "out of memory: the kernel killed the worker".to_string(),
+            }),
+            tail,
+        ),
         Some(Exit::Signal(sig)) => {
             let reason = if sig == 9 {
-                "killed by SIGKILL (out of memory?)"
+                "killed by SIGKILL"
             } else {
                 "killed by a signal"
             };
