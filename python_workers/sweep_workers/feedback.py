@@ -83,6 +83,13 @@ class SegmentSelection:
     """Stratified: the share of the segments drawn from the top stratum."""
     best_window: float = 0.5
     """Stratified: probability a segment is its episode's highest-predicted window."""
+    stratum: Literal["top", "bottom"] = "top"
+    """Stratified: which end of the predicted-return order the `top_fraction`
+    stratum is: `top` (the paper) or `bottom` (the R4 code's descending sort)."""
+    window_search: Literal["all", "skip_first"] = "all"
+    """Stratified: the highest-predicted window among `all` starts (the
+    paper), or never start 0 unless the episode is one window long
+    (`skip_first`, the R4 code's `max_sum_subarray`)."""
 
 
 class RatingFeedback:
@@ -99,7 +106,8 @@ class RatingFeedback:
         how = (s.first or s.how) if self.queries == 0 else s.how
         self.queries += 1
         windows = select_segments(
-            how, pool, self.learner.members, n, self.segment, self.rng, s.candidates, s.top_fraction, s.top_share, s.best_window
+            how, pool, self.learner.members, n, self.segment, self.rng, s.candidates, s.top_fraction, s.top_share, s.best_window,
+            s.stratum, s.window_search,
         )
         segments, rewards = gather(pool, windows, self.segment)
         classes, remap = self.teacher.rate(rewards, len(pool[-1].rewards))

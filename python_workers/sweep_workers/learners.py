@@ -285,10 +285,10 @@ class _RatedSegments(_Learner):
 class RatingLearner(_RatedSegments):
     """RbRL: the rating cross-entropy on batches of rated segments."""
 
-    def __init__(self, members, p: TrainParams, n_classes_fn, k: float = 30.0, seed: int = 0):
+    def __init__(self, members, p: TrainParams, n_classes_fn, k: float = 30.0, seed: int = 0, empty_class: str = "zero"):
         super().__init__(members, p, seed)
         self.n_classes_fn = n_classes_fn
-        self.k = k
+        self.k, self.empty_class = k, empty_class
 
     def train(self) -> dict:
         n_classes = self.n_classes_fn()
@@ -296,7 +296,7 @@ class RatingLearner(_RatedSegments):
         def batch_loss(member, idx: torch.Tensor) -> tuple[torch.Tensor, int, int]:
             pred = member(self.segments[idx]).sum(-1)
             labels = self.classes[idx]
-            q = rbrl_scores(pred, labels, n_classes, self.k)
+            q = rbrl_scores(pred, labels, n_classes, self.k, empty_class=self.empty_class)
             loss = torch.nn.functional.cross_entropy(q, labels) + self._l2(member, pred)
             return loss, int((q.argmax(1) == labels).sum()), len(idx)
 

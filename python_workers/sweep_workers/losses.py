@@ -30,21 +30,25 @@ def rmse_loss(pred_returns: torch.Tensor, classes: torch.Tensor, strength: float
     return F.mse_loss(soft_rank(pred_returns, strength), target)
 
 
-def rbrl_boundaries(x: torch.Tensor, labels: torch.Tensor, n_classes: int) -> torch.Tensor:
+def rbrl_boundaries(x: torch.Tensor, labels: torch.Tensor, n_classes: int, empty_class: str = "zero") -> torch.Tensor:
     """Class boundaries B_0 < ... < B_{K-1} on normalized returns `x`, from
     the label counts of the batch (the reference code's rule): B_i is the
     sorted x at position n_0 + ... + n_i - 1, and the last bound is 1.
 
     Where the reference indexes position -1 for a leading empty class (and
-    so takes the maximum), we take 0: an empty class gets zero width.
-    No gradient flows through the boundaries, as in the reference.
+    so takes the maximum), `empty_class="zero"` takes 0: an empty class gets
+    zero width; `"max"` takes the maximum, as the reference (RbRL
+    `reward_model.py:781`). No gradient flows through the boundaries, as in
+    the reference.
     """
+    if empty_class not in ("zero", "max"):
+        raise ValueError(f"empty_class: {empty_class!r}; use zero or max")
     x_sorted = x.detach().sort().values
     counts = torch.bincount(labels, minlength=n_classes)[:n_classes]
     cum = counts.cumsum(0)
     bounds = torch.zeros(n_classes, dtype=x.dtype)
     for i in range(n_classes - 1):
-        bounds[i] = x_sorted[cum[i] - 1] if cum[i] > 0 else 0.0
+        bounds[i] = x_sorted[cum[i] - 1] if cum[i] > 0 else (0.0 if empty_class == "zero" else x_sorted[-1])
     bounds[n_classes - 1] = 1.0
     return bounds
 
@@ -55,6 +59,7 @@ def rbrl_loss(
     n_classes: int,
     k: float = 30.0,
     boundaries: torch.Tensor | None = None,
+    empty_class: str = "zero",
 ) -> torch.Tensor:
     """RbRL's rating cross-entropy for N rated segments.
 
@@ -64,7 +69,7 @@ def rbrl_loss(
     the labels. `boundaries` fixes the B_i instead of deriving them from the
     label counts.
     """
-    return F.cross_entropy(rbrl_scores(pred_returns, labels, n_classes, k, boundaries), labels)
+    return F.cross_entropy(rbrl_scores(pred_returns, labels, n_classes, k, boundaries, empty_class), labels)
 
 
 def rbrl_scores(
@@ -73,6 +78,7 @@ def rbrl_scores(
     n_classes: int,
     k: float = 30.0,
     boundaries: torch.Tensor | None = None,
+    empty_class: str = "zero",
 ) -> torch.Tensor:
     """The (N, K) class scores Q_i of `rbrl_loss`; their argmax is the
     predicted rating."""
@@ -80,7 +86,7 @@ def rbrl_scores(
     # The reference divides by the span unguarded; equal predictions (a
     # fresh model on a tiny batch) would give NaN.
     x = (pred_returns - pred_returns.min()) / span.clamp_min(1e-12)
-    upper = boundaries if boundaries is not None else rbrl_boundaries(x, labels, n_classes)
+    upper = boundaries if boundaries is not None else rbrl_boundaries(x, labels, n_classes, empty_class)
     lower = torch.cat([torch.zeros(1, dtype=upper.dtype), upper[:-1]])
     return -k * (x[:, None] - lower[None, :]) * (x[:, None] - upper[None, :])
 

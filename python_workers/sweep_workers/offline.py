@@ -21,7 +21,8 @@ from stable_baselines3.common.monitor import Monitor
 from . import datasets
 from .envs import make_env
 from .protocol import BadSpec, Events, Job
-from .raters import PAPER_BINS, RatedSet, add_label_noise, balanced_sample, classify, equal_width_edges
+from .protocol_choices import ProtocolName
+from .raters import PAPER_BINS, RatedSet, add_label_noise, balanced_sample, classify, edge_members, equal_width_edges
 from .reward_models import Scaled, make_reward_model
 from .checkpoint import run_sac
 from .sac import EpisodeLogger, SacParams, describe, make_sac, parameters_sha256
@@ -50,6 +51,12 @@ class RaterParams:
     """Rated trajectories, spread evenly over the classes (oversampled where short)."""
     noise: float = 0.0
     """Fraction of labels moved to a neighbouring class."""
+    noise_kind: Literal["reassign", "swap"] = "reassign"
+    """How `noise` moves labels: `reassign` each chosen label to class ±1
+    (the paper); `swap` members of adjacent classes (the reference code)."""
+    edges: Literal["half_open", "inclusive"] = "half_open"
+    """`half_open`: b[k] ≤ G < b[k+1] (the paper); `inclusive`: b[k] ≤ G ≤
+    b[k+1], a return on a shared edge in both classes (the reference code)."""
     imbalance: float = 0.0
     """If > 0, the fraction of rated trajectories in the lowest class."""
 
@@ -102,6 +109,10 @@ class OfflineParams:
     sac: SacParams = field(default_factory=SacParams)
     eval_seed_offset: int = 1000
     """SAC runs on env/agent seed `seed + eval_seed_offset`, unseen by the dataset."""
+    protocol: ProtocolName = ""
+    """`paper`, `reference` or "": where the paper's text and the reference
+    code differ, which every choice not set on its own follows
+    (`protocol_choices.py`; "": each at its own default)."""
 
 
 def rate(job: Job, data: datasets.Dataset, p: RaterParams, rng: np.random.Generator) -> tuple[RatedSet, list[float]]:
@@ -120,10 +131,15 @@ def rate(job: Job, data: datasets.Dataset, p: RaterParams, rng: np.random.Genera
         edges = equal_width_edges(lo, hi, p.n_classes)
     else:
         raise BadSpec(f"params.rater.bins: {p.bins!r}; use paper or equal")
-    classes = classify(data.returns, edges)
-    rated = balanced_sample(classes, len(edges) - 1, p.trajectories, rng, p.imbalance or None)
+    if p.edges == "half_open":
+        index, classes = None, classify(data.returns, edges)
+    elif p.edges == "inclusive":
+        index, classes = edge_members(data.returns, edges)
+    else:
+        raise BadSpec(f"params.rater.edges: {p.edges!r}; use half_open or inclusive")
+    rated = balanced_sample(classes, len(edges) - 1, p.trajectories, rng, p.imbalance or None, index)
     if p.noise:
-        rated = add_label_noise(rated, p.noise, rng)
+        rated = add_label_noise(rated, p.noise, rng, p.noise_kind)
     return rated, edges
 
 

@@ -27,6 +27,7 @@ from stable_baselines3.common.monitor import Monitor
 from .envs import make_env
 from .offline import tac
 from .protocol import BadSpec, Events, Job
+from .protocol_choices import ProtocolName
 from .replay import OnlineReplayBuffer, StateEntropy
 from .reward_models import ACTIVATIONS, SIZES, Ensemble, RewardMLP, Scaled
 from .checkpoint import run_sac
@@ -125,6 +126,10 @@ class OnlineParams:
     tac_episodes: int = 200
     """Episodes kept (a uniform reservoir over the run) to score the final
     reward model's ranking against the true returns (TAC)."""
+    protocol: ProtocolName = ""
+    """`paper`, `reference` or "": where the paper's text and the reference
+    code differ, which every choice not set on its own follows
+    (`protocol_choices.py`; "": each at its own default)."""
 
 
 class Feedback(Protocol):

@@ -3,9 +3,10 @@ sampling, label noise and class imbalance.
 
 A rater maps a trajectory's true (undiscounted) return to an ordinal class
 0..K-1 through bin edges b: class k holds b[k] <= G < b[k+1], the paper's
-rule (the reference code tests `lo <= G <= hi`, which puts a return on a
-shared edge in the lower class; we follow the paper), with the top edge
-included in the last class. Returns outside [b[0], b[-1]] are not rated.
+rule (r4-paper.tex:373), with the top edge included in the last class; or,
+as the reference code (`lo <= G <= hi` per bin, IRLL/R4 `src/main.py:137`),
+inclusive edges, which make a return on a shared edge a member of both
+classes (`edge_members`). Returns outside [b[0], b[-1]] are not rated.
 """
 
 from __future__ import annotations
@@ -32,6 +33,19 @@ def equal_width_edges(lo: float, hi: float, n: int) -> list[float]:
     if n < 2 or not hi > lo:
         raise ValueError(f"need n >= 2 and hi > lo, got n={n}, [{lo}, {hi}]")
     return list(np.linspace(lo, hi, n + 1))
+
+
+def edge_members(returns: np.ndarray, edges: list[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Inclusive edges (the reference code): `(index, classes)`, one entry
+    per (trajectory, class) with b[k] <= G <= b[k+1], so a return on a
+    shared edge appears under both classes; for `balanced_sample`."""
+    returns = np.asarray(returns, dtype=np.float64)
+    index, classes = [], []
+    for k in range(len(edges) - 1):
+        inside = np.flatnonzero((returns >= edges[k]) & (returns <= edges[k + 1]))
+        index.append(inside)
+        classes.append(np.full(len(inside), k))
+    return np.concatenate(index), np.concatenate(classes)
 
 
 def classify(returns: np.ndarray, edges: list[float]) -> np.ndarray:
@@ -61,6 +75,7 @@ def balanced_sample(
     total: int,
     rng: np.random.Generator,
     imbalance: float | None = None,
+    index: np.ndarray | None = None,
 ) -> RatedSet:
     """About `total` trajectories spread over the classes.
 
@@ -68,7 +83,8 @@ def balanced_sample(
     reference's split). With `imbalance = f`, the first class gets a
     fraction f of the total and the rest share the remainder evenly.
     Classes with fewer trajectories than their share are sampled with
-    replacement; classes with none are left out.
+    replacement; classes with none are left out. `classes[i]` is the class
+    of trajectory `index[i]` (default: of trajectory i).
     """
     present = [c for c in range(n_classes) if np.any(classes == c)]
     if len(present) < 2:
@@ -85,23 +101,29 @@ def balanced_sample(
         shares = [first] + [rest] * (n_classes - 1)
     idx, cls = [], []
     for c in present:
-        pool = np.flatnonzero(classes == c)
+        pool = np.flatnonzero(classes == c) if index is None else index[classes == c]
         take = rng.choice(pool, size=shares[c], replace=len(pool) < shares[c])
         idx.append(take)
         cls.append(np.full(len(take), c))
     return RatedSet(np.concatenate(idx), np.concatenate(cls), n_classes)
 
 
-def add_label_noise(rated: RatedSet, eta: float, rng: np.random.Generator) -> RatedSet:
-    """Moves a fraction `eta` of the labels to a neighbouring class, up or
-    down with probability ½ each; edge classes can only move inward.
+def add_label_noise(rated: RatedSet, eta: float, rng: np.random.Generator, kind: str = "reassign") -> RatedSet:
+    """`reassign` (the paper, r4-paper.tex:1288): moves a fraction `eta` of
+    the labels to a neighbouring class, up or down with probability ½ each;
+    edge classes can only move inward.
 
-    The paper reassigns η% of the trajectories to their class ±1; the
-    reference swaps pairs between adjacent bins instead. We follow the
-    paper.
+    `swap` (the reference, IRLL/R4 `src/main.py:178-203`): ⌊eta·N⌋ times,
+    a uniform class and a neighbour of it (inward from an edge class, else
+    up or down with probability ½) trade one random member each, so class
+    sizes stay as they are and a swap mislabels two trajectories.
     """
     if not 0 <= eta <= 1:
         raise ValueError(f"label noise must be in [0, 1], got {eta}")
+    if kind == "swap":
+        return _swap_labels(rated, eta, rng)
+    if kind != "reassign":
+        raise ValueError(f"label noise kind: {kind!r}; use reassign or swap")
     classes = rated.classes.copy()
     n_noisy = int(round(eta * len(classes)))
     chosen = rng.choice(len(classes), size=n_noisy, replace=False)
@@ -110,6 +132,24 @@ def add_label_noise(rated: RatedSet, eta: float, rng: np.random.Generator) -> Ra
     moved = np.where(moved < 0, 1, moved)
     moved = np.where(moved >= rated.n_classes, rated.n_classes - 2, moved)
     classes[chosen] = moved
+    return RatedSet(rated.indices.copy(), classes, rated.n_classes)
+
+
+def _swap_labels(rated: RatedSet, eta: float, rng: np.random.Generator) -> RatedSet:
+    classes = rated.classes.copy()
+    present = np.unique(classes)  # the reference's bins, which are never empty
+    last = len(present) - 1
+    for _ in range(int(eta * len(classes))):
+        src = int(rng.integers(len(present)))
+        if src == 0:
+            dst = 1
+        elif src == last:
+            dst = src - 1
+        else:
+            dst = src + 1 if rng.random() < 0.5 else src - 1
+        i = rng.choice(np.flatnonzero(classes == present[src]))
+        j = rng.choice(np.flatnonzero(classes == present[dst]))
+        classes[i], classes[j] = present[dst], present[src]
     return RatedSet(rated.indices.copy(), classes, rated.n_classes)
 
 

@@ -118,6 +118,8 @@ def select_segments(
     top_fraction: float = 0.3,
     top_share: float = 1 / 3,
     best_window: float = 0.5,
+    stratum: str = "top",
+    window_search: str = "all",
 ) -> Windows:
     """`n` windows to rate, chosen `how` (uniform, disagreement, stratified)."""
     if how == "uniform":
@@ -127,7 +129,7 @@ def select_segments(
         scores = member_returns(members, gather(pool, w, length)[0]).std(0, unbiased=False)
         return w.take(_top(scores, n))
     if how == "stratified":
-        return stratified(pool, members, n, length, rng, top_fraction, top_share, best_window)
+        return stratified(pool, members, n, length, rng, top_fraction, top_share, best_window, stratum, window_search)
     raise ValueError(f"unknown segment selection {how!r}; use uniform, disagreement or stratified")
 
 
@@ -140,6 +142,8 @@ def stratified(
     top_fraction: float = 0.3,
     top_share: float = 1 / 3,
     best_window: float = 0.5,
+    stratum: str = "top",
+    window_search: str = "all",
 ) -> Windows:
     """R4's stratified sampling (paper, Appendix "Stratified Sampling
     Heuristic"): sort the pool's episodes by predicted return; take
@@ -149,15 +153,23 @@ def stratified(
     else at a uniform start.
 
     The paper says top 30%; the reference code's descending sort makes its
-    stratum the bottom 30%. We follow the paper. The reference's best-window
-    search also never considers start 0; ours does."""
+    stratum the bottom 30% (`stratum="bottom"`). The reference's best-window
+    search also never considers start 0 unless the episode is one window
+    long (`window_search="skip_first"`); the paper's considers every start."""
+    if stratum not in ("top", "bottom"):
+        raise ValueError(f"stratum: {stratum!r}; use top or bottom")
+    if window_search not in ("all", "skip_first"):
+        raise ValueError(f"window_search: {window_search!r}; use all or skip_first")
     usable = np.array([i for i in range(len(pool)) if len(pool[i].rewards) >= length])
     if len(usable) == 0:
         raise ValueError(f"no episode of at least {length} steps to query")
     per_step = [_ensemble_rewards(members, pool[i].obs_act) for i in usable]
     order = usable[np.argsort([-r.sum() for r in per_step], kind="stable")]
     n_top_episodes = max(1, int(round(top_fraction * len(order))))
-    top, rest = order[:n_top_episodes], order[n_top_episodes:]
+    if stratum == "top":
+        top, rest = order[:n_top_episodes], order[n_top_episodes:]
+    else:
+        top, rest = order[len(order) - n_top_episodes :], order[: len(order) - n_top_episodes]
     if len(rest) == 0:
         rest = top
     n_top = int(round(n * top_share))
@@ -168,7 +180,10 @@ def stratified(
         steps = len(pool[e].rewards)
         if rng.random() < best_window:
             sums = np.convolve(rewards_of[int(e)], np.ones(length), mode="valid")
-            starts.append(int(np.argmax(sums)))
+            if window_search == "skip_first" and len(sums) > 1:
+                starts.append(1 + int(np.argmax(sums[1:])))
+            else:
+                starts.append(int(np.argmax(sums)))
         else:
             starts.append(int(rng.integers(0, steps - length + 1)))
     return Windows(chosen.astype(int), np.array(starts, dtype=int))

@@ -117,6 +117,11 @@ class PreferenceTeacherParams:
     """Skip pairs whose better return is below eps_skip × the typical segment return."""
     eps_equal: float = 0.0
     """Call pairs closer than eps_equal × the typical segment return equally good (label ½)."""
+    thresholds: Literal["once", "twice"] = "once"
+    """`once`: the skip and equal thresholds are ε × the typical segment
+    return at every query; `twice`: ε² × it after the first query, as
+    B-Pref's code multiplies by ε again (BPref `train_PEBBLE.py:274-276`;
+    SURF and QPA keep it)."""
     tie: Literal["first", "half"] = "first"
     """The rational label of a pair of equal (γ-weighted) returns. `first`:
     the first segment is preferred, B-Pref's hard label 1·(R1 < R2) (BPref
@@ -129,17 +134,25 @@ class PreferenceTeacher:
 
     The skip and equal thresholds are ε × the mean true return of recent
     episodes scaled to a segment (`set_margin`). B-Pref multiplies by ε a
-    second time after the first query; we do not."""
+    second time after the first query; `thresholds: twice` does too."""
 
     def __init__(self, p: PreferenceTeacherParams):
         if p.tie not in ("first", "half"):
             raise ValueError(f"tie: {p.tie!r}; use first or half")
+        if p.thresholds not in ("once", "twice"):
+            raise ValueError(f"thresholds: {p.thresholds!r}; use once or twice")
         self.p = p
         self.margin = 0.0
+        self.queries = 0
 
     def set_margin(self, recent_returns: list[float], episode_length: int, segment_length: int) -> None:
+        """Called once per query, before `label`."""
+        self.queries += 1
         if recent_returns:
             self.margin = float(np.mean(recent_returns)) * segment_length / episode_length
+
+    def _threshold(self, eps: float) -> float:
+        return self.margin * eps * (eps if self.p.thresholds == "twice" and self.queries > 1 else 1.0)
 
     def label(self, rewards_1: np.ndarray, rewards_2: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """For (N, H) true rewards of both sides: which pairs are answered,
@@ -148,7 +161,7 @@ class PreferenceTeacher:
         sum1, sum2 = r1.sum(1), r2.sum(1)
         keep = np.ones(len(r1), dtype=bool)
         if self.p.eps_skip > 0:
-            keep = np.maximum(sum1, sum2) > self.margin * self.p.eps_skip
+            keep = np.maximum(sum1, sum2) > self._threshold(self.p.eps_skip)
         h = r1.shape[1]
         weights = self.p.gamma ** np.arange(h - 1, -1, -1)
         m1, m2 = (r1 * weights).sum(1), (r2 * weights).sum(1)
@@ -163,5 +176,5 @@ class PreferenceTeacher:
             flip = rng.random(len(r1)) < self.p.eps_mistake
             labels[flip] = 1.0 - labels[flip]
         if self.p.eps_equal > 0:
-            labels[np.abs(sum1 - sum2) < self.margin * self.p.eps_equal] = 0.5
+            labels[np.abs(sum1 - sum2) < self._threshold(self.p.eps_equal)] = 0.5
         return keep, labels

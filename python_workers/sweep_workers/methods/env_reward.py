@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from ..checkpoint import run_sac
 from ..envs import make_env
 from ..params import parse
+from ..protocol_choices import ProtocolName, resolve
 from ..protocol import Job, Events
 from ..sac import EpisodeLogger, SacParams, describe, make_sac, parameters_sha256
 
@@ -25,11 +26,16 @@ class EnvRewardParams(SacParams):
     env/agent seed `seed + eval_seed_offset`, the seed R4 and RbRL train
     on (`OfflineParams.eval_seed_offset`), unseen by the dataset; online,
     the job's own seed."""
+    protocol: ProtocolName = ""
+    """`paper`, `reference` or "": where the paper's text and the reference
+    code differ, which every choice not set on its own follows
+    (`protocol_choices.py`; "": each at its own default). Offline, the initial temperature follows it as R4's and RbRL's SAC does."""
 
 
 def run(job: Job, events: Events) -> dict:
-    params = parse(EnvRewardParams, job.params)
-    seed = job.seed + params.eval_seed_offset if job.needs.get("collect") else job.seed
+    offline = bool(job.needs.get("collect"))
+    params = resolve(parse(EnvRewardParams, job.params), job.params, "env_reward/offline" if offline else "env_reward/online")
+    seed = job.seed + params.eval_seed_offset if offline else job.seed
 
     def build() -> dict:
         model = make_sac(make_env(job.env), params, seed=seed, device=job.device)

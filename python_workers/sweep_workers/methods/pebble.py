@@ -17,6 +17,7 @@ from .. import online
 from ..feedback import PreferenceFeedback
 from ..learners import PreferenceLearner, TrainParams
 from ..params import parse
+from ..protocol_choices import resolve
 from ..protocol import Events, Job
 from ..teachers import PreferenceTeacher, PreferenceTeacherParams
 
@@ -40,7 +41,7 @@ def feedback_for(p: PebbleParams, learner: PreferenceLearner, rng, **kwargs) -> 
 
 
 def run(job: Job, events: Events) -> dict:
-    p = parse(PebbleParams, job.params)
+    p = resolve(parse(PebbleParams, job.params), job.params, "pebble")
 
     def make_feedback(ensemble, in_dim, rng):
         learner = PreferenceLearner(list(ensemble.members), p.train, p.segment, seed=job.seed)

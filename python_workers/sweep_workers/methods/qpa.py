@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from .. import online
 from ..learners import Crops, PreferenceLearner, TrainParams
 from ..params import parse
+from ..protocol_choices import resolve
 from ..protocol import Events, Job
 from .pebble import PebbleParams, feedback_for
 
@@ -48,7 +49,7 @@ class QpaParams(PebbleParams):
 
 
 def run(job: Job, events: Events) -> dict:
-    p = parse(QpaParams, job.params)
+    p = resolve(parse(QpaParams, job.params), job.params, "qpa")
 
     def make_feedback(ensemble, in_dim, rng):
         learner = PreferenceLearner(

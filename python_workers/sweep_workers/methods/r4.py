@@ -16,6 +16,7 @@ import torch
 from .. import offline
 from ..losses import rmse_loss
 from ..params import parse
+from ..protocol_choices import resolve
 from ..protocol import Events, Job
 from ..raters import RatedSet, stacks
 
@@ -27,7 +28,7 @@ class R4Params(offline.OfflineParams):
 
 
 def run(job: Job, events: Events) -> dict:
-    params = parse(R4Params, job.params)
+    params = resolve(parse(R4Params, job.params), job.params, "r4")
 
     def sample(rated: RatedSet, batch: int, rng: np.random.Generator):
         episodes = stacks(rated, batch, rng)  # (B, K), column k from class k

@@ -15,6 +15,7 @@ from .. import online
 from ..feedback import RatingFeedback, SegmentSelection
 from ..learners import RankingLearner, TrainParams
 from ..params import parse
+from ..protocol_choices import resolve
 from ..protocol import Events, Job
 from ..teachers import RatingTeacher, RatingTeacherParams
 
@@ -37,7 +38,7 @@ class R4OnlineParams(online.OnlineParams):
 
 
 def run(job: Job, events: Events) -> dict:
-    p = parse(R4OnlineParams, job.params)
+    p = resolve(parse(R4OnlineParams, job.params), job.params, "r4_online")
 
     def make_feedback(ensemble, in_dim, rng):
         learner = RankingLearner(list(ensemble.members), p.train, p.max_updates, p.schedule.budget, p.strength, job.seed)

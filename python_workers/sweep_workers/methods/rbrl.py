@@ -9,6 +9,7 @@ The rest of the pipeline is `offline.py`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -16,6 +17,7 @@ import torch
 from .. import offline
 from ..losses import rbrl_loss
 from ..params import parse
+from ..protocol_choices import resolve
 from ..protocol import Events, Job
 from ..raters import RatedSet
 
@@ -24,15 +26,19 @@ from ..raters import RatedSet
 class RbRLParams(offline.OfflineParams):
     k: float = 30.0
     """Sharpness of the class scores Q_i (reference: 30)."""
+    empty_class: Literal["zero", "max"] = "zero"
+    """Upper boundary of a leading class no label in the batch has: `zero`
+    (zero width, from the class shares) or `max` (the RbRL code's
+    x_sorted[-1], `reward_model.py:781`)."""
 
 
 def run(job: Job, events: Events) -> dict:
-    params = parse(RbRLParams, job.params)
+    params = resolve(parse(RbRLParams, job.params), job.params, "rbrl")
 
     def sample(rated: RatedSet, batch: int, rng: np.random.Generator):
         pick = rng.choice(len(rated.indices), size=batch * rated.n_classes)
         return rated.indices[pick], torch.from_numpy(rated.classes[pick])
 
     def loss(pred: torch.Tensor, labels: torch.Tensor, n_classes: int) -> torch.Tensor:
-        return rbrl_loss(pred, labels, n_classes, params.k)
+        return rbrl_loss(pred, labels, n_classes, params.k, empty_class=params.empty_class)
     return offline.run(job, events, params, sample, loss)

@@ -35,11 +35,13 @@ classes by default; a query every `schedule.interval` steps.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from .. import online
 from ..feedback import RatingFeedback, SegmentSelection
 from ..learners import RatingLearner, TrainParams
 from ..params import parse
+from ..protocol_choices import resolve
 from ..protocol import Events, Job
 from ..teachers import RatingTeacher, RatingTeacherParams
 
@@ -58,16 +60,19 @@ class RbRLOnlineParams(online.OnlineParams):
     train: TrainParams = field(default_factory=lambda: TrainParams(epochs=100, stop_accuracy=0.97))
     """RbRL: up to 100 passes, stopping above 97% accuracy."""
     k: float = 30.0
+    empty_class: Literal["zero", "max"] = "zero"
+    """Upper boundary of a leading class no label in the batch has: `zero`
+    (zero width) or `max` (RbRL's code, `reward_model.py:781`)."""
     selection: SegmentSelection = field(default_factory=lambda: SegmentSelection(how="disagreement", first="uniform"))
     teacher: RatingTeacherParams = field(default_factory=RatingTeacherParams)
 
 
 def run(job: Job, events: Events) -> dict:
-    p = parse(RbRLOnlineParams, job.params)
+    p = resolve(parse(RbRLOnlineParams, job.params), job.params, "rbrl_online")
 
     def make_feedback(ensemble, in_dim, rng):
         teacher = RatingTeacher(p.teacher)
-        learner = RatingLearner(list(ensemble.members), p.train, lambda: teacher.n_classes, p.k, job.seed)
+        learner = RatingLearner(list(ensemble.members), p.train, lambda: teacher.n_classes, p.k, job.seed, p.empty_class)
         return RatingFeedback(learner, teacher, p.selection, p.segment, rng)
 
     return online.run(job, events, p, make_feedback)

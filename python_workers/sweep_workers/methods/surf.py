@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from .. import online
 from ..learners import Crops, PreferenceLearner, SemiSupervised, TrainParams
 from ..params import parse
+from ..protocol_choices import resolve
 from ..protocol import Events, Job
 from .pebble import PebbleParams, feedback_for
 
@@ -42,7 +43,7 @@ class SurfParams(PebbleParams):
 
 
 def run(job: Job, events: Events) -> dict:
-    p = parse(SurfParams, job.params)
+    p = resolve(parse(SurfParams, job.params), job.params, "surf")
 
     def make_feedback(ensemble, in_dim, rng):
         learner = PreferenceLearner(

@@ -16,6 +16,7 @@ from .. import datasets
 from ..checkpoint import run_sac
 from ..envs import make_env
 from ..params import parse
+from ..protocol_choices import ProtocolName, resolve
 from ..protocol import Events, Job
 from ..sac import EpisodeLogger, SacParams, describe, make_sac
 from ..wrappers import TrajectoryRecorder
@@ -27,10 +28,14 @@ class CollectParams(SacParams):
 
     gamma_returns: float = 0.99
     """Discount of the recorded discounted returns."""
+    protocol: ProtocolName = ""
+    """`paper`, `reference` or "": where the paper's text and the reference
+    code differ, which every choice not set on its own follows
+    (`protocol_choices.py`; "": each at its own default). No choice differs for the dataset's SAC, which neither the paper nor the reference code describes beyond "SB3 SAC"; accepted so one `--set params.protocol=…` reaches every job."""
 
 
 def run(job: Job, events: Events) -> dict:
-    params = parse(CollectParams, job.params)
+    params = resolve(parse(CollectParams, job.params), job.params, "collect")
     sac_params = SacParams(**{f.name: getattr(params, f.name) for f in fields(SacParams)})
 
     def build() -> dict:
