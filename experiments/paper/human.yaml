@@ -13,10 +13,17 @@
 # The paper's pilot used 100 rated trajectories per rater and 5 SAC seeds.
 # Reward updates and model follow the offline table for Reacher; Hopper is
 # not in that table: we use the Large model and 3000 updates (our choice).
-# SAC as offline: SB3's defaults, 100 random warm-up steps.
+# SAC as offline: SB3's defaults, 100 random warm-up steps; where the
+# paper's text and the R4 code differ, the text (`protocol: paper`).
 name: paper-human
 seeds: {count: 5}
 envs: [reacher, hopper]
+params:
+  # Where the paper's text and the code behind its printed numbers differ
+  # (README, "Paper text vs reference code"), every such choice follows the
+  # text; `--set params.protocol=reference` follows the code instead (IRLL/R4;
+  # each baseline's own code). No choice is set on its own in this file.
+  protocol: paper
 methods:
   r4:
     params:
@@ -28,7 +35,7 @@ methods:
 overrides:
   - when: {method: [r4, rbrl]}
     params:
-      reward: {batch: 64, discounted: true, l2: 0, normalize: false}
+      reward: {batch: 64, l2: 0, normalize: false}
   - when: {method: r4}
     params: {strength: 1.0}
   - when: {env: reacher, method: [r4, rbrl]}

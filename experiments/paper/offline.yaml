@@ -11,9 +11,11 @@
 # - rated trajectories: 1000 (the reference README's --num_trajectories).
 # - SAC episodes on the learned reward: the reference's configs/envs.json
 #   (5000, 650, 1000); total_steps only caps them.
-# - discounted predicted returns and the paper's L2 form are our defaults;
-#   the reference sums undiscounted returns (reward.discounted: false) and
-#   offline uses no L2 term, as here (reward.l2: 0).
+# - paper vs code (`protocol: paper` below): discounted predicted returns,
+#   class edges b[k] <= G < b[k+1], noise by reassignment, and SAC's initial
+#   temperature 0.1 (the paper's SB3 table; its text says "default SB3
+#   parameters", whose auto temperature starts at 1.0, as the R4 code's
+#   SAC does); offline uses no L2 term, as the reference (reward.l2: 0).
 # - SAC sees the raw learned reward, as in the reference (reward.normalize:
 #   false); our shorter files scale it to unit spread (see offline.py).
 # - SAC's random warm-up: 100 steps (learning_starts), SB3's default, which
@@ -24,6 +26,12 @@ name: paper-offline
 seeds: {count: 5}
 envs: [reacher, inverted_double_pendulum, half_cheetah]
 methods: [r4, rbrl, env_reward]
+params:
+  # Where the paper's text and the code behind its printed numbers differ
+  # (README, "Paper text vs reference code"), every such choice follows the
+  # text; `--set params.protocol=reference` follows the code instead (IRLL/R4;
+  # each baseline's own code). No choice is set on its own in this file.
+  protocol: paper
 stages:
   - name: collect
     over: [env]
@@ -42,7 +50,7 @@ overrides:
   - when: {stage: train, method: [r4, rbrl]}
     params:
       rater: {bins: paper, trajectories: 1000}
-      reward: {batch: 64, learning_rate: 3.0e-4, discounted: true, gamma: 0.99, l2: 0, normalize: false}
+      reward: {batch: 64, learning_rate: 3.0e-4, gamma: 0.99, l2: 0, normalize: false}
   - when: {stage: train, method: r4}
     params: {strength: 1.0}
   - when: {stage: train, method: rbrl}

@@ -27,13 +27,23 @@
 #   we give it 5 equal-width classes on the episode-scaled segment return
 #   [0, 1000], fixed (extended if a return passes 1000).
 # - R4's L2: the paper's β (0.01, humanoid 0.005) on all tasks; the R4 code
-#   uses 0 on quadruped. The paper's β·mean(Ĝ²) form (l2_form: returns);
-#   the code's is β·Σ‖θ‖ (l2_form: params).
-# - R4's batch: the paper's B = 64 stacks; the R4 code uses 10 online.
+#   uses 0 on quadruped.
+# - paper vs code (`protocol: paper` below): R4's L2 on predicted returns
+#   (the code's on parameters), B = 64 stacks (the code's 10), the top 30%
+#   stratum (the code's bottom), the best window among all starts, a new
+#   class for a return past the edges (the code drops it); B-Pref's skip
+#   and equal thresholds ε × margin (its code ε² after the first query);
+#   RbRL's empty leading class of zero width.
 name: paper-online
 seeds: {count: 5}
 envs: [walker_walk, walker_stand, cheetah_run, quadruped_walk, quadruped_run, humanoid_stand]
 methods: [r4_online, pebble, surf, qpa, rbrl_online, env_reward]
+params:
+  # Where the paper's text and the code behind its printed numbers differ
+  # (README, "Paper text vs reference code"), every such choice follows the
+  # text; `--set params.protocol=reference` follows the code instead (IRLL/R4;
+  # each baseline's own code). No choice is set on its own in this file.
+  protocol: paper
 stages:
   - name: train
 overrides:
@@ -81,13 +91,13 @@ overrides:
     params: {schedule: {budget: 1000}}
 
   # R4 (Table "Online Hyperparameters"): Large (1 × 100, tanh) × 3, lr 3e-4,
-  # B = 64, ε = 1, stratified sampling from the 50 newest episodes, the
+  # B = 64 (by the protocol), ε = 1, stratified sampling from the 50 newest episodes, the
   # dynamic schedule, 1000 reward updates, 10 ratings per session, β = 0.01.
   - when: {method: r4_online}
     params:
       pool: 50
       reward_net: {architecture: large, members: 3, tanh_output: true}
-      train: {batch: 64, learning_rate: 3.0e-4, l2: 0.01, l2_form: returns}
+      train: {learning_rate: 3.0e-4, l2: 0.01}
       strength: 1.0
       max_updates: 1000
       selection: {how: stratified, top_fraction: 0.3, top_share: 0.3333333333333333, best_window: 0.5}

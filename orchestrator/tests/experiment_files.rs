@@ -8,6 +8,10 @@ use common::*;
 use serde_json::Value;
 
 fn plan(file: &str) -> Value {
+    plan_with(file, &[])
+}
+
+fn plan_with(file: &str, extra: &[&str]) -> Value {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
     let store = tempfile::tempdir().unwrap();
     let out = std::process::Command::new(sweep_bin())
@@ -18,6 +22,7 @@ fn plan(file: &str) -> Value {
             "--store",
             store.path().to_str().unwrap(),
         ])
+        .args(extra)
         .current_dir(root)
         .output()
         .unwrap();
@@ -53,6 +58,27 @@ fn every_shipped_experiment_file_validates() {
     ] {
         let p = plan(file);
         assert!(p["totals"]["jobs"].as_u64().unwrap() > 0, "{file}");
+    }
+}
+
+#[test]
+fn the_paper_files_follow_the_paper_and_switch_to_the_code_with_one_flag() {
+    for file in [
+        "experiments/paper/offline.yaml",
+        "experiments/paper/online.yaml",
+        "experiments/paper/human.yaml",
+    ] {
+        for (p, protocol) in [
+            (plan(file), "paper"),
+            (
+                plan_with(file, &["--set", "params.protocol=reference"]),
+                "reference",
+            ),
+        ] {
+            for j in p["jobs"].as_array().unwrap() {
+                assert_eq!(j["params"]["protocol"], protocol, "{file} {}", j["id"]);
+            }
+        }
     }
 }
 
@@ -156,7 +182,10 @@ fn paper_online_matches_the_papers_tables() {
                 if humanoid { 20 } else { 10 }
             );
             assert_eq!(params["train"]["l2"], if humanoid { 0.005 } else { 0.01 });
-            assert_eq!(params["train"]["batch"], 64);
+            // B = 64 by `protocol: paper` (the R4 code's 10 by `reference`),
+            // so the file leaves the batch to the protocol.
+            assert_eq!(params["protocol"], "paper");
+            assert!(params["train"].get("batch").is_none());
             assert_eq!(params["train"]["learning_rate"], 3e-4);
             assert_eq!(params["strength"], 1.0);
             assert_eq!(params["pool"], 50, "the 50 newest trajectories");

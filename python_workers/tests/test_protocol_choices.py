@@ -95,6 +95,22 @@ def test_a_choice_of_another_setting_is_left_alone():
     assert resolve(params_module.parse(cls, given), given, "env_reward/offline").init_temperature == 0.1
 
 
+@pytest.mark.parametrize("file", ["offline.yaml", "online.yaml", "human.yaml"])
+def test_the_paper_files_state_their_protocol_and_set_no_choice_on_its_own(file):
+    text = (ROOT / "experiments" / "paper" / file).read_text()
+    assert re.search(r"^params:\n(?:  .*\n|#.*\n)*?  protocol: paper\b", text, re.M), "protocol: paper in the top-level params"
+    # No choice is set on its own, so `--set params.protocol=reference`
+    # switches every one of them. (Online SAC's initial temperature is no
+    # choice: the paper and B-Pref agree on 0.1.)
+    text = re.sub(r"#.*", "", text)
+    leaves = {path.split(".")[-1] for c in CHOICES for path in c.paths.values()} - {"batch", "init_temperature"}
+    for leaf in leaves:
+        assert not re.search(rf"\b{leaf}:", text), (file, leaf)
+    assert not re.search(r"train: \{[^}]*\bbatch:", text), file
+    if file != "online.yaml":
+        assert "init_temperature" not in text
+
+
 # What each choice does.
 
 
