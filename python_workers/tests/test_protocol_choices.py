@@ -95,6 +95,14 @@ def test_a_choice_of_another_setting_is_left_alone():
     assert resolve(params_module.parse(cls, given), given, "env_reward/offline").init_temperature == 0.1
 
 
+def test_the_readme_table_lists_every_choice():
+    readme = (ROOT / "README.md").read_text()
+    table = readme.split("### Paper text vs reference code", 1)[1].split("\n#", 1)[0]
+    for choice in CHOICES:
+        for path in set(choice.paths.values()):
+            assert f"`{path}`" in table, (choice.name, path)
+
+
 @pytest.mark.parametrize("file", ["offline.yaml", "online.yaml", "human.yaml"])
 def test_the_paper_files_state_their_protocol_and_set_no_choice_on_its_own(file):
     text = (ROOT / "experiments" / "paper" / file).read_text()
