@@ -20,6 +20,13 @@ pub struct Catalog {
     /// workers export it (`python -m sweep_workers schema`).
     #[serde(default)]
     pub params: crate::config::params::Schemas,
+    /// What `protocol: paper | reference` picks, by job kind (`r4`,
+    /// `env_reward/offline`, …) and parameter path, for `plan --explain`.
+    #[serde(default)]
+    pub protocol_choices: std::collections::BTreeMap<
+        String,
+        std::collections::BTreeMap<String, std::collections::BTreeMap<String, serde_json::Value>>,
+    >,
 }
 
 #[derive(Debug, Clone, Deserialize)]

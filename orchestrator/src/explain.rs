@@ -25,11 +25,18 @@ pub struct Line {
     pub pos: Option<Pos>,
 }
 
-/// Every parameter of `job`, in path order.
+/// What `protocol: paper | reference` sets for one job kind: parameter
+/// path → {"paper": value, "reference": value} (the catalog's `protocol`).
+pub type ProtocolTable =
+    std::collections::BTreeMap<String, std::collections::BTreeMap<String, Json>>;
+
+/// Every parameter of `job`, in path order. A parameter no layer sets is
+/// the worker's default, or what the job's `protocol` picks for it.
 pub fn explain(
     exp: &Experiment,
     job: &Job,
     schema: Option<&std::collections::BTreeMap<String, Field>>,
+    protocol: Option<&ProtocolTable>,
 ) -> Vec<Line> {
     let tree = yaml::parse(&exp.text).ok();
     let at = |steps: &[&str], path: &str| -> Option<Pos> {
@@ -124,8 +131,19 @@ pub fn explain(
             pos,
         })
         .collect();
+    let picked = job
+        .params
+        .get("protocol")
+        .and_then(Json::as_str)
+        .filter(|p| !p.is_empty());
     if let Some(fields) = schema {
         for (path, value) in defaults(fields, "") {
+            // The worker resolves these from `protocol` when no layer sets them.
+            let from_protocol = picked.and_then(|p| {
+                let value = protocol?.get(&path)?.get(p)?.clone();
+                Some((value, format!("protocol `{p}`")))
+            });
+            let (value, layer) = from_protocol.unwrap_or((value, "worker default".into()));
             let shadowed = lines.iter().any(|l| {
                 l.path == path
                     || path.starts_with(&format!("{}.", l.path))
@@ -135,7 +153,7 @@ pub fn explain(
                 lines.push(Line {
                     path,
                     value,
-                    layer: "worker default".into(),
+                    layer,
                     pos: None,
                 });
             }

@@ -801,3 +801,36 @@ fn cgroups_writable() -> bool {
         }
     })
 }
+
+/// A choice no layer sets is what the job's `protocol` picks (the workers'
+/// table in catalog.json), and `--explain` says so; a choice set on its own
+/// beats the protocol (issue 13).
+#[test]
+fn explain_shows_what_the_protocol_picks_and_what_beats_it() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nenvs: [walker_walk]\nmethods: [r4_online]\nparams: {protocol: reference, train: {batch: 32}}\n");
+    let out = sb.run(&[
+        "plan",
+        "exp.yaml",
+        "--store",
+        "store",
+        "--explain",
+        "--json",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let jobs: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let line = |path: &str| {
+        jobs[0]["params"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|l| l["path"] == path)
+            .cloned()
+            .unwrap_or_else(|| panic!("no {path}"))
+    };
+    assert_eq!(line("selection.stratum")["value"], "bottom");
+    assert_eq!(line("selection.stratum")["layer"], "protocol `reference`");
+    assert_eq!(line("train.batch")["value"], 32);
+    assert_eq!(line("train.batch")["layer"], "params");
+    assert_eq!(line("sac.batch_size")["layer"], "worker default");
+}

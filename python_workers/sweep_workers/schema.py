@@ -78,12 +78,26 @@ def export() -> dict[str, Any]:
     return {key: describe_fields(params_class(key)) for key in PARAMS}
 
 
+def protocol_table() -> dict[str, Any]:
+    """`protocol_choices.CHOICES` by job kind and parameter path, so that
+    `sweep plan --explain` can say what `protocol` picks for a parameter
+    no layer sets."""
+    from .protocol_choices import CHOICES
+
+    table: dict[str, Any] = {}
+    for choice in CHOICES:
+        for kind, path in choice.paths.items():
+            table.setdefault(kind, {})[path] = {"paper": choice.paper, "reference": choice.reference}
+    return table
+
+
 def write_into(catalog_path: Path) -> bool:
     """Puts the schema into `catalog.json` under `params`; returns whether
     the file changed."""
     text = catalog_path.read_text()
     catalog = json.loads(text)
     catalog["params"] = export()
+    catalog["protocol_choices"] = protocol_table()
     # allow_nan=False: sweep's JSON reader, like JSON, has no NaN.
     new = json.dumps(catalog, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
     if new == text:

@@ -10,9 +10,12 @@ from sweep_workers import schema
 
 
 def test_catalog_json_holds_the_current_schema():
-    on_disk = json.loads((Path(catalog_module.__file__).parent / "catalog.json").read_text())["params"]
-    assert on_disk == json.loads(json.dumps(schema.export())), (
+    on_disk = json.loads((Path(catalog_module.__file__).parent / "catalog.json").read_text())
+    assert on_disk["params"] == json.loads(json.dumps(schema.export())), (
         "catalog.json's params are out of date: run `python -m sweep_workers schema`"
+    )
+    assert on_disk["protocol_choices"] == json.loads(json.dumps(schema.protocol_table())), (
+        "catalog.json's protocol table is out of date: run `python -m sweep_workers schema`"
     )
 
 

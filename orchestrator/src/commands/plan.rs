@@ -67,7 +67,18 @@ pub fn plan(args: PlanArgs) -> Result<i32, Error> {
         for (job, _) in &rows {
             let kind = crate::config::params::kind_of(&job.stage, job.worker_method.as_deref());
             let schema = catalog.as_ref().and_then(|c| c.params.get(&kind));
-            let lines = crate::explain::explain(&loaded.exp, job, schema);
+            // The protocol table names job kinds by method, and env_reward
+            // by setting (offline when it trains after a collect job).
+            let protocol_kind = match job.worker_method.as_deref() {
+                None => job.stage.clone(),
+                Some("env_reward") if job.needs.is_empty() => "env_reward/online".into(),
+                Some("env_reward") => "env_reward/offline".into(),
+                Some(m) => m.to_string(),
+            };
+            let protocol = catalog
+                .as_ref()
+                .and_then(|c| c.protocol_choices.get(&protocol_kind));
+            let lines = crate::explain::explain(&loaded.exp, job, schema, protocol);
             if args.json {
                 out.push(json!({
                     "id": job.id,
