@@ -190,13 +190,16 @@ fn leftovers_of_a_sigkilled_sweep_are_reaped_on_resume() {
     );
     // The grandchild was not the parent-death signal's business...
     assert!(alive(grandchild));
-    // ...but the next run on the store finds and kills it, whatever it runs.
+    // ...but the next run on the store finds and kills it, whatever it
+    // runs: through the dead sweep's cgroup where there is one (as root on
+    // Linux), else through the run's recorded process group.
     let out = sb.sweep_run(&["--set", "params.sleep=0", "--set", "params.child=false"]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let err = stderr(&out);
     assert!(
-        stderr(&out).contains("killed 1 leftover process(es)"),
-        "{}",
-        stderr(&out)
+        err.contains("killed 1 leftover process(es)")
+            || err.contains("killed 1 process(es) left in the cgroups of sweeps that died"),
+        "{err}"
     );
     wait_until("the grandchild to die", Duration::from_secs(5), || {
         !alive(grandchild)
