@@ -31,6 +31,7 @@ from .replay import OnlineReplayBuffer, StateEntropy
 from .reward_models import ACTIVATIONS, SIZES, Ensemble, RewardMLP, Scaled
 from .checkpoint import run_sac
 from .sac import EpisodeLogger, SacParams, make_sac, parameters_sha256
+from .sac_lean import LeanSAC
 from .segments import Episode
 from .wrappers import LearnedReward
 
@@ -184,6 +185,8 @@ class Reservoir:
 
 def reset_critic(agent) -> None:
     """Fresh critic weights, target and optimizer state (PEBBLE, after pre-training)."""
+    if isinstance(agent, LeanSAC):
+        return agent.reset_critic()
     for module in agent.critic.modules():
         if isinstance(module, torch.nn.Linear):
             module.reset_parameters()

@@ -1,4 +1,6 @@
-"""Soft Actor-Critic from Stable-Baselines3, shared by every method.
+"""Soft Actor-Critic, shared by every method: Stable-Baselines3's, or the
+lean backend of `sac_lean.py` (`backend: lean`), the same algorithm with
+hand-written backward passes inside SB3's loop.
 
 One construction for all methods keeps comparisons fair: a reward-learning
 method differs from `env_reward` only in the reward it puts in the buffer.
@@ -15,6 +17,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
 from .protocol import BadSpec, Events
+from .sac_lean import LeanSAC
 
 
 @dataclass
@@ -59,6 +62,16 @@ class SacParams:
     calls with one gradient step per env step, so the index is always 0 and
     every update moves the targets whatever the interval (sweep before
     this was fixed; kept to reproduce such runs)."""
+    backend: Literal["sb3", "lean"] = "sb3"
+    """`sb3`: Stable-Baselines3's SAC. `lean`: the same algorithm, losses
+    and settings with hand-written backward passes (`sac_lean.py`; about
+    1.6× SB3's steps per CPU-second at 256 × 256), CPU only; equal to SB3
+    in distribution, not bit for bit, so don't mix backends in one
+    comparison."""
+    precision: Literal["fp32", "bf16"] = "fp32"
+    """Lean backend only: `bf16` runs its hidden-to-hidden matmuls in
+    bfloat16 (fast with AMX; gradients 2–5% off fp32's, results CPU
+    dependent). `sb3` with `bf16` is a bad spec."""
     checkpoint_seconds: float = 600.0
     """Wall seconds between checkpoints (0: only when asked to stop); see `checkpoint.py`."""
 
@@ -97,12 +110,20 @@ class _SAC(SAC):
                 group["lr"] = self.alpha_learning_rate
 
 
-def make_sac(env: gym.Env, params: SacParams, seed: int, device: str, replay_buffer_class=None) -> SAC:
+def make_sac(env: gym.Env, params: SacParams, seed: int, device: str, replay_buffer_class=None) -> SAC | LeanSAC:
     if params.target_update_counting not in ("run", "call"):
         raise BadSpec(f"params.target_update_counting: {params.target_update_counting!r}; use run or call")
     if params.target_update_interval < 1:
         raise BadSpec(f"params.target_update_interval: {params.target_update_interval}; use at least 1")
+    if params.backend not in ("sb3", "lean"):
+        raise BadSpec(f"params.backend: {params.backend!r}; use sb3 or lean")
+    if params.precision not in ("fp32", "bf16"):
+        raise BadSpec(f"params.precision: {params.precision!r}; use fp32 or bf16")
     by_run = params.target_update_counting == "run"
+    if params.backend == "lean":
+        return _make_lean(env, params, seed, device, replay_buffer_class, by_run)
+    if params.precision != "fp32":
+        raise BadSpec(f"params.precision: {params.precision!r} needs backend: lean (SB3's SAC runs in fp32)")
     agent = _SAC(
         "MlpPolicy",
         env,
@@ -125,6 +146,30 @@ def make_sac(env: gym.Env, params: SacParams, seed: int, device: str, replay_buf
     agent.alpha_learning_rate = params.alpha_learning_rate
     agent.target_every = params.target_update_interval if by_run else 1
     return agent
+
+
+def _make_lean(env: gym.Env, params: SacParams, seed: int, device: str, replay_buffer_class, by_run: bool) -> LeanSAC:
+    if device != "cpu":
+        raise BadSpec(f"params.backend: lean runs on the CPU, the job asks for {device!r}; use backend: sb3")
+    return LeanSAC(
+        env,
+        learning_rate=params.learning_rate,
+        buffer_size=params.buffer_size,
+        learning_starts=params.learning_starts,
+        batch_size=params.batch_size,
+        tau=params.tau,
+        gamma=params.gamma,
+        train_freq=params.train_freq,
+        gradient_steps=params.gradient_steps,
+        net_arch=list(params.net_arch),
+        init_temperature=params.init_temperature if params.init_temperature > 0 else 1.0,  # SB3's "auto"
+        alpha_learning_rate=params.alpha_learning_rate,
+        target_every=params.target_update_interval,
+        target_by_run=by_run,
+        bf16=params.precision == "bf16",
+        replay_buffer_class=replay_buffer_class,
+        seed=seed,
+    )
 
 
 class EpisodeLogger(BaseCallback):
@@ -176,10 +221,13 @@ class EpisodeLogger(BaseCallback):
         return state
 
 
-def parameters_sha256(agent: SAC) -> str:
+def parameters_sha256(agent: SAC | LeanSAC) -> str:
     """SHA-256 over the policy's parameters (actor, critics, targets), to
     compare runs bit for bit."""
     import hashlib
+
+    if isinstance(agent, LeanSAC):
+        return agent.parameters_sha256()
 
     h = hashlib.sha256()
     for name, tensor in sorted(agent.policy.state_dict().items()):
