@@ -1,7 +1,9 @@
 """Checkpoint and resume with real SAC: a run stopped part-way (the stop
 request a SIGTERM makes) and resumed from its checkpoint ends with the same
 parameters and the same per-episode returns as the run that was never
-stopped, and its events read as one run."""
+stopped, and its events read as one run — with either SAC backend (the
+lean one on env_reward and on PEBBLE, whose state-entropy pre-training,
+critic reset and extra updates fall before the stop)."""
 
 import json
 import shutil
@@ -13,10 +15,13 @@ from sweep_workers import checkpoint
 from sweep_workers.__main__ import main as worker_main
 
 SAC = {"total_steps": 1300, "learning_starts": 200, "buffer_size": 5000, "net_arch": [32, 32], "batch_size": 32}
+LEAN = {**SAC, "backend": "lean"}
+# name -> (method, env, params)
 JOBS = {
-    "env_reward": ("inverted_double_pendulum", SAC),
+    "env_reward": ("env_reward", "inverted_double_pendulum", SAC),
     # Online: the stop falls between two of three feedback queries.
     "r4_online": (
+        "r4_online",
         "walker_stand",
         {
             "sac": SAC,
@@ -26,11 +31,31 @@ JOBS = {
             "normalize_reward": True,
         },
     ),
+    "env_reward-lean": ("env_reward", "inverted_double_pendulum", LEAN),
+    # State entropy from step 200; queries once the first 1000-step episode
+    # is in, at 1000 (then the critic reset and its 20 updates), 1400, 1800.
+    "pebble-lean": (
+        "pebble",
+        "walker_stand",
+        {
+            "sac": {**LEAN, "total_steps": 2000},
+            "unsupervised_steps": 300,
+            "reset_updates": 20,
+            "segment": 20,
+            "schedule": {"interval": 400, "per_query": 6, "budget": 18},
+            "train": {"epochs": 5},
+            "reward_net": {"hidden": [32, 32, 32]},
+        },
+    ),
 }
 
 
-def attempt(run_dir: Path, method: str, number: int) -> int:
-    env, params = JOBS[method]
+# Where a run is stopped: between two queries, after PEBBLE's reset.
+STOP = {"pebble-lean": 1300}
+
+
+def attempt(run_dir: Path, name: str, number: int) -> int:
+    method, env, params = JOBS[name]
     job = {
         "protocol": 1,
         "id": f"train.{env}.{method}.s0-test",
@@ -65,20 +90,21 @@ def stop_at(monkeypatch, step: int) -> None:
     monkeypatch.setattr(checkpoint._SaveBetweenSteps, "_on_rollout_start", patched)
 
 
-@pytest.mark.parametrize("method", list(JOBS))
-def test_a_resumed_run_ends_as_the_uninterrupted_one(tmp_path, monkeypatch, method):
-    assert attempt(tmp_path / "whole", method, 1) == 0
+@pytest.mark.parametrize("name", list(JOBS))
+def test_a_resumed_run_ends_as_the_uninterrupted_one(tmp_path, monkeypatch, name):
+    method, stop = JOBS[name][0], STOP.get(name, 700)
+    assert attempt(tmp_path / "whole", name, 1) == 0
     whole = events(tmp_path / "whole")
 
     run = tmp_path / "stopped"
     with monkeypatch.context() as m:
-        stop_at(m, 700)
-        assert attempt(run, method, 1) == 85
-    assert (run / "artifacts/checkpoint/LATEST").read_text() == "step-700"
+        stop_at(m, stop)
+        assert attempt(run, name, 1) == 85
+    assert (run / "artifacts/checkpoint/LATEST").read_text() == f"step-{stop}"
     # What sweep's runner does between attempts: the old events move aside.
     (run / "attempts/1").mkdir(parents=True)
     shutil.move(run / "events.jsonl", run / "attempts/1/events.jsonl")
-    assert attempt(run, method, 2) == 0
+    assert attempt(run, name, 2) == 0
     resumed = events(run)
 
     def episodes(evs):
@@ -91,10 +117,13 @@ def test_a_resumed_run_ends_as_the_uninterrupted_one(tmp_path, monkeypatch, meth
     kinds = [e["event"] for e in resumed]
     # Attempt 1's events up to the checkpoint, then attempt 2's start and `resumed`.
     assert kinds.count("start") == 2 and kinds.count("resumed") == 1 and kinds.count("done") == 1
-    assert [e.get("step") for e in resumed if e["event"] == "resumed"] == [700]
-    if method == "r4_online":
+    assert [e.get("step") for e in resumed if e["event"] == "resumed"] == [stop]
+    if method != "env_reward":
         assert [e["step"] for e in resumed if e["event"] == "query"] == [e["step"] for e in whole if e["event"] == "query"]
         assert done_resumed["tac"] == done_whole["tac"]
+    if method == "pebble":
+        assert [e["step"] for e in whole if e["event"] == "query"] == [1000, 1400, 1800]
+        assert done_whole["gradient_updates"] == 1800 + 20  # the reset's extra updates
     # A finished run keeps no checkpoint.
     assert not (run / "artifacts/checkpoint").exists()
 

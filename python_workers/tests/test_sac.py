@@ -1,5 +1,6 @@
 """The shared SAC: target critics move every `target_update_interval`
-gradient updates of the run, in SB3's own loop (one update per step)."""
+gradient updates of the run, in SB3's own loop (one update per step),
+with either backend."""
 
 import numpy as np
 import pytest
@@ -9,9 +10,14 @@ from stable_baselines3.common.callbacks import BaseCallback
 from sweep_workers.envs import make_env
 from sweep_workers.protocol import BadSpec
 from sweep_workers.sac import SacParams, make_sac
+from sweep_workers.sac_lean import LeanSAC
+
+BACKENDS = pytest.mark.parametrize("backend", ["sb3", "lean"])
 
 
 def target_state(agent) -> np.ndarray:
+    if isinstance(agent, LeanSAC):
+        return agent.nets.target.flat.numpy().copy()
     return torch.cat([p.detach().flatten() for p in agent.critic_target.parameters()]).numpy().copy()
 
 
@@ -32,7 +38,7 @@ class TargetMoves(BaseCallback):
         return True
 
 
-def learn(interval: int, counting: str = "run", updates: int = 20):
+def learn(interval: int, counting: str = "run", updates: int = 20, backend: str = "sb3"):
     torch.manual_seed(0)
     p = SacParams(
         total_steps=30 + updates,
@@ -41,6 +47,7 @@ def learn(interval: int, counting: str = "run", updates: int = 20):
         buffer_size=200,
         net_arch=[8, 8],
         target_update_interval=interval,
+        backend=backend,
         **({} if counting == "run" else {"target_update_counting": counting}),
     )
     agent = make_sac(make_env("inverted_double_pendulum"), p, seed=0, device="cpu")
@@ -50,26 +57,30 @@ def learn(interval: int, counting: str = "run", updates: int = 20):
     return agent, moves.moves
 
 
-def test_with_interval_two_the_target_moves_at_every_other_update():
-    agent, moves = learn(interval=2, updates=20)
+@BACKENDS
+def test_with_interval_two_the_target_moves_at_every_other_update(backend):
+    agent, moves = learn(interval=2, updates=20, backend=backend)
     assert agent._n_updates == 20
     # Updates are counted from 0: the 1st, 3rd, ... move the targets.
     assert moves == [1, 3, 5, 7, 9, 11, 13, 15, 17, 19]
 
 
-def test_with_interval_one_every_update_moves_it():
-    _, moves = learn(interval=1, updates=6)
+@BACKENDS
+def test_with_interval_one_every_update_moves_it(backend):
+    _, moves = learn(interval=1, updates=6, backend=backend)
     assert moves == [1, 2, 3, 4, 5, 6]
 
 
-def test_sb3_counting_ignores_the_interval_in_its_one_update_loop():
+@BACKENDS
+def test_sb3_counting_ignores_the_interval_in_its_one_update_loop(backend):
     # What SB3's own test does with one gradient step per train() call.
-    _, moves = learn(interval=2, counting="call", updates=6)
+    _, moves = learn(interval=2, counting="call", updates=6, backend=backend)
     assert moves == [1, 2, 3, 4, 5, 6]
 
 
-def test_several_updates_in_one_call_count_across_calls():
-    agent, _ = learn(interval=3, updates=4)  # updates 0..3: targets moved at 0 and 3
+@BACKENDS
+def test_several_updates_in_one_call_count_across_calls(backend):
+    agent, _ = learn(interval=3, updates=4, backend=backend)  # updates 0..3: targets moved at 0 and 3
     before = target_state(agent)
     agent.train(gradient_steps=2, batch_size=8)  # updates 4, 5: neither moves them
     assert np.array_equal(target_state(agent), before)

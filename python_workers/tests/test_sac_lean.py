@@ -1,0 +1,459 @@
+"""The lean SAC backend (`sac.backend: lean`, `sac_lean.py`).
+
+Its hand-written gradients against torch autograd; each of its updates
+against SB3's SAC.train formulas computed by autograd and torch's Adam
+(`Reference`), one case per setting; each SAC setting through `make_sac`;
+and the hooks the methods use (relabelling, state-entropy reward, hybrid
+replay, critic reset, parameter hash, update counts, same-seed runs).
+Checkpoint/resume with lean is in `test_checkpoint.py`, the target-update
+counting in `test_sac.py`, a tiny run of every method in
+`test_every_method_runs_on_the_lean_backend` below."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
+
+from sweep_workers.__main__ import main as worker_main
+from sweep_workers.envs import make_env
+from sweep_workers.online import reset_critic
+from sweep_workers.protocol import BadSpec
+from sweep_workers.replay import OnlineReplayBuffer, StateEntropy
+from sweep_workers.sac import SacParams, make_sac, parameters_sha256
+from sweep_workers.sac_lean import LeanNets, LeanSAC, Stack
+
+TINY = {"learning_starts": 30, "batch_size": 8, "buffer_size": 200, "net_arch": [8, 8], "backend": "lean"}
+ENV = "inverted_double_pendulum"  # 9-dim observations, 1-dim actions
+
+
+def lean(replay_buffer_class=None, seed: int = 0, **settings) -> tuple[LeanSAC, SacParams]:
+    p = SacParams(**{**TINY, "total_steps": 30, **settings})
+    agent = make_sac(make_env(ENV), p, seed=seed, device="cpu", replay_buffer_class=replay_buffer_class)
+    assert isinstance(agent, LeanSAC)
+    return agent, p
+
+
+def filled(**settings) -> tuple[LeanSAC, SacParams]:
+    """An agent whose buffer holds `learning_starts` random steps, no update made."""
+    agent, p = lean(**settings)
+    agent.learn(p.learning_starts)
+    assert agent._n_updates == 0
+    return agent, p
+
+
+def relative_error(a: torch.Tensor, b: torch.Tensor) -> float:
+    return float((a - b).norm() / b.norm())
+
+
+def flat(tensors) -> torch.Tensor:
+    return torch.cat([t.detach().reshape(-1) for t in tensors])
+
+
+class Spy:
+    """Records what `LeanNets.update` is called with."""
+
+    def __init__(self, agent: LeanSAC):
+        self.calls: list[dict] = []
+        original = agent.nets.update
+
+        def update(obs, act, next_obs, rew, done, discount, lr, alpha_lr, tau, move_target):
+            self.calls.append({"obs": obs, "rew": rew.clone(), "move_target": move_target, "lr": lr, "alpha_lr": alpha_lr})
+            return original(obs, act, next_obs, rew, done, discount, lr, alpha_lr, tau, move_target)
+
+        agent.nets.update = update
+
+
+# --- the reference: SB3's SAC.train by autograd ------------------------------
+
+
+def mlp(params: list[torch.Tensor], x: torch.Tensor, c: int) -> torch.Tensor:
+    """Net `c` of a `Stack`'s parameters as SB3's nn.Sequential of nn.Linear + ReLU."""
+    h = x
+    layers = len(params) // 2
+    for i in range(layers):
+        h = F.linear(h, params[2 * i][c].T, params[2 * i + 1][c])
+        if i < layers - 1:
+            h = F.relu(h)
+    return h
+
+
+def sample(actor: list[torch.Tensor], obs: torch.Tensor, eps: torch.Tensor, act_dim: int):
+    """SB3's Actor.action_log_prob with the noise given: μ and clamped log σ
+    heads, SquashedDiagGaussianDistribution's log-prob."""
+    out = mlp(actor, obs, 0)
+    mu, log_std = out[:, :act_dim], torch.clamp(out[:, act_dim:], -20, 2)
+    dist = SquashedDiagGaussianDistribution(act_dim).proba_distribution(mu, log_std)
+    gaussian = mu + log_std.exp() * eps
+    action = torch.tanh(gaussian)
+    return action, dist.log_prob(action, gaussian)
+
+
+class Reference:
+    """SB3 2.9's SAC.train step (stable_baselines3/sac/sac.py), in its order,
+    by autograd and torch.optim.Adam, on a copy of the lean agent's
+    parameters; the noise is drawn from a copy of the agent's Generator in
+    the lean order (next state first)."""
+
+    def __init__(self, nets: LeanNets, lr: float, alpha_lr: float):
+        self.nets = nets
+        self.actor = [p.clone().requires_grad_() for p in nets.actor.p]
+        self.critic = [p.clone().requires_grad_() for p in nets.critic.p]
+        self.target = [p.clone() for p in nets.target.p]
+        self.log_alpha = nets.log_alpha.clone().requires_grad_()
+        self.actor_opt = torch.optim.Adam(self.actor, lr=lr)
+        self.critic_opt = torch.optim.Adam(self.critic, lr=lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=alpha_lr)
+
+    def step(self, batch, gen_state, gamma: float, tau: float, move_target: bool) -> None:
+        obs, act, next_obs = batch.observations.float(), batch.actions.float(), batch.next_observations.float()
+        rew, done = batch.rewards.float(), batch.dones.float()
+        n, act_dim = obs.shape[0], self.nets.act_dim
+        gen = torch.Generator()
+        gen.set_state(gen_state)
+        eps_next, eps = torch.randn((n, act_dim), generator=gen), torch.randn((n, act_dim), generator=gen)
+
+        actions_pi, log_prob = sample(self.actor, obs, eps, act_dim)
+        log_prob = log_prob.reshape(-1, 1)
+        ent_coef = torch.exp(self.log_alpha.detach())
+        ent_coef_loss = -(self.log_alpha * (log_prob + self.nets.target_entropy).detach()).mean()
+        self.alpha_opt.zero_grad()
+        ent_coef_loss.backward()
+        self.alpha_opt.step()
+        with torch.no_grad():
+            next_actions, next_log_prob = sample(self.actor, next_obs, eps_next, act_dim)
+            x = torch.cat([next_obs, next_actions], 1)
+            next_q = torch.cat([mlp(self.target, x, c) for c in range(2)], dim=1)
+            next_q, _ = torch.min(next_q, dim=1, keepdim=True)
+            next_q = next_q - ent_coef * next_log_prob.reshape(-1, 1)
+            target_q = rew + (1 - done) * gamma * next_q
+        current = [mlp(self.critic, torch.cat([obs, act], 1), c) for c in range(2)]
+        critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current)
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
+        q_pi = torch.cat([mlp(self.critic, torch.cat([obs, actions_pi], 1), c) for c in range(2)], dim=1)
+        min_q_pi, _ = torch.min(q_pi, dim=1, keepdim=True)
+        actor_loss = (ent_coef * log_prob - min_q_pi).mean()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()
+        self.actor_opt.step()
+        if move_target:
+            with torch.no_grad():  # SB3's polyak_update
+                for t, c in zip(self.target, self.critic):
+                    t.mul_(1 - tau).add_(c, alpha=tau)
+
+    def first_moments(self, opt, params) -> torch.Tensor:
+        return flat(opt.state[p]["exp_avg"] for p in params)
+
+
+# A setting changed from its default per case; the reference reads the
+# same SacParams, so a setting the lean backend ignored would fail its case.
+SETTINGS = {
+    "defaults": {},
+    "learning_rate": {"learning_rate": 1e-2},
+    "gamma": {"gamma": 0.5},
+    "tau": {"tau": 0.3},
+    "alpha_learning_rate": {"alpha_learning_rate": 5e-3},
+    "init_temperature": {"init_temperature": 0.2},
+    "target_update_interval": {"target_update_interval": 2, "tau": 0.3},
+}
+
+
+@pytest.mark.parametrize("case", list(SETTINGS))
+def test_each_update_is_sb3s_sac_step(case):
+    agent, p = filled(**SETTINGS[case])
+    batches = []
+    original = agent.replay_buffer.sample
+    agent.replay_buffer.sample = lambda *a, **k: batches.append(original(*a, **k)) or batches[-1]
+    nets = agent.nets
+    ref = Reference(nets, p.learning_rate, p.alpha_learning_rate or p.learning_rate)
+    for update in range(4):
+        gen_state = nets.gen.get_state()
+        agent.train(gradient_steps=1, batch_size=p.batch_size)
+        ref.step(batches[-1], gen_state, p.gamma, p.tau, move_target=update % p.target_update_interval == 0)
+        # Gradients, through Adam's first moments (a step's size hides them:
+        # Adam's first step is ±lr whatever the gradient's scale).
+        assert relative_error(nets.critic.m, ref.first_moments(ref.critic_opt, ref.critic)) < 1e-5
+        assert relative_error(nets.actor.m, ref.first_moments(ref.actor_opt, ref.actor)) < 1e-5
+        assert relative_error(nets.alpha_m, ref.alpha_opt.state[ref.log_alpha]["exp_avg"]) < 1e-5
+        # Parameters: within a thousandth of a step.
+        tolerance = 1e-3 * p.learning_rate
+        assert (nets.critic.flat - flat(ref.critic)).abs().max() < tolerance
+        assert (nets.actor.flat - flat(ref.actor)).abs().max() < tolerance
+        assert (nets.target.flat - flat(ref.target)).abs().max() < tolerance
+        assert abs(float(nets.log_alpha - ref.log_alpha.detach())) < 1e-3 * (p.alpha_learning_rate or p.learning_rate)
+    assert agent._n_updates == 4
+
+
+# --- hand-written gradients against autograd ---------------------------------
+
+
+def tiny_nets(bf16: bool = False) -> LeanNets:
+    nets = LeanNets(obs_dim=3, act_dim=2, hidden=[6, 5], seed=3, target_entropy=-2.0, init_alpha=0.7, bf16=bf16)
+    # The second action's log σ at 3, above its clamp (2) for every state
+    # and well clear of it, so the clamp's zero gradient is exercised too.
+    nets.actor.p[-2][0, :, 3] = 0.0
+    nets.actor.p[-1][0, 3] = 3.0
+    nets.actor.refresh()
+    return nets
+
+
+def batch(n: int = 7, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(n, 3, generator=g)
+    act = torch.rand(n, 2, generator=g) * 2 - 1
+    y = torch.randn(n, 1, generator=g)
+    return obs, act, y
+
+
+# fp32 gradients agree with autograd's to 3e-8 (critic) and 3e-7 (actor)
+# here (relative, in norm);
+# the bound leaves room for summation order on other CPUs.
+GRAD_TOLERANCE = 1e-5
+
+
+def test_critic_gradients_match_autograd():
+    nets = tiny_nets()
+    obs, act, y = batch()
+    nets.critic_gradients(obs, act, y)
+    params = [p.clone().requires_grad_() for p in nets.critic.p]
+    loss = 0.5 * sum(F.mse_loss(mlp(params, torch.cat([obs, act], 1), c), y) for c in range(2))
+    loss.backward()
+    assert relative_error(nets.critic.grad, flat(p.grad for p in params)) < GRAD_TOLERANCE
+
+
+def test_actor_gradients_match_autograd():
+    nets = tiny_nets()
+    obs, _, _ = batch()
+    state = nets.gen.get_state()
+    logp = nets.actor_gradients(obs, alpha=0.7)
+    gen = torch.Generator()
+    gen.set_state(state)
+    eps = torch.randn((7, 2), generator=gen)
+    params = [p.clone().requires_grad_() for p in nets.actor.p]
+    action, ref_logp = sample(params, obs, eps, 2)
+    q = torch.cat([mlp(nets.critic.p, torch.cat([obs, action], 1), c) for c in range(2)], 1)
+    loss = (0.7 * ref_logp.reshape(-1, 1) - q.min(1, keepdim=True).values).mean()
+    loss.backward()
+    grad = flat(p.grad for p in params)
+    assert relative_error(logp, ref_logp.detach()) < GRAD_TOLERANCE
+    assert relative_error(nets.actor.grad, grad) < GRAD_TOLERANCE
+    # The clamped log σ (output 3) passes no gradient to its bias; the other does.
+    assert nets.actor.g[-1][0, 3] == 0 and grad[-1] == 0 and nets.actor.g[-1][0, 2] != 0
+
+
+def test_bf16_gradients_are_close_to_fp32s():
+    obs, act, y = batch(64)
+    grads = []
+    for bf16 in (False, True):
+        nets = tiny_nets(bf16)
+        assert nets.critic.bf16 == [False, bf16, False]  # only hidden to hidden
+        nets.critic_gradients(obs, act, y)
+        grads.append(nets.critic.grad.clone())
+    assert not torch.equal(grads[0], grads[1])
+    assert relative_error(grads[1], grads[0]) < 0.05
+
+
+def test_adam_is_torchs_adam():
+    gen = torch.Generator().manual_seed(0)
+    stack = Stack(1, [4, 3], gen)
+    params = [p.clone().requires_grad_() for p in stack.p]
+    opt = torch.optim.Adam(params, lr=1e-2)
+    for _ in range(3):
+        grad = torch.randn(stack.grad.shape, generator=gen)
+        stack.grad.copy_(grad)
+        stack.adam(1e-2)
+        for p, g in zip(params, grad.split([p.numel() for p in params])):
+            p.grad = g.view_as(p).clone()
+        opt.step()
+        assert torch.equal(stack.flat, flat(params))
+
+
+# --- each setting through make_sac -------------------------------------------
+
+
+def test_net_arch_gives_the_layer_shapes():
+    agent, _ = lean(net_arch=[7, 5, 3])
+    assert agent.nets.actor.sizes == [9, 7, 5, 3, 2]  # μ and log σ of one action
+    assert agent.nets.critic.sizes == agent.nets.target.sizes == [10, 7, 5, 3, 1]
+    assert [tuple(p.shape) for p in agent.nets.critic.p[:2]] == [(2, 10, 7), (2, 7)]  # twin critics
+
+
+@pytest.mark.parametrize("init_temperature, alpha", [(0.0, 1.0), (0.2, 0.2)])
+def test_init_temperature_is_the_first_alpha(init_temperature, alpha):
+    agent, _ = lean(init_temperature=init_temperature)
+    assert float(agent.nets.log_alpha.exp()) == pytest.approx(alpha, rel=1e-6)
+
+
+@pytest.mark.parametrize("alpha_learning_rate, step", [(0.0, 3e-4), (5e-3, 5e-3)])
+def test_alpha_learning_rate_sizes_alphas_first_step(alpha_learning_rate, step):
+    # Adam's first step is lr · g / (|g| + 1e-8): lr, for any gradient ≫ 1e-8.
+    agent, _ = filled(alpha_learning_rate=alpha_learning_rate)
+    before = float(agent.nets.log_alpha)
+    agent.train(1, 8)
+    assert abs(float(agent.nets.log_alpha) - before) == pytest.approx(step, rel=1e-3)
+
+
+def test_learning_rate_sizes_the_networks_first_step():
+    agent, _ = filled(learning_rate=1e-3)
+    before = agent.nets.critic.flat.clone(), agent.nets.actor.flat.clone()
+    agent.train(1, 8)
+    assert (agent.nets.critic.flat - before[0]).abs().max() == pytest.approx(1e-3, rel=1e-3)
+    assert (agent.nets.actor.flat - before[1]).abs().max() == pytest.approx(1e-3, rel=1e-3)
+
+
+def test_tau_is_the_polyak_rate():
+    agent, _ = filled(tau=0.25)
+    target = agent.nets.target.flat.clone()
+    agent.train(1, 8)  # update 0 moves the targets
+    expected = target * 0.75 + agent.nets.critic.flat * 0.25
+    assert torch.allclose(agent.nets.target.flat, expected, rtol=0, atol=1e-7)
+
+
+def test_batch_and_buffer_size():
+    agent, p = lean(total_steps=40, batch_size=5, buffer_size=33)
+    sizes = []
+    original = agent.replay_buffer.sample
+    agent.replay_buffer.sample = lambda n, env=None: sizes.append(n) or original(n, env)
+    agent.learn(p.total_steps)
+    assert agent.replay_buffer.buffer_size == 33 and agent.replay_buffer.full  # 40 steps wrapped it
+    assert sizes == [5] * 10
+
+
+def test_learning_starts_then_train_freq_and_gradient_steps():
+    agent, p = lean(total_steps=60, learning_starts=30, train_freq=4, gradient_steps=3)
+    initial = agent.parameters_sha256()
+    calls = []
+    original = agent.train
+    agent.train = lambda gradient_steps, batch_size: calls.append((int(agent.num_timesteps), gradient_steps)) or original(gradient_steps, batch_size)
+    agent.learn(p.total_steps)
+    # The first update round after the 30 random steps, then every 4 steps.
+    assert calls == [(32, 3), (36, 3), (40, 3), (44, 3), (48, 3), (52, 3), (56, 3), (60, 3)]
+    assert agent._n_updates == 24 and agent.parameters_sha256() != initial
+    # Every gradient step stepped all three optimizers.
+    assert agent.nets.critic.t == agent.nets.actor.t == agent.nets.alpha_t == 24
+
+
+def test_nothing_learns_before_learning_starts():
+    agent, p = lean(total_steps=30, learning_starts=30)
+    initial = agent.parameters_sha256()
+    agent.learn(p.total_steps)
+    assert agent._n_updates == 0 and agent.parameters_sha256() == initial
+
+
+def test_call_counting_counts_within_one_train_call():
+    agent, _ = filled(target_update_interval=2, target_update_counting="call")
+    spy = Spy(agent)
+    agent.train(gradient_steps=3, batch_size=8)
+    agent.train(gradient_steps=3, batch_size=8)
+    assert [c["move_target"] for c in spy.calls] == [True, False, True] * 2
+
+
+def test_run_counting_counts_across_train_calls():
+    agent, _ = filled(target_update_interval=2)
+    spy = Spy(agent)
+    agent.train(gradient_steps=3, batch_size=8)
+    agent.train(gradient_steps=3, batch_size=8)
+    assert [c["move_target"] for c in spy.calls] == [True, False, True, False, True, False]
+
+
+def test_bad_specs():
+    env = make_env(ENV)
+    with pytest.raises(BadSpec, match="precision.*needs backend: lean"):
+        make_sac(env, SacParams(precision="bf16"), seed=0, device="cpu")
+    with pytest.raises(BadSpec, match="runs on the CPU"):
+        make_sac(env, SacParams(backend="lean"), seed=0, device="cuda")
+    with pytest.raises(BadSpec, match="backend"):
+        make_sac(env, SacParams(backend="jax"), seed=0, device="cpu")
+
+
+def test_bf16_runs_the_hidden_layers_in_bf16():
+    agent, _ = lean(net_arch=[8, 8], precision="bf16")
+    assert agent.nets.actor.bf16 == agent.nets.critic.bf16 == [False, True, False]
+    agent32, _ = lean(net_arch=[8, 8])
+    assert agent32.nets.critic.bf16 == [False, False, False]
+
+
+# --- hooks --------------------------------------------------------------------
+
+
+def test_relabelled_and_intrinsic_rewards_reach_the_update():
+    agent, p = lean(replay_buffer_class=OnlineReplayBuffer)
+    agent.learn(p.learning_starts)
+    buffer: OnlineReplayBuffer = agent.replay_buffer
+    spy = Spy(agent)
+    buffer.relabel(lambda x: torch.full((len(x),), 7.0))
+    agent.train(1, 8)
+    assert spy.calls[-1]["rew"].flatten().tolist() == [7.0] * 8
+    buffer.intrinsic = StateEntropy(3)
+    agent.train(1, 8)
+    entropy = spy.calls[-1]["rew"].flatten()
+    assert (entropy > 0).all() and (entropy != 7.0).all() and len(set(entropy.tolist())) > 1
+
+
+def test_hybrid_replay_reaches_the_update():
+    agent, p = lean(replay_buffer_class=OnlineReplayBuffer)
+    agent.learn(p.learning_starts)
+    buffer: OnlineReplayBuffer = agent.replay_buffer
+    buffer.recent_fraction, buffer.recent_size = 0.5, 2
+    spy = Spy(agent)
+    agent.train(1, 8)
+    newest = torch.from_numpy(buffer.observations[buffer.pos - 2 : buffer.pos, 0]).float()
+    from_newest = [bool((row == newest).all(1).any()) for row in spy.calls[-1]["obs"]]
+    assert sum(from_newest) >= 4
+
+
+def test_reset_critic_gives_a_fresh_critic_and_its_extra_updates_count():
+    agent, p = filled()
+    agent.train(5, 8)
+    actor, log_alpha, critic = agent.nets.actor.flat.clone(), agent.nets.log_alpha.clone(), agent.nets.critic.flat.clone()
+    reset_critic(agent)  # what the online loop calls
+    nets = agent.nets
+    assert not torch.equal(nets.critic.flat, critic)
+    assert torch.equal(nets.target.flat, nets.critic.flat)
+    assert nets.critic.t == 0 and not nets.critic.m.any() and not nets.critic.v.any()
+    assert torch.equal(nets.actor.flat, actor) and torch.equal(nets.log_alpha, log_alpha) and nets.actor.t == 5
+    agent.train(gradient_steps=10, batch_size=p.batch_size)  # the online loop's reset updates
+    assert agent._n_updates == 15 and nets.critic.t == 10
+
+
+def test_same_seed_same_parameters_other_seed_other_parameters():
+    shas = []
+    for seed in (0, 0, 1):
+        agent, p = lean(seed=seed, total_steps=50)
+        agent.learn(p.total_steps)
+        shas.append(parameters_sha256(agent))
+    assert shas[0] == shas[1] != shas[2]
+
+
+def worker_run(tmp_path, seed: int, **params) -> list[dict]:
+    tmp_path.mkdir(parents=True)
+    job = {
+        "protocol": 1,
+        "id": f"train.{ENV}.env_reward.s{seed}-lean",
+        "stage": "train",
+        "env": ENV,
+        "method": "env_reward",
+        "seed": seed,
+        "params": {"total_steps": 400, "learning_starts": 200, "buffer_size": 5000, "net_arch": [32, 32], "batch_size": 32, "backend": "lean", **params},
+        "threads": 1,
+        "device": "cpu",
+        "attempt": 1,
+    }
+    (tmp_path / "job.json").write_text(json.dumps(job))
+    assert worker_main(["run", str(tmp_path / "job.json")]) == 0
+    return [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_same_seed_one_thread_gives_the_same_run(tmp_path, precision):
+    runs = [worker_run(tmp_path / name, seed, precision=precision) for name, seed in (("a", 1), ("b", 1), ("c", 2))]
+    episodes = [[(e["step"], e["env_return"]) for e in run if e["event"] == "episode"] for run in runs]
+    shas = [run[-1]["summary"]["policy_sha256"] for run in runs]
+    assert episodes[0] and episodes[0] == episodes[1] and shas[0] == shas[1]
+    assert episodes[0] != episodes[2] and shas[0] != shas[2]
+    assert runs[0][-1]["summary"]["gradient_updates"] == 200
+    assert runs[0][-1]["summary"]["sac"]["backend"] == "lean"
