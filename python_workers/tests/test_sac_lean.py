@@ -24,6 +24,7 @@ from sweep_workers.protocol import BadSpec
 from sweep_workers.replay import OnlineReplayBuffer, StateEntropy
 from sweep_workers.sac import SacParams, make_sac, parameters_sha256
 from sweep_workers.sac_lean import LeanNets, LeanSAC, Stack
+from test_golden_episodes import GOLDEN, JOBS as GOLDEN_JOBS, job_spec, observed, run_worker
 
 TINY = {"learning_starts": 30, "batch_size": 8, "buffer_size": 200, "net_arch": [8, 8], "backend": "lean"}
 ENV = "inverted_double_pendulum"  # 9-dim observations, 1-dim actions
@@ -457,3 +458,47 @@ def test_same_seed_one_thread_gives_the_same_run(tmp_path, precision):
     assert episodes[0] != episodes[2] and shas[0] != shas[2]
     assert runs[0][-1]["summary"]["gradient_updates"] == 200
     assert runs[0][-1]["summary"]["sac"]["backend"] == "lean"
+
+
+# --- every method, tiny, on the lean backend ----------------------------------
+
+
+def lean_spec(name: str, run_dir, collect_artifacts) -> dict:
+    """The golden run's job (its fixes-off settings included, so its
+    schedule is the pinned one) with `backend: lean` in its SAC settings."""
+    spec = job_spec(name, run_dir, collect_artifacts)
+    params = spec["params"]
+    (params["sac"] if "sac" in params else params)["backend"] = "lean"
+    return spec
+
+
+def shape(observed: dict) -> dict:
+    """What does not depend on the backend: when episodes end and how
+    long they are, when feedback is asked and how much, how many updates."""
+    keys = ("steps", "episodes", "gradient_updates", "feedback", "queries", "reward_updates")
+    return {
+        "episodes": [(e[0], e[3], e[4]) for e in observed["episodes"]],
+        "queries": [(q[0], q[1]) for q in observed["queries"]],
+        "summary": {k: v for k, v in observed["summary"].items() if k in keys},
+    }
+
+
+@pytest.fixture(scope="module")
+def lean_collect(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("lean") / "collect"
+    return run_dir, run_worker(lean_spec("collect", run_dir, None), run_dir)
+
+
+@pytest.mark.parametrize("name", list(GOLDEN_JOBS))
+def test_every_method_runs_on_the_lean_backend(name, lean_collect, tmp_path):
+    collect_dir, collect_events = lean_collect
+    pinned = json.loads(GOLDEN.read_text())["runs"][name]["observed"]
+    if name == "collect":
+        events = collect_events
+    else:
+        events = run_worker(lean_spec(name, tmp_path, collect_dir / "artifacts"), tmp_path)
+    got = observed(events)
+    # The SB3 golden run's schedule, episode for episode, with other returns.
+    assert shape(got) == shape(pinned)
+    assert got["episodes"] != pinned["episodes"]
+    assert got["summary"]["gradient_updates"] > 0
