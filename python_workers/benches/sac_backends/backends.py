@@ -6,17 +6,16 @@ import numpy as np
 
 
 def make_torchlean(bf16=False):
-    def make(env, params, seed, device, replay_buffer_class=None):
-        from torchlean import TorchLeanSAC
+    """The lean torch backend, now `sac.backend: lean` in the workers."""
 
-        return TorchLeanSAC(
-            env, learning_rate=params.learning_rate, buffer_size=params.buffer_size,
-            learning_starts=params.learning_starts, batch_size=params.batch_size, tau=params.tau,
-            gamma=params.gamma, train_freq=params.train_freq, gradient_steps=params.gradient_steps,
-            net_arch=params.net_arch, init_temperature=params.init_temperature,
-            alpha_learning_rate=params.alpha_learning_rate, target_update_interval=params.target_update_interval,
-            replay_buffer_class=replay_buffer_class, seed=seed, bf16=bf16,
-        )
+    def make(env, params, seed, device, replay_buffer_class=None):
+        from dataclasses import replace
+
+        from sweep_workers.sac import make_sac
+
+        lean = replace(params, backend="lean", precision="bf16" if bf16 else "fp32")
+        return make_sac(env, lean, seed, device, replay_buffer_class)
+
     return make
 
 

@@ -2,7 +2,13 @@
 updates, so JIT compilation is excluded), CPU time, per-part profile,
 episode returns and a parameter hash. Prints one JSON line.
 
-python bench.py --backend sb3|sbx|lean|lean_bf16|lean_nofuse --env reacher --net 256,256 --timed 2000
+python bench.py --backend sb3|sbx|lean|lean_bf16|lean_nofuse|torch|torch_bf16 --env reacher --net 256,256 --timed 2000
+
+`torch`/`torch_bf16` is the lean torch backend the workers now have
+(`sac.backend: lean`, `sweep_workers/sac_lean.py`); `lean*` is the lean JAX
+prototype (`leansac.py`), `sbx` stock SBX: both need JAX, which the
+project's lock does not hold. `side_by_side.py` runs SB3 and the lean
+backend as a pair.
 """
 
 import pin  # noqa: F401  (first: thread pinning)
@@ -15,7 +21,7 @@ import resource
 import sys
 import time
 
-sys.path.insert(0, "<checkout>/python_workers")
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))  # python_workers/
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--backend", required=True)
@@ -85,24 +91,11 @@ elif b.startswith("sbx"):
                 h.update(np.asarray(leaf).tobytes())
         return h.hexdigest()
 elif b.startswith("torch"):
-    from torchlean import TorchLeanSAC
+    from dataclasses import replace
 
-    agent = TorchLeanSAC(
-        env,
-        learning_rate=params.learning_rate,
-        buffer_size=params.buffer_size,
-        learning_starts=params.learning_starts,
-        batch_size=params.batch_size,
-        tau=params.tau,
-        gamma=params.gamma,
-        train_freq=params.train_freq,
-        gradient_steps=params.gradient_steps,
-        net_arch=net,
-        target_update_interval=params.target_update_interval,
-        seed=args.seed,
-        bf16="bf16" in b,
-    )
-    sha = agent.parameters_sha256
+    lean = replace(params, backend="lean", precision="bf16" if "bf16" in b else "fp32")
+    agent = make_sac(env, lean, seed=args.seed, device="cpu")
+    sha = lambda: parameters_sha256(agent)  # noqa: E731
 else:
     from leansac import LeanSAC
 
