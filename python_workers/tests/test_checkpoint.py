@@ -32,6 +32,7 @@ JOBS = {
         },
     ),
     "env_reward-lean": ("env_reward", "inverted_double_pendulum", LEAN),
+    "env_reward-lean-bf16": ("env_reward", "inverted_double_pendulum", {**LEAN, "precision": "bf16"}),
     # State entropy from step 200; queries once the first 1000-step episode
     # is in, at 1000 (then the critic reset and its 20 updates), 1400, 1800.
     "pebble-lean": (
