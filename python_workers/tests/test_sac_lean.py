@@ -361,6 +361,20 @@ def test_run_counting_counts_across_train_calls():
     assert [c["move_target"] for c in spy.calls] == [True, False, True, False, True, False]
 
 
+def test_every_sac_setting_is_wired_into_the_lean_backend():
+    # A new SacParams field must reach `sac._make_lean` as well as SB3's
+    # construction (and get a case in SETTINGS or a test here); then add it.
+    from dataclasses import fields
+
+    wired = {
+        "learning_starts", "batch_size", "buffer_size", "learning_rate", "gamma", "tau", "train_freq",
+        "gradient_steps", "net_arch", "init_temperature", "alpha_learning_rate", "target_update_interval",
+        "target_update_counting", "backend", "precision",
+    }
+    loop = {"total_steps", "total_episodes", "checkpoint_seconds"}  # read by the stages' loops, not by SAC
+    assert {f.name for f in fields(SacParams)} == wired | loop
+
+
 def test_bad_specs():
     env = make_env(ENV)
     with pytest.raises(BadSpec, match="precision.*needs backend: lean"):
