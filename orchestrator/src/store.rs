@@ -412,6 +412,28 @@ impl Store {
             n += 1;
         };
         fs::create_dir_all(&dest).map_err(io_err(&dest))?;
+        // The earlier attempts' evidence goes along: the fresh status
+        // numbers attempts from 1 again and would archive over them.
+        if let Ok(entries) = fs::read_dir(&attempts) {
+            for entry in entries.flatten() {
+                let name = entry.file_name();
+                if name.to_str().is_some_and(|n| n.parse::<u32>().is_ok()) {
+                    let to = dest.join("attempts").join(&name);
+                    fs::create_dir_all(dest.join("attempts")).map_err(io_err(&dest))?;
+                    fs::rename(entry.path(), &to).map_err(io_err(&entry.path()))?;
+                }
+            }
+        }
+        // So do the artifacts; a checkpoint stays, to resume from.
+        if let Ok(entries) = fs::read_dir(run.join("artifacts")) {
+            for entry in entries.flatten() {
+                if entry.file_name() != "checkpoint" {
+                    let to = dest.join("artifacts").join(entry.file_name());
+                    fs::create_dir_all(dest.join("artifacts")).map_err(io_err(&dest))?;
+                    fs::rename(entry.path(), &to).map_err(io_err(&entry.path()))?;
+                }
+            }
+        }
         for name in [
             "status.json",
             "job.json",

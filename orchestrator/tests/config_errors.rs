@@ -358,7 +358,7 @@ fn a_bad_parameter_from_set_is_named_as_the_set() {
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(
         err.contains(
-            "--set: key `params.batch_sise=64`: unknown parameter for method `env_reward`"
+            "--set #1 (params.batch_sise=64): key `params.batch_sise`: unknown parameter for method `env_reward`"
         ),
         "{err}"
     );

@@ -101,7 +101,8 @@ pub(crate) fn load(args: &ExperimentArgs) -> Result<Loaded, Error> {
     if exp.worker == config::Worker::Default
         && let Some(Ok(catalog)) = project.as_ref().map(|p| p.catalog())
     {
-        config::params::check_plan(&exp, &plan, &catalog.params)?;
+        // What this command would run: `--only`'s jobs and their needs.
+        config::params::check_plan(&exp, &plan.select(&only), &catalog.params)?;
     }
     let store = Store::new(store_dir(args.store.as_deref(), &exp.name));
     Ok(Loaded {

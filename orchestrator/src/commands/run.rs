@@ -288,6 +288,7 @@ fn run_on_slurm(
             grace: ctx.grace,
             usr1: false,
             events: None,
+            deadline: false,
         });
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
         let (cancel_store, cancel_ids) = (store.clone(), ids.clone());

@@ -88,6 +88,7 @@ pub fn task(args: TaskArgs) -> Result<i32, Error> {
             grace: ctx.grace,
             usr1: true,
             events: None,
+            deadline: true,
         });
         let cancel_rx = signals.subscribe();
         let (tx, rx) = mpsc::unbounded_channel();

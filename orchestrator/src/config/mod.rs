@@ -271,10 +271,6 @@ impl Experiment {
     }
 }
 
-/// Reads, overrides and validates an experiment file.
-///
-/// `catalog` is consulted only when the file uses the default worker: then
-/// environment, method and stage names must be ones the workers implement.
 /// The file as text, reading no more than [`yaml::MAX_BYTES`] of it; a
 /// byte that is not UTF-8 is named by its position.
 pub fn read_text(path: &Path, what: &str) -> Result<String, (Option<Pos>, String)> {
@@ -304,6 +300,10 @@ pub fn read_text(path: &Path, what: &str) -> Result<String, (Option<Pos>, String
     })
 }
 
+/// Reads, overrides and validates an experiment file.
+///
+/// `catalog` is consulted only when the file uses the default worker: then
+/// environment, method and stage names must be ones the workers implement.
 pub fn load(
     path: &Path,
     sets: &[String],
@@ -369,8 +369,6 @@ pub fn load(
     }
 }
 
-/// Applies `a.b.c=value` to the tree before validation, so overrides are
-/// checked exactly like the file itself.
 /// `--set params.a.b=VALUE` as a patch `{a: {b: VALUE}}`.
 fn param_set(key: &str, value: &str, set: &str, index: usize) -> Result<Params, ConfigError> {
     let error = |message: String| ConfigError {
@@ -398,6 +396,8 @@ fn param_set(key: &str, value: &str, set: &str, index: usize) -> Result<Params, 
     }
 }
 
+/// Applies `a.b.c=value` to the tree before validation, so overrides are
+/// checked exactly like the file itself.
 fn apply_set(root: &mut Node, set: &str, index: usize) -> Result<(), ConfigError> {
     let error = |message: String, hint: Option<String>| ConfigError {
         source: format!("--set #{index} ({set})"),

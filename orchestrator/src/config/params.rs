@@ -18,7 +18,7 @@ use serde_json::Value as Json;
 
 use super::yaml::{self, Node, Pos, Value};
 use super::{ConfigError, ConfigErrors, Experiment, did_you_mean};
-use crate::plan::Plan;
+use crate::plan::Job;
 
 /// One parameter of a job kind.
 #[derive(Debug, Clone, Deserialize)]
@@ -172,17 +172,17 @@ fn describe(value: &Json) -> &'static str {
     }
 }
 
-/// Every job of `plan` checked against `schemas`; each problem reported
+/// Every job of `jobs` checked against `schemas`; each problem reported
 /// once, at the first place in the file that sets that key, with the jobs
 /// it affects.
-pub fn check_plan(exp: &Experiment, plan: &Plan, schemas: &Schemas) -> Result<(), ConfigErrors> {
+pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<(), ConfigErrors> {
     // (kind, path, message) → (hint, the jobs it reaches).
     type Found = BTreeMap<(String, Vec<String>, String), (Option<String>, Vec<String>)>;
     let mut found = Found::new();
     // Jobs that differ only in seed or env share their params: check once.
     let mut checked: std::collections::HashMap<(String, String), Vec<Problem>> =
         std::collections::HashMap::new();
-    for job in &plan.jobs {
+    for job in jobs {
         let kind = kind_of(&job.stage, job.worker_method.as_deref());
         let Some(fields) = schemas.get(&kind) else {
             continue;
@@ -209,11 +209,21 @@ pub fn check_plan(exp: &Experiment, plan: &Plan, schemas: &Schemas) -> Result<()
         .map(|((kind, path, message), (hint, jobs))| {
             // A `--set params.…` wins over the file, so it is the culprit.
             let from_set = holds(&exp.param_sets, &path)
-                .then(|| exp.sets.iter().rev().find(|s| set_names(s, &path)))
+                .then(|| {
+                    exp.sets
+                        .iter()
+                        .enumerate()
+                        .rev()
+                        .find(|(_, s)| set_names(s, &path))
+                })
                 .flatten();
             let (source, pos, key) = match (from_set, tree.as_ref().and_then(|t| locate(t, &path)))
             {
-                (Some(set), _) => ("--set".to_string(), None, set.clone()),
+                (Some((i, set)), _) => (
+                    format!("--set #{} ({set})", i + 1),
+                    None,
+                    format!("params.{}", path.join(".")),
+                ),
                 (None, Some((pos, key))) => (source.clone(), Some(pos), key),
                 (None, None) => (source.clone(), None, format!("params.{}", path.join("."))),
             };
@@ -261,7 +271,9 @@ fn set_names(set: &str, path: &[String]) -> bool {
         .iter()
         .map(|p| p.split('[').next().unwrap_or(p))
         .collect();
-    key.ends_with(&bare.join("."))
+    // The set names the parameter or a mapping above it.
+    let full = format!("params.{}", bare.join("."));
+    full == key || full.starts_with(&format!("{key}."))
 }
 
 /// The first place in the file, in reading order, where a `params` mapping

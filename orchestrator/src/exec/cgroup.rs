@@ -66,6 +66,16 @@ impl JobGroup {
             if std::fs::write(group.dir.join(file), bytes.to_string()).is_err() {
                 return None;
             }
+            // Swap counts too, else a host with swap pages the job out
+            // instead of stopping it (best effort: absent without swap
+            // accounting).
+            let _ = match version {
+                Version::V1 => std::fs::write(
+                    group.dir.join("memory.memsw.limit_in_bytes"),
+                    bytes.to_string(),
+                ),
+                Version::V2 => std::fs::write(group.dir.join("memory.swap.max"), "0"),
+            };
         }
         Some(group)
     }

@@ -76,6 +76,7 @@ impl LocalExecutor {
             grace: ctx.grace,
             usr1: false,
             events: Some(events.clone()),
+            deadline: true,
         });
         let cancel_rx = signals.subscribe();
 

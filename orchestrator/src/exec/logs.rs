@@ -79,9 +79,17 @@ async fn copy(
     let mut total = 0u64;
     let mut buf = vec![0u8; 64 << 10];
     let mut deadline: Option<tokio::time::Instant> = None;
+    let mut failed = None;
     loop {
         let n = tokio::select! {
-            read = source.read(&mut buf) => read?,
+            read = source.read(&mut buf) => match read {
+                Ok(n) => n,
+                // The tail (the traceback) is still written below.
+                Err(e) => {
+                    failed = Some(e);
+                    break;
+                }
+            },
             _ = &mut stopped, if deadline.is_none() => {
                 deadline = Some(tokio::time::Instant::now() + DRAIN);
                 continue;
@@ -116,7 +124,10 @@ async fn copy(
     file.write_all(a)?;
     file.write_all(b)?;
     file.flush()?;
-    Ok(total)
+    match failed {
+        Some(e) => Err(e),
+        None => Ok(total),
+    }
 }
 
 async fn sleep_until(deadline: Option<tokio::time::Instant>) {

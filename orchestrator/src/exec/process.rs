@@ -33,6 +33,9 @@ pub struct Spawned {
     pub child: Child,
     pub pid: u32,
     group_killed: bool,
+    /// Whether `pid` is in the live-group registry (taken out once the
+    /// worker is reaped, so a reused pid is never signalled or removed).
+    registered: bool,
     /// The copiers of its stdout and stderr into their (capped) files.
     logs: Vec<Copier>,
     /// Its memory cgroup, where the kernel offers one (see `cgroup`).
@@ -46,7 +49,9 @@ impl Drop for Spawned {
             signal_group(self.pid, nix::sys::signal::Signal::SIGKILL);
             let _ = self.child.start_kill();
         }
-        live_groups().remove(&self.pid);
+        if self.registered {
+            live_groups().remove(&self.pid);
+        }
     }
 }
 
@@ -150,6 +155,7 @@ pub fn spawn(
         child,
         pid,
         group_killed: false,
+        registered: true,
         logs,
         group,
     })
@@ -248,6 +254,10 @@ pub async fn kill_group(spawned: &mut Spawned) {
     // Descendants that left the process group are still in the cgroup.
     if let Some(group) = &spawned.group {
         group.kill_members();
+    }
+    if spawned.registered && matches!(spawned.child.try_wait(), Ok(Some(_))) {
+        live_groups().remove(&spawned.pid);
+        spawned.registered = false;
     }
     spawned.group_killed = true;
 }

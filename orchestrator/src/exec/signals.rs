@@ -28,6 +28,10 @@ pub struct Options {
     pub usr1: bool,
     /// Where `Stopping` events go, for the progress output.
     pub events: Option<mpsc::UnboundedSender<RunEvent>>,
+    /// Whether the first stop arms the `grace + 5 s` deadline. The Slurm
+    /// follower does not: after `scancel` it waits for the tasks, whose
+    /// own stops take Slurm's KillWait; a second Ctrl-C leaves them.
+    pub deadline: bool,
 }
 
 /// Installed signal handlers and the cancel level they raise; dropping it
@@ -41,6 +45,7 @@ struct Shared {
     cancel: watch::Sender<Cancel>,
     warned: AtomicBool,
     armed: AtomicBool,
+    deadline: bool,
     grace: Duration,
     events: Option<mpsc::UnboundedSender<RunEvent>>,
 }
@@ -52,6 +57,7 @@ impl Signals {
             cancel: watch::channel(Cancel::None).0,
             warned: AtomicBool::new(false),
             armed: AtomicBool::new(false),
+            deadline: options.deadline,
             grace: options.grace,
             events: options.events,
         });
@@ -97,7 +103,7 @@ impl Shared {
         if rose && let Some(events) = &self.events {
             let _ = events.send(RunEvent::Stopping(level));
         }
-        if !self.armed.swap(true, Ordering::SeqCst) {
+        if self.deadline && !self.armed.swap(true, Ordering::SeqCst) {
             arm_deadline(self.grace + DEADLINE_MARGIN, exit_code);
         }
     }
@@ -119,11 +125,18 @@ fn arm_deadline(after: Duration, exit_code: i32) {
     std::thread::spawn(move || {
         std::thread::sleep(after);
         let killed = process::kill_all_groups();
-        eprintln!(
-            "sweep: still not stopped {:.0}s after the stop began; killed {killed} worker group(s) and exiting\n  hint: run the same command again to resume",
+        let message = format!(
+            "sweep: still not stopped {:.0}s after the stop began; killed {killed} worker group(s) and exiting\n  hint: run the same command again to resume\n",
             after.as_secs_f64()
         );
-        std::process::exit(exit_code);
+        // Not eprintln! (another thread may hold stderr's lock, blocked on a
+        // full pipe) and not exit (it runs destructors and flushes): a
+        // best-effort write, then _exit.
+        // SAFETY: write and _exit on a valid buffer.
+        unsafe {
+            nix::libc::write(2, message.as_ptr().cast(), message.len());
+            nix::libc::_exit(exit_code);
+        }
     });
 }
 
@@ -176,6 +189,7 @@ mod tests {
             grace: Duration::from_secs(3600),
             usr1: false,
             events: Some(tx),
+            deadline: false,
         });
         let cancel = signals.subscribe();
         signals.stop(Cancel::Graceful, 3);
