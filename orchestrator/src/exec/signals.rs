@@ -61,7 +61,11 @@ impl Signals {
             grace: options.grace,
             events: options.events,
         });
-        let task = tokio::spawn(listen(shared.clone(), options.usr1));
+        // Registered here, before anything starts a worker, not in the
+        // task: a signal between the worker's start and the task's first
+        // poll would otherwise get its default action (USR1's: terminate).
+        let streams = Streams::register(options.usr1);
+        let task = tokio::spawn(listen(shared.clone(), streams));
         Signals { shared, task }
     }
 
@@ -140,21 +144,48 @@ fn arm_deadline(after: Duration, exit_code: i32) {
     });
 }
 
-async fn listen(shared: Arc<Shared>, usr1: bool) {
+/// The signal streams a dispatcher listens to.
+struct Streams {
+    #[cfg(unix)]
+    int: Option<tokio::signal::unix::Signal>,
+    #[cfg(unix)]
+    term: Option<tokio::signal::unix::Signal>,
+    /// Without USR1 asked for, its default action (terminate) stays.
+    #[cfg(unix)]
+    warn: Option<tokio::signal::unix::Signal>,
+}
+
+impl Streams {
+    fn register(usr1: bool) -> Streams {
+        #[cfg(unix)]
+        {
+            use tokio::signal::unix::{SignalKind, signal};
+            Streams {
+                int: signal(SignalKind::interrupt()).ok(),
+                term: signal(SignalKind::terminate()).ok(),
+                warn: usr1
+                    .then(|| signal(SignalKind::user_defined1()).ok())
+                    .flatten(),
+            }
+        }
+        #[cfg(not(unix))]
+        {
+            let _ = usr1;
+            Streams {}
+        }
+    }
+}
+
+async fn listen(shared: Arc<Shared>, streams: Streams) {
     #[cfg(unix)]
     {
-        use tokio::signal::unix::{SignalKind, signal};
-        let (Ok(mut int), Ok(mut term)) = (
-            signal(SignalKind::interrupt()),
-            signal(SignalKind::terminate()),
-        ) else {
+        let Streams {
+            int,
+            term,
+            mut warn,
+        } = streams;
+        let (Some(mut int), Some(mut term)) = (int, term) else {
             return;
-        };
-        // Without USR1 asked for, its default action (terminate) stays.
-        let mut warn = if usr1 {
-            signal(SignalKind::user_defined1()).ok()
-        } else {
-            None
         };
         loop {
             tokio::select! {
@@ -170,7 +201,7 @@ async fn listen(shared: Arc<Shared>, usr1: bool) {
     }
     #[cfg(not(unix))]
     {
-        let _ = usr1;
+        let _ = streams;
         while tokio::signal::ctrl_c().await.is_ok() {
             shared.escalate();
         }
