@@ -29,23 +29,23 @@ fn wait_with_limit(child: &mut std::process::Child, limit: Duration) -> Option<i
     }
 }
 
-fn sweep_in_background(sb: &Sandbox, store: &Path) -> std::process::Child {
-    sb.cmd(&[
+/// `sweep run exp.yaml --store STORE --progress plain EXTRA…`, its output
+/// captured.
+fn sweep_in_background(sb: &Sandbox, store: &Path, extra: &[&str]) -> std::process::Child {
+    let mut args = vec![
         "run",
         "exp.yaml",
         "--store",
         store.to_str().unwrap(),
-        "--jobs",
-        "2",
-        "--grace",
-        "2",
         "--progress",
         "plain",
-    ])
-    .stdout(Stdio::piped())
-    .stderr(Stdio::piped())
-    .spawn()
-    .unwrap()
+    ];
+    args.extend_from_slice(extra);
+    sb.cmd(&args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
 }
 
 fn output_of(child: std::process::Child) -> String {
@@ -130,7 +130,7 @@ fn a_full_disk_ends_the_sweep_with_exit_3_and_a_rerun_finishes() {
     let sb = Sandbox::new();
     sb.experiment(TWO_JOBS);
     let store = fs.path().join("store");
-    let mut child = sweep_in_background(&sb, &store);
+    let mut child = sweep_in_background(&sb, &store, &["--jobs", "2", "--grace", "2"]);
     wait_until("both workers", Duration::from_secs(20), || {
         store.join("runs").is_dir()
             && std::fs::read_dir(store.join("runs"))
@@ -192,21 +192,7 @@ fn an_immutable_run_directory_ends_the_sweep_and_a_rerun_finishes() {
         "name: t\nseeds: [0, 1]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 1}\nretry: {retries: 0}\n{worker}\n",
     );
     let store = sb.store();
-    let mut child = sb
-        .cmd(&[
-            "run",
-            "exp.yaml",
-            "--store",
-            store.to_str().unwrap(),
-            "--jobs",
-            "1",
-            "--progress",
-            "plain",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = sweep_in_background(&sb, &store, &["--jobs", "1"]);
     wait_until("the first worker", Duration::from_secs(20), || {
         store.join("runs").is_dir() && sb.run_dirs().iter().any(|d| d.join("pid").exists())
     });

@@ -127,14 +127,7 @@ def make_sac(env: gym.Env, params: SacParams, seed: int, device: str, replay_buf
     agent = _SAC(
         "MlpPolicy",
         env,
-        learning_rate=params.learning_rate,
-        buffer_size=params.buffer_size,
-        learning_starts=params.learning_starts,
-        batch_size=params.batch_size,
-        tau=params.tau,
-        gamma=params.gamma,
-        train_freq=params.train_freq,
-        gradient_steps=params.gradient_steps,
+        **_loop_settings(params),
         policy_kwargs={"net_arch": list(params.net_arch)},
         ent_coef=f"auto_{params.init_temperature}" if params.init_temperature > 0 else "auto",
         target_update_interval=1 if by_run else params.target_update_interval,
@@ -148,19 +141,26 @@ def make_sac(env: gym.Env, params: SacParams, seed: int, device: str, replay_buf
     return agent
 
 
+def _loop_settings(params: SacParams) -> dict:
+    """The settings both backends take under SB3's names."""
+    return {
+        "learning_rate": params.learning_rate,
+        "buffer_size": params.buffer_size,
+        "learning_starts": params.learning_starts,
+        "batch_size": params.batch_size,
+        "tau": params.tau,
+        "gamma": params.gamma,
+        "train_freq": params.train_freq,
+        "gradient_steps": params.gradient_steps,
+    }
+
+
 def _make_lean(env: gym.Env, params: SacParams, seed: int, device: str, replay_buffer_class, by_run: bool) -> LeanSAC:
     if device != "cpu":
         raise BadSpec(f"params.backend: lean runs on the CPU, the job asks for {device!r}; use backend: sb3")
     return LeanSAC(
         env,
-        learning_rate=params.learning_rate,
-        buffer_size=params.buffer_size,
-        learning_starts=params.learning_starts,
-        batch_size=params.batch_size,
-        tau=params.tau,
-        gamma=params.gamma,
-        train_freq=params.train_freq,
-        gradient_steps=params.gradient_steps,
+        **_loop_settings(params),
         net_arch=list(params.net_arch),
         init_temperature=params.init_temperature if params.init_temperature > 0 else 1.0,  # SB3's "auto"
         alpha_learning_rate=params.alpha_learning_rate,
