@@ -38,9 +38,18 @@ pub enum Cmd {
     /// Create (if needed) the workers' Python environment and print its
     /// interpreter.
     Setup,
+    /// Print the shell's completion script, e.g. `source <(sweep completions bash)`.
+    Completions(CompletionsArgs),
     /// Run one task of a Slurm array (what the batch scripts call).
     #[command(hide = true)]
     Task(TaskArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CompletionsArgs {
+    /// The shell to complete for.
+    #[arg(value_enum)]
+    pub shell: clap_complete::Shell,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

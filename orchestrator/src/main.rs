@@ -13,6 +13,7 @@ fn main() {
         Cmd::Audit(args) => commands::audit(args),
         Cmd::Cancel(args) => commands::cancel(args),
         Cmd::Setup => commands::setup(),
+        Cmd::Completions(args) => commands::completions(args),
         Cmd::Task(args) => commands::task(args),
     };
     match result {

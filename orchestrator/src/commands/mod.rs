@@ -10,6 +10,7 @@
 mod audit;
 mod cancel;
 mod clean;
+mod completions;
 mod plan;
 mod report;
 mod run;
@@ -21,6 +22,7 @@ use std::path::{Path, PathBuf};
 pub use audit::audit;
 pub use cancel::cancel;
 pub use clean::clean;
+pub use completions::completions;
 pub use plan::plan;
 pub use report::report;
 pub use run::run;
