@@ -1,7 +1,7 @@
 # The paper's offline comparison in miniature: R4 vs RbRL vs SAC on the
 # true reward, on Reacher and InvertedDoublePendulum, 5 seeds, sized to
 # finish within 2 hours on 2 cores (about 1.9 h from the measured job
-# times in the README, which also has the results). It
+# times in docs/results.md, which also has the results). It
 # aims to show the direction of the paper's result, not its numbers:
 # SAC runs are 20k steps against the paper's 250k-650k.
 #

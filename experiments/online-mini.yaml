@@ -1,7 +1,7 @@
 # The paper's online comparison in miniature: R4 against PEBBLE, SURF, QPA
 # and RbRL with simulated feedback, and SAC on the true reward, on
 # walker_stand and walker_walk, 3 seeds: 36 runs sized for 2 CPU cores
-# within 2 hours (the README has the measured time and the numbers). It
+# within 2 hours (docs/results.md has the measured time and the numbers). It
 # aims to show the direction of the paper's result, not its numbers.
 #
 # What differs from experiments/paper/online.yaml, and why (CPU time):

@@ -1,5 +1,5 @@
 # `sweep audit claims experiments/claims/example.yaml`: printed comparisons
-# checked against their own summary statistics. Rows 1-2 are the README's
+# checked against their own summary statistics. Rows 1-2 are docs/results.md's
 # offline-mini results as printed there (5 seeds per method); rows 3-4 are
 # constructed to show what an inconsistent row looks like.
 comparisons:

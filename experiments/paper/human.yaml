@@ -20,7 +20,7 @@ seeds: {count: 5}
 envs: [reacher, hopper]
 params:
   # Where the paper's text and the code behind its printed numbers differ
-  # (README, "Paper text vs reference code"), every such choice follows the
+  # (docs/methods.md, "Paper text vs reference code"), every such choice follows the
   # text; `--set params.protocol=reference` follows the code instead (IRLL/R4;
   # each baseline's own code). No choice is set on its own in this file.
   protocol: paper

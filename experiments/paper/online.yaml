@@ -40,7 +40,7 @@ envs: [walker_walk, walker_stand, cheetah_run, quadruped_walk, quadruped_run, hu
 methods: [r4_online, pebble, surf, qpa, rbrl_online, env_reward]
 params:
   # Where the paper's text and the code behind its printed numbers differ
-  # (README, "Paper text vs reference code"), every such choice follows the
+  # (docs/methods.md, "Paper text vs reference code"), every such choice follows the
   # text; `--set params.protocol=reference` follows the code instead (IRLL/R4;
   # each baseline's own code). No choice is set on its own in this file.
   protocol: paper

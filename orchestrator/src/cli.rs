@@ -321,7 +321,7 @@ pub enum AuditCmd {
 
 #[derive(Debug, Args)]
 pub struct ClaimsArgs {
-    /// The claims file (YAML; see the README).
+    /// The claims file (YAML; see docs/audit.md).
     pub file: PathBuf,
     /// Print JSON instead of the Markdown table.
     #[arg(long)]

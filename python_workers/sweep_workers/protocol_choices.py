@@ -15,7 +15,7 @@ once:
 A choice set on its own in the job's params (by any layer of the file or
 by `--set`) beats `protocol`. `resolve` applies the table after a job's
 params are parsed; `CHOICES` is the one place the mapping lives (the
-README's table "Paper text vs reference code" is written from it, and a
+table "Paper text vs reference code" in docs/methods.md is written from it, and a
 test checks the two agree).
 """
 

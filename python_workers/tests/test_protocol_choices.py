@@ -95,9 +95,9 @@ def test_a_choice_of_another_setting_is_left_alone():
     assert resolve(params_module.parse(cls, given), given, "env_reward/offline").init_temperature == 0.1
 
 
-def test_the_readme_table_lists_every_choice():
-    readme = (ROOT / "README.md").read_text()
-    table = readme.split("### Paper text vs reference code", 1)[1].split("\n#", 1)[0]
+def test_the_docs_table_lists_every_choice():
+    methods = (ROOT / "docs" / "methods.md").read_text()
+    table = methods.split("## Paper text vs reference code", 1)[1].split("\n#", 1)[0]
     for choice in CHOICES:
         for path in set(choice.paths.values()):
             assert f"`{path}`" in table, (choice.name, path)

@@ -1,6 +1,6 @@
 //! The subcommands, each a function from parsed arguments to an exit code.
 //!
-//! Exit codes (also in the README):
+//! Exit codes (also in docs/reference.md):
 //! 0 everything asked for is done; 1 a job failed or was skipped;
 //! 2 bad input (experiment file, `--set`, `--only`); 3 store problem
 //! (locked, another experiment's, unreadable); 4 the Python environment

@@ -2,7 +2,7 @@
 //!
 //! [`load`] reads a YAML file into an [`Experiment`] or returns *every*
 //! problem it found, each with file, line, column and key. The only other
-//! YAML sweep reads is a claims file (`audit::claims`), with the same tree. The schema is documented in the README; in short:
+//! YAML sweep reads is a claims file (`audit::claims`), with the same tree. The schema is documented in docs/reference.md; in short:
 //!
 //! ```yaml
 //! name: smoke
@@ -332,7 +332,7 @@ pub fn load(
     let mut param_sets = Params::new();
     for (i, set) in sets.iter().enumerate() {
         let result = match set.split_once('=') {
-            // A parameter wins over every layer of the file (README:
+            // A parameter wins over every layer of the file (docs/guide.md:
             // params < stage < env < method < overrides < --set).
             Some((key, value)) if key.starts_with("params.") => param_set(key, value, set, i + 1)
                 .map(|patch| crate::plan::merge(&mut param_sets, &patch)),
