@@ -1,10 +1,10 @@
 """Checkpoints, so that a stopped SAC run resumes where it stopped.
 
-A checkpoint is one pickle of everything a run changes as it goes: the SB3
-agent with its environments and replay buffer, the callback with the
+A checkpoint is one pickle of everything a run changes as it goes: the SAC
+backend with its agent, environments and replay buffer, the loop with the
 method's state (for online methods: reward models, teacher, labels,
 schedule), and the global RNG states. It is taken between environment
-steps, at a rollout's start (the last step's transition stored and trained
+steps, at a round's start (the last step's transition stored and trained
 on, the next not begun), so a resumed run continues bit for bit
 (`tests/test_checkpoint.py`). Beside it go the events written up to then;
 the resumed attempt's `events.jsonl` starts with them (`protocol`).
@@ -32,8 +32,8 @@ from typing import Callable
 
 import numpy as np
 import torch
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
+from .sac_backend import train
 from .protocol import Checkpointed, Events, Job, TemporaryFailure, latest_checkpoint
 
 
@@ -79,7 +79,7 @@ class Checkpoints:
     def save(self, state: dict) -> None:
         began = time.monotonic()
         state["seconds"] = self.seconds_before + began - self.started
-        step = int(state["agent"].num_timesteps)
+        step = state["sac"].steps
         name = f"step-{step}"
         target = self.root / name
         tmp = self.root / f".{name}.tmp"
@@ -101,37 +101,25 @@ class Checkpoints:
         self.saved_at = time.monotonic()
         self.events.emit("checkpoint", step=step, seconds=round(time.monotonic() - began, 3))
 
-    def callback(self, state: dict) -> BaseCallback:
-        return _SaveBetweenSteps(self, state)
-
-
-class _SaveBetweenSteps(BaseCallback):
-    def __init__(self, checkpoints: Checkpoints, state: dict):
-        super().__init__()
-        self.checkpoints, self.state = checkpoints, state
-        self.first = True
-
-    def _on_rollout_start(self) -> None:
-        c = self.checkpoints
-        # The first rollout of an attempt starts where the checkpoint was taken.
-        if self.first:
-            self.first = False
+    def before_round(self, state: dict, first: bool) -> None:
+        """At a round's start (the last step's transition stored and
+        trained on, the next not begun): save when due or asked to stop."""
+        # The first round of an attempt starts where the checkpoint was taken.
+        if first:
             return
-        due = c.every > 0 and time.monotonic() - c.saved_at >= c.every
-        if c.stop_requested or due:
-            c.save(self.state)
-            if c.stop_requested:
-                raise Checkpointed(f"at step {self.model.num_timesteps}")
-
-    def _on_step(self) -> bool:
-        return True
+        due = self.every > 0 and time.monotonic() - self.saved_at >= self.every
+        if self.stop_requested or due:
+            self.save(state)
+            if self.stop_requested:
+                raise Checkpointed(f"at step {state['sac'].steps}")
 
 
 def run_sac(job: Job, events: Events, build: Callable[[], dict], total_steps: int, every_seconds: float) -> dict:
-    """Trains `state["agent"]` with `state["callback"]` to `total_steps`,
-    where `state = build()` — or, when the run has a checkpoint, the state
-    saved in it. Returns the state, with `seconds`: training's wall time
-    over all attempts.
+    """Trains `state["sac"]` (a `SacBackend`) to `total_steps` with
+    `state["loop"]`'s `after_step` and, if it has one, `after_round`
+    (`sac_backend.train`), where `state = build()` — or, when the run has a
+    checkpoint, the state saved in it. Returns the state, with `seconds`:
+    training's wall time over all attempts.
 
     `build` must make every object the run changes; what it returns is what
     a checkpoint holds (shared references stay shared)."""
@@ -141,8 +129,8 @@ def run_sac(job: Job, events: Events, build: Callable[[], dict], total_steps: in
         state = build()
         state["seconds"] = 0.0
     else:
-        events.emit("resumed", step=int(state["agent"].num_timesteps))
-    agent = state["agent"]
+        events.emit("resumed", step=state["sac"].steps)
+    sac, loop = state["sac"], state["loop"]
     checkpoints.seconds_before = state["seconds"]
 
     def on_term(signum, frame):
@@ -151,10 +139,12 @@ def run_sac(job: Job, events: Events, build: Callable[[], dict], total_steps: in
     previous = signal.signal(signal.SIGTERM, on_term)
     started = checkpoints.started = time.monotonic()
     try:
-        agent.learn(
-            total_timesteps=max(0, total_steps - agent.num_timesteps),
-            callback=CallbackList([state["callback"], checkpoints.callback(state)]),
-            reset_num_timesteps=agent.num_timesteps == 0,
+        train(
+            sac,
+            total_steps,
+            loop.after_step,
+            getattr(loop, "after_round", None),
+            lambda first: checkpoints.before_round(state, first),
         )
     finally:
         signal.signal(signal.SIGTERM, previous)

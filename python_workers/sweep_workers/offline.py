@@ -25,7 +25,8 @@ from .protocol_choices import ProtocolName
 from .raters import PAPER_BINS, RatedSet, add_label_noise, balanced_sample, classify, edge_members, equal_width_edges
 from .reward_models import Scaled, make_reward_model
 from .checkpoint import run_sac
-from .sac import EpisodeLogger, SacParams, describe, make_sac, parameters_sha256
+from .sac import SacParams, describe
+from .sac_backend import EpisodeLog, make_backend
 from .wrappers import LearnedReward
 
 
@@ -239,12 +240,12 @@ def run(job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn:
     def build() -> dict:
         model, info = rate_and_learn_reward(job, events, params, sample, loss_fn)
         env = LearnedReward(Monitor(make_env(job.env)), model)
-        agent = make_sac(env, params.sac, seed=job.seed + params.eval_seed_offset, device=job.device)
-        logger = EpisodeLogger(events, params.sac.total_steps, params.sac.total_episodes)
-        return {"agent": agent, "callback": logger, "reward_model": model, "info": info}
+        sac = make_backend(env, params.sac, seed=job.seed + params.eval_seed_offset, device=job.device)
+        logger = EpisodeLog(events, params.sac.total_steps, params.sac.total_episodes)
+        return {"sac": sac, "loop": logger, "reward_model": model, "info": info}
 
     state = run_sac(job, events, build, params.sac.total_steps, params.sac.checkpoint_seconds)
-    agent, logger, model, info = state["agent"], state["callback"], state["reward_model"], state["info"]
+    sac, logger, model, info = state["sac"], state["loop"], state["reward_model"], state["info"]
     true, learned = np.array(logger.returns), np.array(logger.learned_returns)
     np.savez_compressed(job.artifacts / "tac_pairs.npz", env_return=true, learned_return=learned)
     torch.save(model.state_dict(), job.artifacts / "reward_model.pt")
@@ -258,9 +259,9 @@ def run(job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn:
         **info,
         "episodes": int(len(true)),
         "mean_return_last_10": float(last.mean()) if len(last) else None,
-        "steps_per_second": agent.num_timesteps / seconds if seconds > 0 else None,
-        "gradient_updates": int(agent._n_updates),
-        "policy_sha256": parameters_sha256(agent),
+        "steps_per_second": sac.steps / seconds if seconds > 0 else None,
+        "gradient_updates": sac.gradient_updates,
+        "policy_sha256": sac.parameters_sha256(),
         "params": {"rater": asdict(params.rater), "reward": asdict(params.reward), "sac": describe(params.sac)},
     }
 

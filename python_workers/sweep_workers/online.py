@@ -3,9 +3,14 @@ Experiments"): SAC acts on the mean of a reward ensemble; on a schedule,
 segments of recent episodes go to a simulated teacher, the ensemble trains
 on all feedback so far, and every stored transition is relabelled with it.
 
-A method supplies only its `Feedback`: which segments it asks about, what
-the teacher answers, and how the ensemble learns from the answers
-(`methods/pebble.py`, `surf.py`, `qpa.py`, `r4_online.py`, `rbrl_online.py`).
+A method module (`methods/pebble.py`, `surf.py`, `qpa.py`, `r4_online.py`,
+`rbrl_online.py`) holds its complete parameters and its `Feedback`: which
+segments it asks about, what its teacher answers, and the loss its
+ensemble learns with. This module holds what they share, once: the
+schedule, the reward ensemble, the episode pool and the TAC reservoir, and
+the loop between SAC rounds (`FeedbackLoop`) with PEBBLE's pre-training,
+critic reset and QPA's hybrid replay, each switched by the method's own
+parameters (`LoopParams`).
 
 Per episode the `episode` event carries the true return, the learned
 return (under the model of that moment) and the feedback used so far; each
@@ -28,11 +33,10 @@ from .envs import make_env
 from .offline import tac
 from .protocol import BadSpec, Events, Job
 from .protocol_choices import ProtocolName
-from .replay import OnlineReplayBuffer, StateEntropy
 from .reward_models import ACTIVATIONS, SIZES, Ensemble, RewardMLP, Scaled
 from .checkpoint import run_sac
-from .sac import EpisodeLogger, SacParams, make_sac, parameters_sha256
-from .sac_lean import LeanSAC
+from .sac import SacParams
+from .sac_backend import EpisodeLog, SacBackend, make_backend
 from .segments import Episode
 from .wrappers import LearnedReward
 
@@ -96,6 +100,9 @@ class RewardNetParams:
 
 @dataclass
 class OnlineParams:
+    """The shared loop's parameters, which the methods not yet moved to
+    parameters of their own inherit (`LoopParams` says what each field does)."""
+
     sac: SacParams = field(default_factory=SacParams)
     unsupervised_steps: int = 0
     """PEBBLE's pre-training: after the seed steps, this many steps learn on
@@ -133,15 +140,56 @@ class OnlineParams:
     (`protocol_choices.py`; "": each at its own default)."""
 
 
+class LoopParams(Protocol):
+    """The fields of a method's parameters the shared loop reads; every
+    online method's dataclass declares them itself, with its own defaults.
+
+    - `sac`: SAC's settings (`sac.SacParams`).
+    - `unsupervised_steps`: PEBBLE's pre-training: after the seed steps,
+      this many steps learn on the state-entropy reward before the first
+      query (B-Pref: 9000); `entropy_k`: k of its k-nearest-neighbour
+      state entropy.
+    - `reset_critic`: after the first reward update, a fresh critic (B-Pref
+      does, after pre-training), then `reset_updates` SAC updates.
+    - `segment`: steps per queried segment (δ); `pool`: recent episodes
+      kept for queries.
+    - `schedule`: when to ask and how much (`ScheduleParams`);
+      `reward_net`: the ensemble (`RewardNetParams`).
+    - `hybrid_fraction`: QPA's hybrid replay: this share of each SAC batch
+      comes from the newest `hybrid_episodes` episodes, from the first
+      reward update until the budget is spent (QPA `train_QPA.py:229-262`).
+    - `normalize_reward`: after each reward update, SAC's reward is r̂
+      divided by its standard deviation over the replay buffer.
+    - `tac_episodes`: episodes kept (a uniform reservoir over the run) to
+      score the final reward model's ranking against the true returns.
+    """
+
+    sac: SacParams
+    unsupervised_steps: int
+    entropy_k: int
+    reset_critic: bool
+    reset_updates: int
+    segment: int
+    pool: int
+    schedule: ScheduleParams
+    reward_net: RewardNetParams
+    hybrid_fraction: float
+    hybrid_episodes: int
+    normalize_reward: bool
+    tac_episodes: int
+
+
 class Feedback(Protocol):
     """What a method adds to the shared loop."""
 
     def query(self, pool: list[Episode], n: int, recent_returns: list[float]) -> dict:
-        """Ask the teacher about `n` items from `pool`; returns at least
-        `asked` (what the budget counts) and `answered`."""
+        """Choose `n` items from `pool` and ask the teacher about them;
+        returns at least `asked` (what the budget counts) and `answered`.
+        `recent_returns`: the true returns of the last 10 episodes."""
 
     def train(self) -> dict:
-        """Train the ensemble on all feedback so far."""
+        """Train the ensemble on all feedback so far; returns at least
+        `loss` (None when nothing was trained) and `gradient_steps`."""
 
 
 class OnlineReward(LearnedReward):
@@ -188,51 +236,34 @@ class Reservoir:
                 self.items[j] = episode
 
 
-def reset_critic(agent) -> None:
-    """Fresh critic weights, target and optimizer state (PEBBLE, after pre-training)."""
-    if isinstance(agent, LeanSAC):
-        return agent.reset_critic()
-    for module in agent.critic.modules():
-        if isinstance(module, torch.nn.Linear):
-            module.reset_parameters()
-    agent.critic_target.load_state_dict(agent.critic.state_dict())
-    optimizer = agent.critic.optimizer
-    agent.critic.optimizer = type(optimizer)(agent.critic.parameters(), **optimizer.defaults)
+class FeedbackLoop:
+    """Runs the schedule between SAC rounds: after a round's transitions
+    are stored (`after_round`), so a relabelling covers them. `reward` is
+    what the agent is rewarded with: the ensemble's mean times a scale."""
 
-
-class FeedbackLoop(EpisodeLogger):
-    """Runs the schedule between environment steps: after a step's
-    transition is stored (`_on_rollout_end`), so a relabelling covers it.
-    `self.model` is the SAC agent (SB3 sets it); `reward` is what the agent
-    is rewarded with: the ensemble's mean times a scale."""
-
-    def __init__(self, events: Events, p: OnlineParams, feedback: Feedback, reward: Scaled, pool: deque):
-        super().__init__(events, p.sac.total_steps, p.sac.total_episodes)
-        self.p, self.feedback, self.reward, self.pool = p, feedback, reward, pool
+    def __init__(self, events: Events, p: LoopParams, feedback: Feedback, reward: Scaled, pool: deque, sac: SacBackend):
+        self.log = EpisodeLog(events, p.sac.total_steps, p.sac.total_episodes)
+        self.events, self.p, self.feedback, self.reward, self.pool, self.sac = events, p, feedback, reward, pool, sac
         self.schedule = Schedule(p.schedule, p.sac.learning_starts + p.unsupervised_steps)
         self.used = 0
         self.seconds = {"query": 0.0, "reward_learning": 0.0, "relabel": 0.0}
         self.reward_updates = 0
+        self.hybrid, self.newest = 0.0, 0
+        if p.unsupervised_steps > 0:
+            sac.state_entropy(p.entropy_k)
 
-    def episode_fields(self) -> dict:
-        return {"feedback": self.used}
+    def after_step(self, step: int, t) -> bool:
+        return self.log.after_step(step, t, feedback=self.used)
 
-    def _on_training_start(self) -> None:
-        if self.model.num_timesteps > 0:
-            return  # resumed from a checkpoint: the buffer is as it was
-        buffer: OnlineReplayBuffer = self.model.replay_buffer
-        if self.p.unsupervised_steps > 0:
-            buffer.intrinsic = StateEntropy(self.p.entropy_k)
-
-    def _on_rollout_end(self) -> None:
-        step = int(self.num_timesteps)
-        buffer: OnlineReplayBuffer = self.model.replay_buffer
+    def after_round(self, step: int) -> None:
+        sac = self.sac
         if self.pool:
-            buffer.recent_size = self.p.hybrid_episodes * len(self.pool[-1].rewards)
+            self.newest = self.p.hybrid_episodes * len(self.pool[-1].rewards)
+            sac.hybrid_replay(self.hybrid, self.newest)
         if not (self.pool and self.schedule.due(step, self.used)):
             return
         started = time.monotonic()
-        answer = self.feedback.query(list(self.pool), self.schedule.size(self.used), self.returns[-10:])
+        answer = self.feedback.query(list(self.pool), self.schedule.size(self.used), self.log.returns[-10:])
         self.used += answer["asked"]
         self.schedule.advance(step)
         queried = time.monotonic()
@@ -246,9 +277,9 @@ class FeedbackLoop(EpisodeLogger):
         if trained.get("loss") is not None:
             self.events.metric("reward_loss", trained["loss"], step=step)
 
-        relabelled = buffer.relabel(self.reward.model)
+        relabelled = sac.relabel(self.reward.model)
         if self.p.normalize_reward:
-            self.reward.scale.fill_(buffer.rescale_to_unit_sd())
+            self.reward.scale.fill_(sac.rescale_rewards())
         done = time.monotonic()
         scale = float(self.reward.scale)
         self.events.emit("relabel", step=step, transitions=relabelled, scale=scale, seconds=done - learned)
@@ -257,15 +288,16 @@ class FeedbackLoop(EpisodeLogger):
         self.seconds["relabel"] += done - learned
 
         if self.reward_updates == 1:
-            buffer.intrinsic = None
+            sac.state_entropy(None)
             if self.p.reset_critic:
-                reset_critic(self.model)
-                self.model.train(gradient_steps=self.p.reset_updates, batch_size=self.model.batch_size)
+                sac.reset_critic()
+                sac.update(self.p.reset_updates)
             # QPA's hybrid replay begins after pre-training and the reset
             # updates, which sample uniformly (`train_QPA.py:195-262`).
-            buffer.recent_fraction = self.p.hybrid_fraction
+            self.hybrid = self.p.hybrid_fraction
         if self.used >= self.p.schedule.budget:
-            buffer.recent_fraction = 0.0  # QPA: hybrid replay only while feedback is collected
+            self.hybrid = 0.0  # QPA: hybrid replay only while feedback is collected
+        sac.hybrid_replay(self.hybrid, self.newest)
 
 
 def make_ensemble(in_dim: int, p: RewardNetParams) -> Ensemble:
@@ -278,7 +310,7 @@ def make_ensemble(in_dim: int, p: RewardNetParams) -> Ensemble:
     return Ensemble([RewardMLP(in_dim, hidden, p.tanh_output, activation) for _ in range(p.members)])
 
 
-def run(job: Job, events: Events, p: OnlineParams, make_feedback) -> dict:
+def run(job: Job, events: Events, p: LoopParams, make_feedback) -> dict:
     """`make_feedback(ensemble, obs_act_dim, rng)` builds the method's Feedback."""
 
     def build() -> dict:
@@ -290,17 +322,17 @@ def run(job: Job, events: Events, p: OnlineParams, make_feedback) -> dict:
         reservoir = Reservoir(p.tac_episodes, np.random.default_rng([job.seed, 1]))
         reward = Scaled(ensemble, 1.0)
         env = OnlineReward(base, reward, pool, reservoir)
-        agent = make_sac(env, p.sac, seed=job.seed, device=job.device, replay_buffer_class=OnlineReplayBuffer)
+        sac = make_backend(env, p.sac, seed=job.seed, device=job.device, online=True)
         try:
             feedback = make_feedback(ensemble, in_dim, rng)
         except ValueError as e:  # a bad selection, teacher or training setting
             raise BadSpec(f"params: {e}") from None
-        loop = FeedbackLoop(events, p, feedback, reward, pool)
-        return {"agent": agent, "callback": loop, "ensemble": ensemble, "reward": reward, "reservoir": reservoir}
+        loop = FeedbackLoop(events, p, feedback, reward, pool, sac)
+        return {"sac": sac, "loop": loop, "ensemble": ensemble, "reward": reward, "reservoir": reservoir}
 
     # Everything the loop changes is in the state, so a checkpoint resumes it.
     state = run_sac(job, events, build, p.sac.total_steps, p.sac.checkpoint_seconds)
-    agent, loop, ensemble, reward, seconds = (state[k] for k in ("agent", "callback", "ensemble", "reward", "seconds"))
+    sac, loop, ensemble, reward, seconds = (state[k] for k in ("sac", "loop", "ensemble", "reward", "seconds"))
 
     kept = state["reservoir"].items
     with torch.no_grad():
@@ -311,22 +343,22 @@ def run(job: Job, events: Events, p: OnlineParams, make_feedback) -> dict:
     final_tac = tac(true, learned)
     if final_tac is not None:
         events.metric("tac", final_tac)
-    last = loop.returns[-10:]
+    last = loop.log.returns[-10:]
     overhead = sum(loop.seconds.values())
     return {
         "tac": final_tac,
         "feedback": loop.used,
         "queries": loop.schedule.queries,
         "reward_updates": loop.reward_updates,
-        "episodes": loop.episodes,
-        "steps": int(agent.num_timesteps),
+        "episodes": loop.log.episodes,
+        "steps": sac.steps,
         "mean_return_last_10": float(np.mean(last)) if last else None,
         "seconds": seconds,
         "seconds_by_part": loop.seconds,
         "feedback_share": overhead / seconds if seconds > 0 else None,
-        "steps_per_second": agent.num_timesteps / seconds if seconds > 0 else None,
+        "steps_per_second": sac.steps / seconds if seconds > 0 else None,
         "reward_scale": float(reward.scale),
-        "gradient_updates": int(agent._n_updates),
-        "policy_sha256": parameters_sha256(agent),
+        "gradient_updates": sac.gradient_updates,
+        "policy_sha256": sac.parameters_sha256(),
         "params": asdict(p),
     }

@@ -14,9 +14,8 @@ from dataclasses import asdict, dataclass, field
 
 import gymnasium as gym
 from stable_baselines3 import SAC
-from stable_baselines3.common.callbacks import BaseCallback
 
-from .protocol import BadSpec, Events
+from .protocol import BadSpec
 from .sac_lean import LeanSAC
 
 
@@ -170,69 +169,6 @@ def _make_lean(env: gym.Env, params: SacParams, seed: int, device: str, replay_b
         replay_buffer_class=replay_buffer_class,
         seed=seed,
     )
-
-
-class EpisodeLogger(BaseCallback):
-    """Emits an `episode` event per finished episode and `progress` events."""
-
-    def __init__(self, events: Events, total_steps: int, total_episodes: int = 0):
-        super().__init__()
-        self.events = events
-        self.total_steps = total_steps
-        self.total_episodes = total_episodes
-        self.episodes = 0
-        self.returns: list[float] = []
-        self.learned_returns: list[float] = []
-
-    def _on_step(self) -> bool:
-        for info in self.locals.get("infos", []):
-            episode = info.get("episode")
-            if episode is not None:
-                self.episodes += 1
-                ret = float(episode["r"])
-                self.returns.append(ret)
-                if "learned_return" in info:
-                    self.learned_returns.append(float(info["learned_return"]))
-                fields = {"learned_return": info["learned_return"]} if "learned_return" in info else {}
-                fields.update(self.episode_fields())
-                self.events.emit(
-                    "episode",
-                    step=int(self.num_timesteps),
-                    episode=self.episodes,
-                    env_return=ret,
-                    length=int(episode["l"]),
-                    **fields,
-                )
-        if self.total_episodes:
-            self.events.progress(self.episodes, self.total_episodes)
-            return self.episodes < self.total_episodes
-        self.events.progress(self.num_timesteps, self.total_steps)
-        return True
-
-    def episode_fields(self) -> dict:
-        """Extra fields for each `episode` event (subclasses add their own)."""
-        return {}
-
-    def __getstate__(self) -> dict:
-        # SB3 refreshes these from `learn` at every step; its globals are
-        # module dictionaries, which do not pickle.
-        state = self.__dict__.copy()
-        state["locals"], state["globals"] = {}, {}
-        return state
-
-
-def parameters_sha256(agent: SAC | LeanSAC) -> str:
-    """SHA-256 over the policy's parameters (actor, critics, targets), to
-    compare runs bit for bit."""
-    import hashlib
-
-    if isinstance(agent, LeanSAC):
-        return agent.parameters_sha256()
-
-    h = hashlib.sha256()
-    for name, tensor in sorted(agent.policy.state_dict().items()):
-        h.update(name.encode() + b"\0" + tensor.detach().cpu().numpy().tobytes())
-    return h.hexdigest()
 
 
 def describe(params: SacParams) -> dict:

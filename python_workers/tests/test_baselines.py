@@ -16,6 +16,7 @@ from sweep_workers.feedback import RatingFeedback, SegmentSelection
 from sweep_workers.learners import Crops, PreferenceLearner, RatingLearner, SemiSupervised, TrainParams
 from sweep_workers.online import FeedbackLoop, OnlineParams, ScheduleParams, make_ensemble
 from sweep_workers.replay import OnlineReplayBuffer
+from sweep_workers.sac_backend import Sb3Backend
 from sweep_workers.reward_models import Scaled
 from sweep_workers.segments import Episode
 from sweep_workers.teachers import PreferenceTeacher, PreferenceTeacherParams, RatingTeacher, RatingTeacherParams
@@ -182,15 +183,12 @@ def test_hybrid_replay_runs_from_the_first_reward_update_until_the_budget_is_spe
         unsupervised_steps=500, hybrid_fraction=0.5, schedule=ScheduleParams(first=1000, interval=100, per_query=2, budget=4)
     )
     pool = deque([Episode(np.zeros((20, 3), np.float32), np.zeros(20, np.float32))])
-    loop = FeedbackLoop(Quiet(), p, Asks(), Scaled(Feature(1.0), 1.0), pool)
-    loop.model = SimpleNamespace(num_timesteps=0, replay_buffer=buffer, batch_size=8)
-    loop._on_training_start()
-    assert buffer.recent_fraction == 0.0, "pre-training samples uniformly"
-    loop.num_timesteps = 1000
-    loop._on_rollout_end()
+    sac = Sb3Backend(SimpleNamespace(num_timesteps=0, replay_buffer=buffer, batch_size=8))
+    loop = FeedbackLoop(Quiet(), p, Asks(), Scaled(Feature(1.0), 1.0), pool, sac)
+    assert buffer.intrinsic is not None and buffer.recent_fraction == 0.0, "pre-training samples uniformly"
+    loop.after_round(1000)
     assert loop.used == 2 and buffer.recent_fraction == 0.5
-    loop.num_timesteps = 1100
-    loop._on_rollout_end()
+    loop.after_round(1100)
     assert loop.used == 4 and buffer.recent_fraction == 0.0
 
 
@@ -241,7 +239,7 @@ def test_online_rbrl_pretrains_first_and_asks_from_ten_episodes_with_its_own_net
     from sweep_workers.methods.rbrl_online import RbRLOnlineParams
 
     p = RbRLOnlineParams()
-    loop = FeedbackLoop(Quiet(), p, Asks(), Scaled(Feature(1.0), 1.0), deque())
+    loop = FeedbackLoop(Quiet(), p, Asks(), Scaled(Feature(1.0), 1.0), deque(), Sb3Backend(SimpleNamespace(replay_buffer=SimpleNamespace())))
     # 1000 seed steps and 9000 of pre-training: ten 1000-step DMC episodes.
     assert loop.schedule.next == 10_000
     assert p.reset_critic

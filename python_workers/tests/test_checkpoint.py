@@ -81,14 +81,14 @@ def events(run_dir: Path) -> list[dict]:
 
 def stop_at(monkeypatch, step: int) -> None:
     """What the SIGTERM handler does, at a chosen step."""
-    original = checkpoint._SaveBetweenSteps._on_rollout_start
+    original = checkpoint.Checkpoints.before_round
 
-    def patched(self):
-        if self.model.num_timesteps >= step:
-            self.checkpoints.stop_requested = True
-        original(self)
+    def patched(self, state, first):
+        if state["sac"].steps >= step:
+            self.stop_requested = True
+        original(self, state, first)
 
-    monkeypatch.setattr(checkpoint._SaveBetweenSteps, "_on_rollout_start", patched)
+    monkeypatch.setattr(checkpoint.Checkpoints, "before_round", patched)
 
 
 @pytest.mark.parametrize("name", list(JOBS))

@@ -19,10 +19,10 @@ from stable_baselines3.common.distributions import SquashedDiagGaussianDistribut
 
 from sweep_workers.__main__ import main as worker_main
 from sweep_workers.envs import make_env
-from sweep_workers.online import reset_critic
 from sweep_workers.protocol import BadSpec
 from sweep_workers.replay import OnlineReplayBuffer, StateEntropy
-from sweep_workers.sac import SacParams, make_sac, parameters_sha256
+from sweep_workers.sac import SacParams, make_sac
+from sweep_workers.sac_backend import parameters_sha256, wrap
 from sweep_workers.sac_lean import LeanNets, LeanSAC, Stack
 from test_golden_episodes import GOLDEN, JOBS as GOLDEN_JOBS, job_spec, observed, run_worker
 
@@ -425,7 +425,7 @@ def test_reset_critic_gives_a_fresh_critic_and_its_extra_updates_count():
     agent, p = filled()
     agent.train(5, 8)
     actor, log_alpha, critic = agent.nets.actor.flat.clone(), agent.nets.log_alpha.clone(), agent.nets.critic.flat.clone()
-    reset_critic(agent)  # what the online loop calls
+    wrap(agent).reset_critic()  # what the online loop calls
     nets = agent.nets
     assert not torch.equal(nets.critic.flat, critic)
     assert torch.equal(nets.target.flat, nets.critic.flat)

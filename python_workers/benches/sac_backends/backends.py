@@ -50,7 +50,7 @@ def sha_any(agent):
             for leaf in jax.tree_util.tree_leaves(tree):
                 h.update(np.asarray(leaf).tobytes())
         return h.hexdigest()
-    from sweep_workers.sac import parameters_sha256
+    from sweep_workers.sac_backend import parameters_sha256
 
     return parameters_sha256(agent)
 
@@ -58,20 +58,20 @@ def sha_any(agent):
 def reset_critic_any(agent):
     if hasattr(agent, "reset_critic"):
         return agent.reset_critic()
-    from sweep_workers.online import reset_critic
+    from sweep_workers.sac_backend import wrap
 
-    return reset_critic(agent)
+    return wrap(agent).reset_critic()
 
 
 def patch_sweep(make):
-    import sweep_workers.methods.env_reward as er
-    import sweep_workers.online as on
+    """Every SAC the workers build comes from `make`; hash and critic
+    reset dispatch on what it returns."""
+    import sweep_workers.sac_backend as sb
 
-    er.make_sac = make
-    er.parameters_sha256 = sha_any
-    on.make_sac = make
-    on.parameters_sha256 = sha_any
-    on.reset_critic = reset_critic_any
+    sha, reset = sb.Sb3Backend.parameters_sha256, sb.Sb3Backend.reset_critic
+    sb.make_sac = make
+    sb.Sb3Backend.parameters_sha256 = lambda self: self.agent.parameters_sha256() if hasattr(self.agent, "parameters_sha256") else (sha_any(self.agent) if hasattr(self.agent, "ent_coef_state") else sha(self))
+    sb.Sb3Backend.reset_critic = lambda self: self.agent.reset_critic() if hasattr(self.agent, "reset_critic") else reset(self)
 
 
 def make_jaxlean(env, params, seed, device, replay_buffer_class=None):

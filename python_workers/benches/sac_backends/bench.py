@@ -44,7 +44,8 @@ from stable_baselines3.common.monitor import Monitor  # noqa: E402
 
 from sweep_workers.envs import make_env  # noqa: E402
 from sweep_workers.protocol import seed_everything  # noqa: E402
-from sweep_workers.sac import SacParams, make_sac, parameters_sha256  # noqa: E402
+from sweep_workers.sac import SacParams, make_sac  # noqa: E402
+from sweep_workers.sac_backend import parameters_sha256  # noqa: E402
 
 net = [int(x) for x in args.net.split(",")]
 total = args.learning_starts + args.warm + args.timed

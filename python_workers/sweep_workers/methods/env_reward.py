@@ -16,7 +16,8 @@ from ..envs import make_env
 from ..params import parse
 from ..protocol_choices import ProtocolName, resolve
 from ..protocol import Job, Events
-from ..sac import EpisodeLogger, SacParams, describe, make_sac, parameters_sha256
+from ..sac import SacParams, describe
+from ..sac_backend import EpisodeLog, make_backend
 
 
 @dataclass
@@ -38,19 +39,19 @@ def run(job: Job, events: Events) -> dict:
     seed = job.seed + params.eval_seed_offset if offline else job.seed
 
     def build() -> dict:
-        model = make_sac(make_env(job.env), params, seed=seed, device=job.device)
-        return {"agent": model, "callback": EpisodeLogger(events, params.total_steps, params.total_episodes)}
+        sac = make_backend(make_env(job.env), params, seed=seed, device=job.device)
+        return {"sac": sac, "loop": EpisodeLog(events, params.total_steps, params.total_episodes)}
 
     state = run_sac(job, events, build, params.total_steps, params.checkpoint_seconds)
-    model, logger, seconds = state["agent"], state["callback"], state["seconds"]
+    sac, logger, seconds = state["sac"], state["loop"], state["seconds"]
     last = logger.returns[-10:]
     return {
         "episodes": logger.episodes,
-        "steps": int(model.num_timesteps),
-        "gradient_updates": int(model._n_updates),
-        "policy_sha256": parameters_sha256(model),
+        "steps": sac.steps,
+        "gradient_updates": sac.gradient_updates,
+        "policy_sha256": sac.parameters_sha256(),
         "seconds": seconds,
-        "steps_per_second": model.num_timesteps / seconds if seconds > 0 else None,
+        "steps_per_second": sac.steps / seconds if seconds > 0 else None,
         "mean_return_last_10": sum(last) / len(last) if last else None,
         "seed": seed,
         "sac": describe(params),

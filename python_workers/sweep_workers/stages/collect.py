@@ -18,7 +18,8 @@ from ..envs import make_env
 from ..params import parse
 from ..protocol_choices import ProtocolName, resolve
 from ..protocol import Events, Job
-from ..sac import EpisodeLogger, SacParams, describe, make_sac
+from ..sac import SacParams, describe
+from ..sac_backend import EpisodeLog, make_backend
 from ..wrappers import TrajectoryRecorder
 
 
@@ -40,12 +41,12 @@ def run(job: Job, events: Events) -> dict:
 
     def build() -> dict:
         recorder = TrajectoryRecorder(make_env(job.env), gamma=params.gamma_returns)
-        model = make_sac(Monitor(recorder), sac_params, seed=job.seed, device=job.device)
-        logger = EpisodeLogger(events, params.total_steps, params.total_episodes)
-        return {"agent": model, "callback": logger, "recorder": recorder}
+        sac = make_backend(Monitor(recorder), sac_params, seed=job.seed, device=job.device)
+        logger = EpisodeLog(events, params.total_steps, params.total_episodes)
+        return {"sac": sac, "loop": logger, "recorder": recorder}
 
     state = run_sac(job, events, build, params.total_steps, params.checkpoint_seconds)
-    model, recorder = state["agent"], state["recorder"]
+    sac, recorder = state["sac"], state["recorder"]
     if not recorder.episodes:
         raise RuntimeError("no episode finished; raise total_steps")
     info = datasets.save(job.artifacts, recorder.episodes, {"env": job.env, "seed": job.seed, "sac": describe(sac_params)})
@@ -56,5 +57,5 @@ def run(job: Job, events: Events) -> dict:
         "sha256": info["sha256"],
         "return_min": float(returns.min()),
         "return_max": float(returns.max()),
-        "gradient_updates": int(model._n_updates),
+        "gradient_updates": sac.gradient_updates,
     }
