@@ -1,69 +1,66 @@
-"""The two kinds of online feedback, as the shared loop (`online.py`) calls
-them: choose segments, ask the simulated teacher, hand the answers to the
-reward learner.
+"""Asking the simulated teacher, as every online method's `query` does
+after choosing what to ask: gather the chosen windows of the pool, ask,
+and hand the answers to the reward learner.
 
-`PreferenceFeedback` counts compared pairs against the budget (answered or
-skipped, as B-Pref does); `RatingFeedback` counts rated segments.
+`ask_preferences` serves the pair methods (PEBBLE, SURF, QPA),
+`ask_ratings` and `SegmentSelection` the rating methods (R4, RbRL).
 """
 
 from __future__ import annotations
 
-from typing import Literal
-
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
 
 from .learners import PreferenceLearner
-from .segments import Episode, gather, random_windows, select_pairs, select_segments
+from .segments import Episode, Windows, gather, select_segments
 from .teachers import PreferenceTeacher, RatingTeacher
-
 
 PAIR_SELECTIONS = ("uniform", "disagreement", "entropy")
 SEGMENT_SELECTIONS = ("uniform", "disagreement", "stratified")
 
 
-class PreferenceFeedback:
-    def __init__(
-        self,
-        learner: PreferenceLearner,
-        teacher: PreferenceTeacher,
-        selection: str,
-        rng: np.random.Generator,
-        candidates: int = 10,
-        newest: int = 0,
-        unlabelled_per_query: int = 0,
-    ):
-        if selection not in PAIR_SELECTIONS:
-            raise ValueError(f"selection: {selection!r}; use {', '.join(PAIR_SELECTIONS)}")
-        self.learner, self.teacher, self.selection, self.rng = learner, teacher, selection, rng
-        self.candidates, self.newest = candidates, newest
-        self.unlabelled_per_query = unlabelled_per_query
-        self.queries = 0
+def check_pair_selection(selection: str) -> None:
+    if selection not in PAIR_SELECTIONS:
+        raise ValueError(f"selection: {selection!r}; use {', '.join(PAIR_SELECTIONS)}")
 
-    def query(self, pool: list[Episode], n: int, recent_returns: list[float]) -> dict:
-        learner = self.learner
-        # B-Pref's first query is uniform whatever the selection: an
-        # untrained ensemble's disagreement means nothing yet.
-        how = "uniform" if self.queries == 0 else self.selection
-        self.queries += 1
-        first, second = select_pairs(how, pool, learner.members, n, learner.stored, self.rng, self.candidates, self.newest)
-        seg1, rewards1 = gather(pool, first, learner.stored)
-        seg2, rewards2 = gather(pool, second, learner.stored)
-        judged = slice(learner.window, learner.window + learner.length)
-        self.teacher.set_margin(recent_returns, len(pool[-1].rewards), learner.length)
-        keep, labels = self.teacher.label(rewards1[:, judged], rewards2[:, judged], self.rng)
-        keep_t = torch.from_numpy(keep)
-        learner.add(seg1[keep_t], seg2[keep_t], labels[keep])
-        if self.unlabelled_per_query:
-            u1 = random_windows(pool, self.unlabelled_per_query, learner.stored, self.rng)
-            u2 = random_windows(pool, self.unlabelled_per_query, learner.stored, self.rng)
-            learner.add_unlabelled(gather(pool, u1, learner.stored)[0], gather(pool, u2, learner.stored)[0])
-        return {"asked": n, "answered": int(keep.sum()), "selection": how}
 
-    def train(self) -> dict:
-        return self.learner.train()
+def ask_preferences(
+    teacher: PreferenceTeacher,
+    learner: PreferenceLearner,
+    pool: list[Episode],
+    first: Windows,
+    second: Windows,
+    recent_returns: list[float],
+    rng: np.random.Generator,
+) -> int:
+    """The teacher compares each pair on the window it judges (the central
+    `learner.length` steps of the stored ones), its thresholds set from the
+    recent returns (B-Pref `train_PEBBLE.py:274-276`); the answered pairs
+    join the learner. Returns how many were answered."""
+    seg1, rewards1 = gather(pool, first, learner.stored)
+    seg2, rewards2 = gather(pool, second, learner.stored)
+    judged = slice(learner.window, learner.window + learner.length)
+    teacher.set_margin(recent_returns, len(pool[-1].rewards), learner.length)
+    keep, labels = teacher.label(rewards1[:, judged], rewards2[:, judged], rng)
+    keep_t = torch.from_numpy(keep)
+    learner.add(seg1[keep_t], seg2[keep_t], labels[keep])
+    return int(keep.sum())
+
+
+def ask_ratings(teacher: RatingTeacher, learner, pool: list[Episode], windows: Windows, length: int) -> int:
+    """The teacher rates each window; when its classes change (merged or
+    extended) the learner's held ratings follow; the rated windows join the
+    learner. Returns how many were rated."""
+    segments, rewards = gather(pool, windows, length)
+    classes, remap = teacher.rate(rewards, len(pool[-1].rewards))
+    if remap is not None:
+        learner.remap(remap)
+    keep = classes >= 0
+    learner.add(segments[torch.from_numpy(keep)], classes[keep])
+    return int(keep.sum())
 
 
 @dataclass
@@ -91,31 +88,16 @@ class SegmentSelection:
     paper), or never start 0 unless the episode is one window long
     (`skip_first`, the R4 code's `max_sum_subarray`)."""
 
-
-class RatingFeedback:
-    def __init__(self, learner, teacher: RatingTeacher, selection: SegmentSelection, segment: int, rng: np.random.Generator):
-        for field, how in (("how", selection.how), ("first", selection.first or selection.how)):
+    def check(self) -> None:
+        for name, how in (("how", self.how), ("first", self.first or self.how)):
             if how not in SEGMENT_SELECTIONS:
-                raise ValueError(f"selection.{field}: {how!r}; use {', '.join(SEGMENT_SELECTIONS)}")
-        self.learner, self.teacher, self.selection = learner, teacher, selection
-        self.segment, self.rng = segment, rng
-        self.queries = 0
+                raise ValueError(f"selection.{name}: {how!r}; use {', '.join(SEGMENT_SELECTIONS)}")
 
-    def query(self, pool: list[Episode], n: int, recent_returns: list[float]) -> dict:
-        s = self.selection
-        how = (s.first or s.how) if self.queries == 0 else s.how
-        self.queries += 1
+    def choose(self, query: int, pool: list[Episode], members: list, n: int, length: int, rng: np.random.Generator) -> tuple[Windows, str]:
+        """The windows of query number `query` (0 first) and how they were chosen."""
+        how = (self.first or self.how) if query == 0 else self.how
         windows = select_segments(
-            how, pool, self.learner.members, n, self.segment, self.rng, s.candidates, s.top_fraction, s.top_share, s.best_window,
-            s.stratum, s.window_search,
+            how, pool, members, n, length, rng, self.candidates, self.top_fraction, self.top_share, self.best_window,
+            self.stratum, self.window_search,
         )
-        segments, rewards = gather(pool, windows, self.segment)
-        classes, remap = self.teacher.rate(rewards, len(pool[-1].rewards))
-        if remap is not None:
-            self.learner.remap(remap)
-        keep = classes >= 0
-        self.learner.add(segments[torch.from_numpy(keep)], classes[keep])
-        return {"asked": n, "answered": int(keep.sum()), "classes": self.teacher.n_classes, "selection": how}
-
-    def train(self) -> dict:
-        return self.learner.train()
+        return windows, how

@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
-from typing import Literal, Protocol
+from typing import Callable, Literal, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -32,7 +32,6 @@ from stable_baselines3.common.monitor import Monitor
 from .envs import make_env
 from .offline import tac
 from .protocol import BadSpec, Events, Job
-from .protocol_choices import ProtocolName
 from .reward_models import ACTIVATIONS, SIZES, Ensemble, RewardMLP, Scaled
 from .checkpoint import run_sac
 from .sac import SacParams
@@ -96,48 +95,6 @@ class RewardNetParams:
     hidden: list[int] = field(default_factory=list)
     """Hidden widths in place of the architecture's (its activation kept),
     e.g. a narrower B-Pref network where CPU time is short."""
-
-
-@dataclass
-class OnlineParams:
-    """The shared loop's parameters, which the methods not yet moved to
-    parameters of their own inherit (`LoopParams` says what each field does)."""
-
-    sac: SacParams = field(default_factory=SacParams)
-    unsupervised_steps: int = 0
-    """PEBBLE's pre-training: after the seed steps, this many steps learn on
-    the state-entropy reward before the first query (B-Pref: 9000)."""
-    entropy_k: int = 5
-    """k of the k-nearest-neighbour state entropy."""
-    reset_critic: bool = False
-    """After the first reward update, a fresh critic (B-Pref does, after pre-training)."""
-    reset_updates: int = 100
-    """SAC updates right after the critic reset."""
-    segment: int = 50
-    """Steps per queried segment (δ)."""
-    pool: int = 100
-    """Recent episodes kept for queries (B-Pref 100, R4 50; QPA draws from its newest 10)."""
-    schedule: ScheduleParams = field(default_factory=ScheduleParams)
-    reward_net: RewardNetParams = field(default_factory=RewardNetParams)
-    hybrid_fraction: float = 0.0
-    """QPA's hybrid replay: this share of each SAC batch comes from the
-    newest `hybrid_episodes` episodes, from the first reward update until
-    the budget is spent (QPA `train_QPA.py:229-262`)."""
-    hybrid_episodes: int = 10
-    normalize_reward: bool = False
-    """After each reward update, SAC's reward (stored and new) is r̂ divided
-    by its standard deviation over the replay buffer. A loss that fixes r̂
-    only up to scale (rMSE: about one unit of segment return per class) can
-    leave its per-step spread small against SAC's entropy bonus in a short
-    run; a positive factor changes no ranking, preference or optimal
-    policy. The references use the raw r̂ (`false`, the paper's file)."""
-    tac_episodes: int = 200
-    """Episodes kept (a uniform reservoir over the run) to score the final
-    reward model's ranking against the true returns (TAC)."""
-    protocol: ProtocolName = ""
-    """`paper`, `reference` or "": where the paper's text and the reference
-    code differ, which every choice not set on its own follows
-    (`protocol_choices.py`; "": each at its own default)."""
 
 
 class LoopParams(Protocol):
@@ -310,8 +267,9 @@ def make_ensemble(in_dim: int, p: RewardNetParams) -> Ensemble:
     return Ensemble([RewardMLP(in_dim, hidden, p.tanh_output, activation) for _ in range(p.members)])
 
 
-def run(job: Job, events: Events, p: LoopParams, make_feedback) -> dict:
-    """`make_feedback(ensemble, obs_act_dim, rng)` builds the method's Feedback."""
+def run(job: Job, events: Events, p: LoopParams, make_feedback: Callable[[list[torch.nn.Module], np.random.Generator], Feedback]) -> dict:
+    """Runs an online method: `make_feedback(members, rng)` builds its
+    `Feedback` on the reward ensemble's members and the run's query RNG."""
 
     def build() -> dict:
         rng = np.random.default_rng(job.seed)
@@ -324,7 +282,7 @@ def run(job: Job, events: Events, p: LoopParams, make_feedback) -> dict:
         env = OnlineReward(base, reward, pool, reservoir)
         sac = make_backend(env, p.sac, seed=job.seed, device=job.device, online=True)
         try:
-            feedback = make_feedback(ensemble, in_dim, rng)
+            feedback = make_feedback(list(ensemble.members), rng)
         except ValueError as e:  # a bad selection, teacher or training setting
             raise BadSpec(f"params: {e}") from None
         loop = FeedbackLoop(events, p, feedback, reward, pool, sac)

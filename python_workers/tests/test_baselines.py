@@ -12,14 +12,13 @@ import pytest
 import torch
 
 from sweep_workers import learners
-from sweep_workers.feedback import RatingFeedback, SegmentSelection
-from sweep_workers.learners import Crops, PreferenceLearner, RatingLearner, SemiSupervised, TrainParams
-from sweep_workers.online import FeedbackLoop, OnlineParams, ScheduleParams, make_ensemble
+from sweep_workers.learners import Crops, PreferenceLearner, SemiSupervised, TrainParams
+from sweep_workers.online import FeedbackLoop, ScheduleParams, make_ensemble
 from sweep_workers.replay import OnlineReplayBuffer
 from sweep_workers.sac_backend import Sb3Backend
 from sweep_workers.reward_models import Scaled
 from sweep_workers.segments import Episode
-from sweep_workers.teachers import PreferenceTeacher, PreferenceTeacherParams, RatingTeacher, RatingTeacherParams
+from sweep_workers.teachers import PreferenceTeacher, PreferenceTeacherParams, RatingTeacherParams
 
 
 class Ones(torch.nn.Module):
@@ -179,9 +178,9 @@ def test_hybrid_replay_runs_from_the_first_reward_update_until_the_budget_is_spe
     buffer = OnlineReplayBuffer(100, obs_space, gym.spaces.Box(-1, 1, (1,), np.float32), device="cpu")
     for i in range(20):
         buffer.add(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 1)), np.zeros(1), np.array([False]), [{}])
-    p = OnlineParams(
-        unsupervised_steps=500, hybrid_fraction=0.5, schedule=ScheduleParams(first=1000, interval=100, per_query=2, budget=4)
-    )
+    from sweep_workers.methods.qpa import QpaParams
+
+    p = QpaParams(unsupervised_steps=500, reset_critic=False, schedule=ScheduleParams(first=1000, interval=100, per_query=2, budget=4))
     pool = deque([Episode(np.zeros((20, 3), np.float32), np.zeros(20, np.float32))])
     sac = Sb3Backend(SimpleNamespace(num_timesteps=0, replay_buffer=buffer, batch_size=8))
     loop = FeedbackLoop(Quiet(), p, Asks(), Scaled(Feature(1.0), 1.0), pool, sac)
@@ -223,15 +222,10 @@ def test_qpa_states_its_own_pretraining_and_critic_reset():
 
 def test_online_rbrl_asks_its_first_query_uniformly_then_by_disagreement():
     pool = [Episode(np.full((30, 3), float(v), np.float32), np.full(30, v / 30, np.float32)) for v in range(10)]
-    teacher = RatingTeacher(RatingTeacherParams(start_edges=[0, 250, 500, 750, 1000]))
-    members = [Feature(1.0), Feature(-1.0)]
-    feedback = RatingFeedback(
-        RatingLearner(members, TrainParams(), lambda: teacher.n_classes),
-        teacher,
-        SegmentSelection(how="disagreement", first="uniform"),
-        10,
-        np.random.default_rng(0),
-    )
+    from sweep_workers.methods.rbrl_online import RbRLOnline, RbRLOnlineParams
+
+    p = RbRLOnlineParams(segment=10, teacher=RatingTeacherParams(start_edges=[0, 250, 500, 750, 1000]))
+    feedback = RbRLOnline(p, [Feature(1.0), Feature(-1.0)], np.random.default_rng(0), seed=0)
     assert [feedback.query(pool, 4, [])["selection"] for _ in range(3)] == ["uniform", "disagreement", "disagreement"]
 
 

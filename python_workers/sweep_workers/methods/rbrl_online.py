@@ -28,8 +28,14 @@ gives the rest; each choice and its source:
   accuracy (`on_policy_with_reward_algorithm.py:204-205`); 100 recent
   episodes kept (`reward_model.py:41`).
 
-Segments are rated by the same simulated rater as R4's, with fixed
-classes by default; a query every `schedule.interval` steps.
+Read in order — the shared parts named here are defined once, elsewhere:
+SAC, pre-training, schedule and relabelling as PEBBLE's
+(`methods/pebble.py`; `online.FeedbackLoop`); query selection
+(`RbRLOnline.query`, `feedback.SegmentSelection`); the teacher, R4's
+simulated rater with fixed classes by default (`teachers.RatingTeacher`);
+the loss (`RbRLOnline.train`), RbRL's rating cross-entropy with class
+boundaries from the batch's label counts (`learners.RatingLearner`,
+`losses.rbrl_scores`); a query every `schedule.interval` steps.
 """
 
 from __future__ import annotations
@@ -37,29 +43,50 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
+
 from .. import online
-from ..feedback import RatingFeedback, SegmentSelection
+from ..feedback import SegmentSelection, ask_ratings
 from ..learners import RatingLearner, TrainParams
 from ..params import parse
-from ..protocol_choices import resolve
 from ..protocol import Events, Job
+from ..protocol_choices import ProtocolName, resolve
+from ..sac import SacParams
+from ..segments import Episode
 from ..teachers import RatingTeacher, RatingTeacherParams
 
 
 @dataclass
-class RbRLOnlineParams(online.OnlineParams):
+class RbRLOnlineParams:
+    """Every online RbRL setting (what each shared field does: `online.LoopParams`)."""
+
+    sac: SacParams = field(default_factory=SacParams)
     unsupervised_steps: int = 9000
     """State-entropy pre-training after the seed steps (PEBBLE's 9000; RbRL's
     code 32,000 on 32 envs, i.e. 31000 here for its 32-episode pool)."""
+    entropy_k: int = 5
     reset_critic: bool = True
     """A fresh critic after the first reward update (PEBBLE; RbRL's `reset_value()`)."""
+    reset_updates: int = 100
+    segment: int = 50
     pool: int = 100
     """Recent episodes kept for queries (RbRL `reward_model.py:41`, max_size 100)."""
+    schedule: online.ScheduleParams = field(default_factory=online.ScheduleParams)
+    """Uniform, as the paper runs every baseline (r4-paper.tex:401)."""
     reward_net: online.RewardNetParams = field(default_factory=lambda: online.RewardNetParams("bpref", 3, True))
     """RbRL's 3 × 256 ensemble of three with a tanh head (`reward_model.py:40,122-123`)."""
+    hybrid_fraction: float = 0.0
+    hybrid_episodes: int = 10
+    normalize_reward: bool = False
+    tac_episodes: int = 200
+    protocol: ProtocolName = ""
+    """`paper`, `reference` or "": where the paper's text and the reference
+    code differ, which every choice not set on its own follows
+    (`protocol_choices.py`; "": each at its own default)."""
     train: TrainParams = field(default_factory=lambda: TrainParams(epochs=100, stop_accuracy=0.97))
     """RbRL: up to 100 passes, stopping above 97% accuracy."""
     k: float = 30.0
+    """Sharpness of the class scores Q_i (RbRL's code: 30)."""
     empty_class: Literal["zero", "max"] = "zero"
     """Upper boundary of a leading class no label in the batch has: `zero`
     (zero width) or `max` (RbRL's code, `reward_model.py:781`)."""
@@ -67,12 +94,31 @@ class RbRLOnlineParams(online.OnlineParams):
     teacher: RatingTeacherParams = field(default_factory=RatingTeacherParams)
 
 
+class RbRLOnline:
+    """RbRL's feedback: segments by disagreement (the first uniformly), rated, learned with the rating cross-entropy."""
+
+    def __init__(self, p: RbRLOnlineParams, members: list, rng: np.random.Generator, seed: int):
+        p.selection.check()
+        self.p, self.rng = p, rng
+        self.teacher = RatingTeacher(p.teacher)
+        self.learner = RatingLearner(members, p.train, self._classes, p.k, seed, p.empty_class)
+        self.queries = 0
+
+    def query(self, pool: list[Episode], n: int, recent_returns: list[float]) -> dict:
+        windows, how = self.p.selection.choose(self.queries, pool, self.learner.members, n, self.p.segment, self.rng)
+        self.queries += 1
+        answered = ask_ratings(self.teacher, self.learner, pool, windows, self.p.segment)
+        return {"asked": n, "answered": answered, "classes": self.teacher.n_classes, "selection": how}
+
+    def train(self) -> dict:
+        return self.learner.train()
+
+    def _classes(self) -> int:
+        """The teacher's classes at training time (they grow and merge); a
+        method, not a lambda, so that a checkpoint pickles it."""
+        return self.teacher.n_classes
+
+
 def run(job: Job, events: Events) -> dict:
     p = resolve(parse(RbRLOnlineParams, job.params), job.params, "rbrl_online")
-
-    def make_feedback(ensemble, in_dim, rng):
-        teacher = RatingTeacher(p.teacher)
-        learner = RatingLearner(list(ensemble.members), p.train, lambda: teacher.n_classes, p.k, job.seed, p.empty_class)
-        return RatingFeedback(learner, teacher, p.selection, p.segment, rng)
-
-    return online.run(job, events, p, make_feedback)
+    return online.run(job, events, p, lambda members, rng: RbRLOnline(p, members, rng, job.seed))

@@ -1,35 +1,87 @@
 """`surf`: SURF (Park et al., ICLR 2022): PEBBLE plus semi-supervised
-pseudo-labels and temporal cropping.
+pseudo-labels and temporal cropping, as SURF's code runs it
+(`alinlab/SURF`, `train_PEBBLE_semi_dataaug.py`,
+`reward_model_semi_dataaug.py`; "otherwise identical to PEBBLE").
 
-Each query also draws random unlabelled pairs; in training, unlabelled
-pairs the ensemble member already prefers with confidence ≥ τ count with
-that preference as label, and every pair is summed over a random crop of
-a segment stored `window` steps wider on each side. Defaults: the SURF
-README's walker values.
+Read in order — the shared parts named here are defined once, elsewhere:
+
+1. SAC, pre-training, schedule and relabelling: PEBBLE's
+   (`methods/pebble.py` 1–3 and 7; `online.FeedbackLoop`).
+2. Query selection (`Surf.query`): as PEBBLE's (the first uniform, then
+   by disagreement), each segment stored `window` steps wider on both
+   sides for cropping; every query also draws `unlabelled_per_label` ×
+   as many uniform random unlabelled pairs, kept up to
+   `unlabelled_capacity` (SURF `inv_label_ratio`, `capacity`).
+3. Teacher: B-Pref's scripted teacher on the central window
+   (`feedback.ask_preferences`; SURF `r[:, w:-w]`).
+4. Loss (`Surf.train`): Bradley–Terry on crops of one length per pair in
+   [segment − crop, segment + crop] at independent starts, plus λ_u ×
+   the masked mean cross-entropy of unlabelled pairs the member already
+   prefers with confidence ≥ τ, μ unlabelled per labelled pair
+   (`learners.PreferenceLearner` with `Crops` and `SemiSupervised`;
+   SURF `semi_train_reward`, `get_cropping_mask`), for
+   ceil(1000·N/128) steps with no early stop.
+
+Defaults: the SURF README's walker values.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
 
 from .. import online
+from ..feedback import ask_preferences, check_pair_selection
 from ..learners import Crops, PreferenceLearner, SemiSupervised, TrainParams
 from ..params import parse
-from ..protocol_choices import resolve
 from ..protocol import Events, Job
-from .pebble import PebbleParams, feedback_for
+from ..protocol_choices import ProtocolName, resolve
+from ..sac import SacParams
+from ..segments import Episode, gather, random_windows, select_pairs
+from ..teachers import PreferenceTeacher, PreferenceTeacherParams
 
 
 @dataclass
-class SurfParams(PebbleParams):
+class SurfParams:
+    """Every SURF setting (what each shared field does: `online.LoopParams`)."""
+
+    sac: SacParams = field(default_factory=SacParams)
+    unsupervised_steps: int = 9000
+    """State-entropy pre-training steps after the seed steps (SURF README `num_unsup_steps`, as PEBBLE)."""
+    entropy_k: int = 5
+    reset_critic: bool = True
+    """A fresh critic after the first reward update (PEBBLE's, which SURF keeps)."""
+    reset_updates: int = 100
+    segment: int = 50
+    """Steps the teacher judges (SURF `segment` 50)."""
+    pool: int = 100
+    schedule: online.ScheduleParams = field(default_factory=online.ScheduleParams)
+    """Uniform: a query every 20,000 steps, 10 pairs each, 100 in all (SURF README walker)."""
+    reward_net: online.RewardNetParams = field(default_factory=lambda: online.RewardNetParams("bpref", 3, True))
+    """B-Pref's three 3 × 256 members with a tanh head, as SURF."""
+    hybrid_fraction: float = 0.0
+    hybrid_episodes: int = 10
+    normalize_reward: bool = False
+    tac_episodes: int = 200
+    protocol: ProtocolName = ""
+    """`paper`, `reference` or "": where the paper's text and the reference
+    code differ, which every choice not set on its own follows
+    (`protocol_choices.py`; "": each at its own default)."""
     train: TrainParams = field(default_factory=lambda: TrainParams(epochs=1000, counting="samples", stop_accuracy=2.0))
-    """SURF trains ceil(1000·N/128) steps, with no early stop."""
+    """SURF trains ceil(1000·N/128) steps, with no early stop (`train_PEBBLE_semi_dataaug.py:162-170`)."""
+    selection: Literal["uniform", "disagreement", "entropy"] = "disagreement"
+    """`disagreement`, `entropy` or `uniform` (README walker `feed_type` 1)."""
+    candidates: int = 10
+    """Random pairs scored per pair asked (B-Pref's `large_batch`)."""
+    teacher: PreferenceTeacherParams = field(default_factory=PreferenceTeacherParams)
     threshold: float = 0.99
-    """τ: confidence a pseudo-label needs."""
+    """τ: confidence a pseudo-label needs (README walker `threshold_u`)."""
     unlabelled_weight: float = 1.0
-    """λ_u."""
+    """λ_u (`lambda_u`)."""
     unlabelled_ratio: int = 4
-    """μ: unlabelled pairs per labelled pair in a batch."""
+    """μ: unlabelled pairs per labelled pair in a batch (README walker `mu`)."""
     unlabelled_per_label: int = 100
     """Unlabelled pairs drawn per pair asked (SURF's `inv_label_ratio`)."""
     unlabelled_capacity: int = 500_000
@@ -37,25 +89,48 @@ class SurfParams(PebbleParams):
     `reward_model_semi_dataaug.py:22,86-87`; its training script does not
     override it)."""
     window: int = 5
-    """Extra steps stored either side of a segment for cropping."""
+    """Extra steps stored either side of a segment for cropping (`dataaug_window`)."""
     crop: int = 5
     """Crops are segment ± crop steps long, one length per pair (`reward_model_semi_dataaug.py:436-447`)."""
 
 
-def run(job: Job, events: Events) -> dict:
-    p = resolve(parse(SurfParams, job.params), job.params, "surf")
+class Surf:
+    """SURF's feedback: PEBBLE's pairs plus unlabelled ones, and its semi-supervised, cropped loss."""
 
-    def make_feedback(ensemble, in_dim, rng):
-        learner = PreferenceLearner(
-            list(ensemble.members),
+    def __init__(self, p: SurfParams, members: list, rng: np.random.Generator, seed: int):
+        check_pair_selection(p.selection)
+        self.p, self.rng = p, rng
+        self.learner = PreferenceLearner(
+            members,
             p.train,
             p.segment,
             window=p.window,
             crops=Crops(p.segment - p.crop, p.segment + p.crop),
             semi=SemiSupervised(p.threshold, p.unlabelled_weight, p.unlabelled_ratio),
             unlabelled_capacity=p.unlabelled_capacity,
-            seed=job.seed,
+            seed=seed,
         )
-        return feedback_for(p, learner, rng, unlabelled_per_query=p.unlabelled_per_label * p.schedule.per_query)
+        self.teacher = PreferenceTeacher(p.teacher)
+        self.queries = 0
 
-    return online.run(job, events, p, make_feedback)
+    def query(self, pool: list[Episode], n: int, recent_returns: list[float]) -> dict:
+        how = "uniform" if self.queries == 0 else self.p.selection  # as PEBBLE's first query
+        self.queries += 1
+        learner = self.learner
+        pairs = select_pairs(how, pool, learner.members, n, learner.stored, self.rng, self.p.candidates)
+        answered = ask_preferences(self.teacher, learner, pool, *pairs, recent_returns, self.rng)
+        # SURF's `get_queries(mb_size · inv_label_ratio)`, whatever the selection.
+        unlabelled = self.p.unlabelled_per_label * self.p.schedule.per_query
+        if unlabelled:
+            u1 = random_windows(pool, unlabelled, learner.stored, self.rng)
+            u2 = random_windows(pool, unlabelled, learner.stored, self.rng)
+            learner.add_unlabelled(gather(pool, u1, learner.stored)[0], gather(pool, u2, learner.stored)[0])
+        return {"asked": n, "answered": answered, "selection": how}
+
+    def train(self) -> dict:
+        return self.learner.train()
+
+
+def run(job: Job, events: Events) -> dict:
+    p = resolve(parse(SurfParams, job.params), job.params, "surf")
+    return online.run(job, events, p, lambda members, rng: Surf(p, members, rng, job.seed))
