@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .losses import bradley_terry_loss, rbrl_scores, rmse_loss
+from .losses import bradley_terry_loss, l2_penalty, rbrl_scores, rmse_loss
+from .raters import stack_columns
 
 
 @dataclass
@@ -48,7 +49,7 @@ class TrainParams:
     l2: float = 0.0
     """β of the L2 term."""
     l2_form: Literal["returns", "params"] = "returns"
-    """`returns`: β·mean(R̂²) (the paper); `params`: β·Σ‖θ‖ (the reference code)."""
+    """`returns`: β·mean(R̂²) (the paper); `params`: β·Σ‖θ‖ (the reference code); `losses.l2_penalty`."""
     fresh_optimizer: bool = False
     """A new Adam at every update (the R4 reference) instead of one kept across updates (B-Pref)."""
 
@@ -70,11 +71,7 @@ class _Learner:
         return torch.optim.Adam(params, lr=self.p.learning_rate)
 
     def _l2(self, member: torch.nn.Module, pred: torch.Tensor) -> torch.Tensor:
-        if not self.p.l2:
-            return torch.zeros(())
-        if self.p.l2_form == "returns":
-            return self.p.l2 * (pred**2).mean()
-        return self.p.l2 * sum(w.norm() for w in member.parameters())
+        return l2_penalty(member, pred, self.p.l2, self.p.l2_form) if self.p.l2 else torch.zeros(())
 
     def _step(self, loss: torch.Tensor) -> None:
         self.optimizer.zero_grad()
@@ -318,10 +315,8 @@ class RankingLearner(_RatedSegments):
         """(batch, K) indices of segments, one per present class per row,
         drawn with replacement within each class; and the (batch, K) classes."""
         present = torch.unique(self.classes)
-        columns = []
-        for c in present:
-            members_of_c = torch.nonzero(self.classes == c).squeeze(1)
-            columns.append(members_of_c[torch.randint(0, len(members_of_c), (batch,), generator=self.rng)])
+        groups = [torch.nonzero(self.classes == c).squeeze(1) for c in present]
+        columns = stack_columns(groups, batch, lambda g, n: g[torch.randint(0, len(g), (n,), generator=self.rng)])
         return torch.stack(columns, 1), present.float().repeat(batch, 1)
 
     def train(self) -> dict:

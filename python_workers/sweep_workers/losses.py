@@ -1,8 +1,8 @@
 """Reward-learning losses on predicted returns.
 
-`rmse_loss` is R4's ranking mean squared error; `rbrl_loss` is RbRL's
-rating cross-entropy (White et al., AAAI 2024); `bradley_terry_loss` is the
-preference loss of PEBBLE, SURF and QPA. All take predicted (segment or
+`rmse_loss` is R4's ranking mean squared error and `l2_penalty` its L2
+term; `rbrl_loss` is RbRL's rating cross-entropy (White et al., AAAI
+2024); `bradley_terry_loss` is the preference loss of PEBBLE, SURF and QPA. All take predicted (segment or
 trajectory) returns, so they work offline and online alike.
 """
 
@@ -97,3 +97,15 @@ def bradley_terry_loss(first: torch.Tensor, second: torch.Tensor, p_first: torch
     logit = first - second
     loss = F.binary_cross_entropy_with_logits(logit, p_first.to(logit.dtype), reduction="none")
     return loss.mean() if reduction == "mean" else loss
+
+
+def l2_penalty(member: torch.nn.Module, pred_returns: torch.Tensor, beta: float, form: str = "returns") -> torch.Tensor:
+    """R4's L2 term, in the form `form` names: `returns`, β·mean(R̂²) over
+    the predicted returns (the paper's text, r4-paper.tex, "Ranked Return
+    Regression"); `params`, β·Σ‖θ‖ over the member's parameter tensors
+    (the R4 code's `l2_lambda`)."""
+    if form == "returns":
+        return beta * (pred_returns**2).mean()
+    if form == "params":
+        return beta * sum(w.norm() for w in member.parameters())
+    raise ValueError(f"l2_form: {form!r}; use returns or params")

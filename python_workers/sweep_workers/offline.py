@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Callable, Literal
+from typing import Callable, Literal, Protocol
 
 import numpy as np
 import torch
@@ -21,7 +21,7 @@ from stable_baselines3.common.monitor import Monitor
 from . import datasets
 from .envs import make_env
 from .protocol import BadSpec, Events, Job
-from .protocol_choices import ProtocolName
+from .losses import l2_penalty
 from .raters import PAPER_BINS, RatedSet, add_label_noise, balanced_sample, classify, edge_members, equal_width_edges
 from .reward_models import Scaled, make_reward_model
 from .checkpoint import run_sac
@@ -103,17 +103,17 @@ class RewardParams:
     which its 5,000-episode SAC runs tolerate (`false` there)."""
 
 
-@dataclass
-class OfflineParams:
-    rater: RaterParams = field(default_factory=RaterParams)
-    reward: RewardParams = field(default_factory=RewardParams)
-    sac: SacParams = field(default_factory=SacParams)
-    eval_seed_offset: int = 1000
-    """SAC runs on env/agent seed `seed + eval_seed_offset`, unseen by the dataset."""
-    protocol: ProtocolName = ""
-    """`paper`, `reference` or "": where the paper's text and the reference
-    code differ, which every choice not set on its own follows
-    (`protocol_choices.py`; "": each at its own default)."""
+class PipelineParams(Protocol):
+    """The fields of an offline method's parameters the pipeline reads;
+    each method's dataclass (`methods/r4.py`, `rbrl.py`) declares them
+    itself: `rater` (`RaterParams`), `reward` (`RewardParams`), `sac`
+    (`SacParams`), and `eval_seed_offset`: SAC runs on env/agent seed
+    `seed + eval_seed_offset`, unseen by the dataset."""
+
+    rater: RaterParams
+    reward: RewardParams
+    sac: SacParams
+    eval_seed_offset: int
 
 
 def rate(job: Job, data: datasets.Dataset, p: RaterParams, rng: np.random.Generator) -> tuple[RatedSet, list[float]]:
@@ -175,10 +175,8 @@ def learn_reward(
                 steps, _, _ = data.steps_of(episodes.reshape(-1))
                 box = low + (high - low) * torch.rand(p.ood_samples, len(low), generator=noise)
                 loss = loss + p.ood * (member(box).mean() - member(data.obs_act[steps]).mean())
-            if p.l2 and p.l2_form == "returns":
-                loss = loss + p.l2 * (pred**2).mean()
-            elif p.l2:
-                loss = loss + p.l2 * sum(w.norm() for w in member.parameters())
+            if p.l2:
+                loss = loss + l2_penalty(member, pred, p.l2, p.l2_form)
         loss = loss / len(members)
         opt.zero_grad()
         loss.backward()
@@ -233,7 +231,7 @@ def human_ratings(job: Job, p: RaterParams, rng: np.random.Generator) -> tuple[d
     return data, balanced_sample(a.classes, a.n_classes, per_class * a.n_classes, rng)
 
 
-def run(job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn: Loss) -> dict:
+def run(job: Job, events: Events, params: PipelineParams, sample: Batch, loss_fn: Loss) -> dict:
     """Rates, learns the reward, then trains SAC on it; a resumed run
     continues SAC from its checkpoint, which holds the reward model."""
 
@@ -267,7 +265,7 @@ def run(job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn:
 
 
 def rate_and_learn_reward(
-    job: Job, events: Events, params: OfflineParams, sample: Batch, loss_fn: Loss
+    job: Job, events: Events, params: PipelineParams, sample: Batch, loss_fn: Loss
 ) -> tuple[torch.nn.Module, dict]:
     """The learned reward SAC trains on, scaled if `reward.normalize`, and the summary's facts about it."""
     rng = np.random.default_rng(job.seed)

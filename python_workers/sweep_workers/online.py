@@ -32,7 +32,7 @@ from stable_baselines3.common.monitor import Monitor
 from .envs import make_env
 from .offline import tac
 from .protocol import BadSpec, Events, Job
-from .reward_models import ACTIVATIONS, SIZES, Ensemble, RewardMLP, Scaled
+from .reward_models import SIZES, Ensemble, Scaled, make_reward_model
 from .checkpoint import run_sac
 from .sac import SacParams
 from .sac_backend import EpisodeLog, SacBackend, make_backend
@@ -258,13 +258,12 @@ class FeedbackLoop:
 
 
 def make_ensemble(in_dim: int, p: RewardNetParams) -> Ensemble:
+    """The reward ensemble `reward_net` describes (`reward_models.make_reward_model`)."""
     if p.members < 1:
         raise BadSpec(f"params.reward_net.members: {p.members}; use at least 1")
     if p.architecture not in SIZES:
         raise BadSpec(f"params.reward_net.architecture: {p.architecture!r}; known: {', '.join(SIZES)}")
-    hidden = p.hidden or SIZES[p.architecture]
-    activation = ACTIVATIONS.get(p.architecture, torch.nn.ReLU)
-    return Ensemble([RewardMLP(in_dim, hidden, p.tanh_output, activation) for _ in range(p.members)])
+    return make_reward_model(in_dim, p.architecture, p.members, p.tanh_output, hidden=p.hidden, ensemble=True)
 
 
 def run(job: Job, events: Events, p: LoopParams, make_feedback: Callable[[list[torch.nn.Module], np.random.Generator], Feedback]) -> dict:

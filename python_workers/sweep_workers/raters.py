@@ -12,8 +12,11 @@ classes (`edge_members`). Returns outside [b[0], b[-1]] are not rated.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable, Sequence, TypeVar
 
 import numpy as np
+
+T = TypeVar("T")
 
 # The reference code's configs/bins.json (used in the paper's offline runs).
 PAPER_BINS: dict[str, list[float]] = {
@@ -153,8 +156,16 @@ def _swap_labels(rated: RatedSet, eta: float, rng: np.random.Generator) -> Rated
     return RatedSet(rated.indices.copy(), classes, rated.n_classes)
 
 
+def stack_columns(groups: Sequence[T], n_stacks: int, pick: Callable[[T, int], T]) -> list[T]:
+    """R4's stacks, the items its rMSE ranks (the reference's
+    BinRankingDataset; paper, "Ranked Return Regression"): `n_stacks` rows
+    holding one item of each non-empty class, drawn with replacement
+    within the class by `pick(members, n_stacks)`. Returns the columns,
+    one per class in class order, for the caller to stack (offline on
+    numpy's RNG, online on torch's)."""
+    return [pick(g, n_stacks) for g in groups if len(g)]
+
+
 def stacks(rated: RatedSet, n_stacks: int, rng: np.random.Generator) -> np.ndarray:
-    """`n_stacks` × K indices: one trajectory of each present class per
-    stack, the items R4's rMSE ranks (the reference's BinRankingDataset)."""
-    groups = [g for g in rated.by_class() if len(g)]
-    return np.stack([rng.choice(g, size=n_stacks) for g in groups], axis=1)
+    """`n_stacks` × K indices into the dataset: column k from the k-th present class (`stack_columns`)."""
+    return np.stack(stack_columns(rated.by_class(), n_stacks, lambda g, n: rng.choice(g, size=n)), axis=1)

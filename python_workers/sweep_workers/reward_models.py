@@ -56,12 +56,19 @@ class Scaled(nn.Module):
         return self.model(obs_act) * self.scale
 
 
-def make_reward_model(in_dim: int, size: str = "large", members: int = 1, tanh_output: bool = False) -> nn.Module:
+def make_reward_model(
+    in_dim: int, size: str = "large", members: int = 1, tanh_output: bool = False, hidden: list[int] | None = None, ensemble: bool = False
+) -> nn.Module:
+    """`members` MLPs of architecture `size` (its hidden widths, or
+    `hidden` in their place with the architecture's activation), each
+    with its own initialisation; one member alone is returned as it is
+    unless `ensemble` asks for an `Ensemble` of one (online methods read
+    `.members`)."""
     if size not in SIZES:
         raise ValueError(f"unknown reward model size {size!r}; known: {', '.join(SIZES)}")
     activation = ACTIVATIONS.get(size, nn.ReLU)
-    nets = [RewardMLP(in_dim, SIZES[size], tanh_output, activation) for _ in range(members)]
-    return nets[0] if members == 1 else Ensemble(nets)
+    nets = [RewardMLP(in_dim, hidden or SIZES[size], tanh_output, activation) for _ in range(members)]
+    return nets[0] if members == 1 and not ensemble else Ensemble(nets)
 
 
 def predicted_returns(model: nn.Module, obs_act: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:

@@ -25,7 +25,7 @@ class EnvRewardParams(SacParams):
     eval_seed_offset: int = 1000
     """Where the job needs a `collect` job (the offline setting), SAC runs on
     env/agent seed `seed + eval_seed_offset`, the seed R4 and RbRL train
-    on (`OfflineParams.eval_seed_offset`), unseen by the dataset; online,
+    on (their `eval_seed_offset`), unseen by the dataset; online,
     the job's own seed."""
     protocol: ProtocolName = ""
     """`paper`, `reference` or "": where the paper's text and the reference

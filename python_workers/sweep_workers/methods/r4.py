@@ -8,7 +8,7 @@ each stack and regresses the soft ranks onto the ranks of the classes
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -16,13 +16,25 @@ import torch
 from .. import offline
 from ..losses import rmse_loss
 from ..params import parse
-from ..protocol_choices import resolve
+from ..protocol_choices import ProtocolName, resolve
 from ..protocol import Events, Job
 from ..raters import RatedSet, stacks
+from ..sac import SacParams
 
 
 @dataclass
-class R4Params(offline.OfflineParams):
+class R4Params:
+    """Every offline R4 setting (the pipeline's fields: `offline.PipelineParams`)."""
+
+    rater: offline.RaterParams = field(default_factory=offline.RaterParams)
+    reward: offline.RewardParams = field(default_factory=offline.RewardParams)
+    sac: SacParams = field(default_factory=SacParams)
+    eval_seed_offset: int = 1000
+    """SAC runs on env/agent seed `seed + eval_seed_offset`, unseen by the dataset."""
+    protocol: ProtocolName = ""
+    """`paper`, `reference` or "": where the paper's text and the reference
+    code differ, which every choice not set on its own follows
+    (`protocol_choices.py`; "": each at its own default)."""
     strength: float = 1.0
     """Soft-rank regularization strength ε (paper: 1.0)."""
 

@@ -8,7 +8,7 @@ The rest of the pipeline is `offline.py`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -17,13 +17,25 @@ import torch
 from .. import offline
 from ..losses import rbrl_loss
 from ..params import parse
-from ..protocol_choices import resolve
+from ..protocol_choices import ProtocolName, resolve
 from ..protocol import Events, Job
 from ..raters import RatedSet
+from ..sac import SacParams
 
 
 @dataclass
-class RbRLParams(offline.OfflineParams):
+class RbRLParams:
+    """Every offline RbRL setting (the pipeline's fields: `offline.PipelineParams`)."""
+
+    rater: offline.RaterParams = field(default_factory=offline.RaterParams)
+    reward: offline.RewardParams = field(default_factory=offline.RewardParams)
+    sac: SacParams = field(default_factory=SacParams)
+    eval_seed_offset: int = 1000
+    """SAC runs on env/agent seed `seed + eval_seed_offset`, unseen by the dataset."""
+    protocol: ProtocolName = ""
+    """`paper`, `reference` or "": where the paper's text and the reference
+    code differ, which every choice not set on its own follows
+    (`protocol_choices.py`; "": each at its own default)."""
     k: float = 30.0
     """Sharpness of the class scores Q_i (reference: 30)."""
     empty_class: Literal["zero", "max"] = "zero"
