@@ -31,6 +31,22 @@ JOBS = {
             "normalize_reward": True,
         },
     ),
+    # Its learner asks the teacher for the current classes through a
+    # callable, which a checkpoint must pickle (a lambda once made every
+    # online RbRL checkpoint fail).
+    "rbrl_online": (
+        "rbrl_online",
+        "walker_stand",
+        {
+            "sac": {**SAC, "total_steps": 2000},
+            "unsupervised_steps": 0,
+            "reset_critic": False,
+            "segment": 20,
+            "schedule": {"first": 400, "interval": 400, "per_query": 6, "budget": 18},
+            "train": {"epochs": 5},
+            "reward_net": {"hidden": [32]},
+        },
+    ),
     "env_reward-lean": ("env_reward", "inverted_double_pendulum", LEAN),
     "env_reward-lean-bf16": ("env_reward", "inverted_double_pendulum", {**LEAN, "precision": "bf16"}),
     # State entropy from step 200; queries once the first 1000-step episode
@@ -51,8 +67,8 @@ JOBS = {
 }
 
 
-# Where a run is stopped: between two queries, after PEBBLE's reset.
-STOP = {"pebble-lean": 1300}
+# Where a run is stopped: between two queries (at 1000 and 1400), after PEBBLE's reset.
+STOP = {"pebble-lean": 1300, "rbrl_online": 1300}
 
 
 def attempt(run_dir: Path, name: str, number: int) -> int:
