@@ -1,6 +1,8 @@
-"""Soft Actor-Critic, shared by every method: Stable-Baselines3's, or the
-lean backend of `sac_lean.py` (`backend: lean`), the same algorithm with
-hand-written backward passes inside SB3's loop.
+"""Soft Actor-Critic, shared by every method: its settings (`SacParams`)
+and its construction (`make_sac`): Stable-Baselines3's, or the lean
+backend of `sac_lean.py` (`backend: lean`), the same algorithm with
+hand-written backward passes. Methods reach either through the interface
+of `sac_backend.py`.
 
 One construction for all methods keeps comparisons fair: a reward-learning
 method differs from `env_reward` only in the reward it puts in the buffer.

@@ -1,5 +1,5 @@
 """The lean SAC backend (`sac.backend: lean`): the same algorithm as SB3's
-SAC, with hand-written backward passes, inside SB3's own off-policy loop.
+SAC, with hand-written backward passes, inside SB3's off-policy machinery.
 
 Why: at sweep's sizes SB3's SAC spends most of an update in per-op
 overhead — autograd's graph, optimizers looping over parameter tensors,
@@ -10,12 +10,14 @@ two), and there is no autograd. The study behind it is
 `benches/sac_backends/FINDINGS.md` (1.6–1.7× SB3 per CPU-second in fp32,
 1.8–1.9× with bf16 hidden layers, at 256 × 256).
 
-What it keeps: `LeanSAC` is an SB3 `OffPolicyAlgorithm`, so `learn`,
-`collect_rollouts`, train_freq/gradient_steps/learning_starts, Monitor,
-callbacks, the replay buffer class (sweep's `OnlineReplayBuffer` with its
-relabelling, state-entropy reward and hybrid sampling) and sweep's
-checkpoints (a pickle of the agent) are SB3's and sweep's code, unchanged.
-It replaces only `predict` (acting) and `train` (the update).
+What it keeps: `LeanSAC` is an SB3 `OffPolicyAlgorithm`, so the stepping
+sweep's loop calls through `sac_backend.LeanBackend` (`_setup_learn`,
+`_sample_action`, `_store_transition`; SB3's `learn` works too),
+train_freq/gradient_steps/learning_starts, Monitor, the replay buffer
+class (sweep's `OnlineReplayBuffer` with its relabelling, state-entropy
+reward and hybrid sampling) and sweep's checkpoints (a pickle of the
+agent) are SB3's and sweep's code, unchanged. It replaces only `predict`
+(acting) and `train` (the update).
 
 The update is SB3 2.9's `SAC.train` (stable_baselines3/sac/sac.py),
 formula for formula and in its order, which follows Haarnoja et al.,
