@@ -1,10 +1,15 @@
-"""Reward learners for online feedback: they hold the labelled segments
-gathered so far and train the reward ensemble on them after each query.
+"""What the online methods' reward learners share: they hold the labelled
+segments gathered so far and train the reward ensemble on them after each
+query.
 
-- `PreferenceLearner`: Bradley–Terry on pairs (PEBBLE), with SURF's
-  pseudo-labelled unlabelled pairs and temporal crops, or QPA's crops.
-- `RatingLearner`: RbRL's rating cross-entropy on rated segments.
-- `RankingLearner`: R4's rMSE on stacks of one rated segment per class.
+- `RewardLearner`: the training loop every learner runs — minibatch
+  steps, each member on its own shuffle, counted and stopped as
+  `TrainParams` says, one Adam (kept or fresh per update), the L2 term.
+- `PreferenceLearner`: Bradley–Terry on pairs of segments (PEBBLE, QPA),
+  optionally on temporal `Crops` (QPA; SURF, whose pseudo-labels
+  `methods/surf.py` adds).
+- `RatedSegments`: rated segments (R4, RbRL), whose losses are in
+  `methods/r4_online.py` and `methods/rbrl_online.py`.
 
 Every member is trained on batches of its own, as if alone; their mean is
 the reward the agent sees.
@@ -20,8 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .losses import bradley_terry_loss, l2_penalty, rbrl_scores, rmse_loss
-from .raters import stack_columns
+from .losses import bradley_terry_loss, l2_penalty
 
 
 @dataclass
@@ -54,7 +58,7 @@ class TrainParams:
     """A new Adam at every update (the R4 reference) instead of one kept across updates (B-Pref)."""
 
 
-class _Learner:
+class RewardLearner:
     def __init__(self, members: list[torch.nn.Module], p: TrainParams):
         if p.l2_form not in ("returns", "params"):
             raise ValueError(f"l2_form: {p.l2_form!r}; use returns or params")
@@ -155,19 +159,7 @@ class Crops:
         return start_1, start_2, length
 
 
-@dataclass
-class SemiSupervised:
-    """SURF's pseudo-labels: unlabelled pairs whose predicted preference on
-    the central windows is at least `threshold` confident join the loss with
-    that preference as label, weighted by `weight`."""
-
-    threshold: float = 0.99
-    weight: float = 1.0
-    ratio: int = 4
-    """Unlabelled pairs per labelled pair in a batch (SURF's μ)."""
-
-
-class PreferenceLearner(_Learner):
+class PreferenceLearner(RewardLearner):
     """Pairs of segments with P(first preferred) labels.
 
     Segments are stored `stored` steps long; the teacher judged the central
@@ -180,20 +172,15 @@ class PreferenceLearner(_Learner):
         length: int,
         window: int = 0,
         crops: Crops | None = None,
-        semi: SemiSupervised | None = None,
-        unlabelled_capacity: int = 500_000,
         seed: int = 0,
     ):
         super().__init__(members, p)
         self.length, self.window = length, window
         self.stored = length + 2 * window
-        self.crops, self.semi = crops, semi
-        self.unlabelled_capacity = unlabelled_capacity
+        self.crops = crops
         self.first: torch.Tensor | None = None
         self.second: torch.Tensor | None = None
         self.labels = torch.zeros(0)
-        self.u_first: torch.Tensor | None = None
-        self.u_second: torch.Tensor | None = None
         self.rng = torch.Generator().manual_seed(seed)
 
     def __len__(self) -> int:
@@ -203,12 +190,6 @@ class PreferenceLearner(_Learner):
         self.first = first if self.first is None else torch.cat([self.first, first])
         self.second = second if self.second is None else torch.cat([self.second, second])
         self.labels = torch.cat([self.labels, torch.as_tensor(labels, dtype=torch.float32)])
-
-    def add_unlabelled(self, first: torch.Tensor, second: torch.Tensor) -> None:
-        """Keep the newest `unlabelled_capacity` pairs."""
-        if self.u_first is not None:
-            first, second = torch.cat([self.u_first, first]), torch.cat([self.u_second, second])
-        self.u_first, self.u_second = first[-self.unlabelled_capacity :], second[-self.unlabelled_capacity :]
 
     def _central(self, member, segments: torch.Tensor) -> torch.Tensor:
         """Σ r̂ over the window the teacher judged."""
@@ -232,13 +213,6 @@ class PreferenceLearner(_Learner):
 
         return masked(r1, start_1), masked(r2, start_2)
 
-    def pseudo_labels(self, member, first: torch.Tensor, second: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Confident-enough mask and hard labels on the central windows."""
-        with torch.no_grad():
-            p_first = torch.sigmoid(self._central(member, first) - self._central(member, second))
-        confident = torch.maximum(p_first, 1 - p_first) >= self.semi.threshold
-        return confident, (p_first >= 0.5).float()
-
     def train(self) -> dict:
         return self._epochs(len(self), self._batch_loss)
 
@@ -248,19 +222,12 @@ class PreferenceLearner(_Learner):
         loss = bradley_terry_loss(s1, s2, y) + self._l2(member, torch.cat([s1, s2]))
         decided = y != 0.5
         correct = int(((s1 > s2).float() == y)[decided].sum())
-        if self.semi is not None and self.u_first is not None:
-            u = torch.randint(0, len(self.u_first), (self.semi.ratio * len(idx),), generator=self.rng)
-            confident, pseudo = self.pseudo_labels(member, self.u_first[u], self.u_second[u])
-            u1, u2 = self._pair_sums(member, self.u_first[u], self.u_second[u])
-            confident, pseudo = confident.repeat(len(u1) // len(u)), pseudo.repeat(len(u1) // len(u))
-            # As SURF: the mean over the whole unlabelled batch, the
-            # unconfident pairs counting zero.
-            unlabelled = (bradley_terry_loss(u1, u2, pseudo, reduction="none") * confident).mean()
-            loss = loss + self.semi.weight * unlabelled
         return loss, correct, int(decided.sum())
 
 
-class _RatedSegments(_Learner):
+class RatedSegments(RewardLearner):
+    """Segments with the classes the teacher rated them."""
+
     def __init__(self, members: list[torch.nn.Module], p: TrainParams, seed: int = 0):
         super().__init__(members, p)
         self.segments: torch.Tensor | None = None
@@ -277,59 +244,3 @@ class _RatedSegments(_Learner):
     def remap(self, mapping: np.ndarray) -> None:
         """The teacher's classes changed (merged or extended): relabel what we hold."""
         self.classes = torch.as_tensor(mapping, dtype=torch.long)[self.classes]
-
-
-class RatingLearner(_RatedSegments):
-    """RbRL: the rating cross-entropy on batches of rated segments."""
-
-    def __init__(self, members, p: TrainParams, n_classes_fn, k: float = 30.0, seed: int = 0, empty_class: str = "zero"):
-        super().__init__(members, p, seed)
-        self.n_classes_fn = n_classes_fn
-        self.k, self.empty_class = k, empty_class
-
-    def train(self) -> dict:
-        n_classes = self.n_classes_fn()
-
-        def batch_loss(member, idx: torch.Tensor) -> tuple[torch.Tensor, int, int]:
-            pred = member(self.segments[idx]).sum(-1)
-            labels = self.classes[idx]
-            q = rbrl_scores(pred, labels, n_classes, self.k, empty_class=self.empty_class)
-            loss = torch.nn.functional.cross_entropy(q, labels) + self._l2(member, pred)
-            return loss, int((q.argmax(1) == labels).sum()), len(idx)
-
-        return self._epochs(len(self), batch_loss)
-
-
-class RankingLearner(_RatedSegments):
-    """R4: each step draws `batch` stacks of one rated segment per class
-    present, soft-ranks the stack's predicted returns and regresses them on
-    the ranks of the classes (rMSE). An update takes
-    max(1, ⌊max_steps · feedback / budget⌋) steps, growing with the feedback
-    held, as the R4 reference does."""
-
-    def __init__(self, members, p: TrainParams, max_steps: int, budget: int, strength: float = 1.0, seed: int = 0):
-        super().__init__(members, p, seed)
-        self.max_steps, self.budget, self.strength = max_steps, budget, strength
-
-    def stacks(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """(batch, K) indices of segments, one per present class per row,
-        drawn with replacement within each class; and the (batch, K) classes."""
-        present = torch.unique(self.classes)
-        groups = [torch.nonzero(self.classes == c).squeeze(1) for c in present]
-        columns = stack_columns(groups, batch, lambda g, n: g[torch.randint(0, len(g), (n,), generator=self.rng)])
-        return torch.stack(columns, 1), present.float().repeat(batch, 1)
-
-    def train(self) -> dict:
-        self._begin()
-        if len(torch.unique(self.classes)) < 2:
-            return {"loss": None, "gradient_steps": 0, "labelled": len(self)}
-        steps = max(1, int(self.max_steps * len(self) / self.budget))
-        loss = torch.zeros(())
-        for _ in range(steps):
-            loss = torch.zeros(())
-            for member in self.members:
-                idx, classes = self.stacks(self.p.batch)
-                pred = member(self.segments[idx.reshape(-1)]).sum(-1).reshape(idx.shape)
-                loss = loss + rmse_loss(pred, classes, self.strength) + self._l2(member, pred)
-            self._step(loss)
-        return {"loss": float(loss.detach()), "gradient_steps": steps, "labelled": len(self)}

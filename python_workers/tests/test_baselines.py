@@ -12,7 +12,9 @@ import pytest
 import torch
 
 from sweep_workers import learners
-from sweep_workers.learners import Crops, PreferenceLearner, SemiSupervised, TrainParams
+from sweep_workers.methods import surf
+from sweep_workers.learners import Crops, PreferenceLearner, TrainParams
+from sweep_workers.methods.surf import SemiSupervised, SurfLearner
 from sweep_workers.online import FeedbackLoop, ScheduleParams, make_ensemble
 from sweep_workers.replay import OnlineReplayBuffer
 from sweep_workers.sac_backend import Sb3Backend
@@ -53,7 +55,8 @@ def captured_pairs(monkeypatch, learner: PreferenceLearner) -> list[tuple[torch.
         seen.append((first.detach(), second.detach(), p_first.detach()))
         return original(first, second, p_first, reduction)
 
-    monkeypatch.setattr(learners, "bradley_terry_loss", spy)
+    for module in (learners, surf):  # the labelled loss, and SURF's unlabelled one
+        monkeypatch.setattr(module, "bradley_terry_loss", spy)
     learner.train()
     return seen
 
@@ -68,7 +71,7 @@ def pairs(n: int, stored: int, dim: int = 3, seed: int = 0) -> tuple[torch.Tenso
 
 def test_surf_crops_both_sides_of_every_pair_to_one_length(monkeypatch):
     # SURF: segment 50 stored with 5 extra steps either side, crops 45-55.
-    learner = PreferenceLearner(
+    learner = SurfLearner(
         [Ones()],
         TrainParams(epochs=3, batch=16, counting="passes", stop_accuracy=2.0),
         length=50,
@@ -195,7 +198,7 @@ def test_hybrid_replay_runs_from_the_first_reward_update_until_the_budget_is_spe
 
 
 def test_surfs_unlabelled_buffer_keeps_more_than_ten_thousand_pairs():
-    learner = PreferenceLearner([Ones()], TrainParams(), length=2, semi=SemiSupervised())
+    learner = SurfLearner([Ones()], TrainParams(), length=2, semi=SemiSupervised())
     for _ in range(3):
         learner.add_unlabelled(torch.zeros(5000, 2, 1), torch.zeros(5000, 2, 1))
     assert len(learner.u_first) == 15_000

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from sweep_workers.learners import Crops, PreferenceLearner, RankingLearner, SemiSupervised, TrainParams, window_sums
+from sweep_workers.learners import Crops, PreferenceLearner, TrainParams, window_sums
+from sweep_workers.methods.r4_online import RankingLearner
+from sweep_workers.methods.surf import SemiSupervised, SurfLearner
 from sweep_workers.online import Reservoir, Schedule, ScheduleParams
 from sweep_workers.replay import OnlineReplayBuffer, StateEntropy
 from sweep_workers.reward_models import RewardMLP
@@ -270,7 +272,7 @@ def test_end_edges_must_merge_start_classes():
 
 
 def test_pseudo_labels_only_where_confident():
-    learner = PreferenceLearner([Feature(1.0)], TrainParams(), length=4, semi=SemiSupervised(threshold=0.9))
+    learner = SurfLearner([Feature(1.0)], TrainParams(), length=4, semi=SemiSupervised(threshold=0.9))
     # Central windows of length 4 with x0 summing to d1 vs 0.
     d = torch.tensor([0.5, 2.0, 3.0, -3.0])
     first = torch.zeros(4, 4, 3)

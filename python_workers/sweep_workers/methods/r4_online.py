@@ -23,7 +23,7 @@ Read in order — the shared parts named here are defined once, elsewhere:
    regresses them on the class ranks, plus β·L2; each of three Large
    (1 × 100, tanh) members with a fresh Adam per update, for
    max(1, ⌊max_updates · feedback / budget⌋) steps
-   (`learners.RankingLearner`; `losses.rmse_loss`).
+   (`RankingLearner`; `losses.rmse_loss`, `raters.stack_columns`).
 6. Relabelling of every stored transition (`SacBackend.relabel`,
    `train_online.py:254-278`).
 """
@@ -33,13 +33,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 
 from .. import online
 from ..feedback import SegmentSelection, ask_ratings
-from ..learners import RankingLearner, TrainParams
+from ..learners import RatedSegments, TrainParams
+from ..losses import rmse_loss
 from ..params import parse
 from ..protocol import Events, Job
 from ..protocol_choices import ProtocolName, resolve
+from ..raters import stack_columns
 from ..sac import SacParams
 from ..segments import Episode
 from ..teachers import RatingTeacher, RatingTeacherParams
@@ -89,6 +92,41 @@ class R4OnlineParams:
     """Soft-rank regularization strength ε."""
     selection: SegmentSelection = field(default_factory=SegmentSelection)
     teacher: RatingTeacherParams = field(default_factory=RatingTeacherParams)
+
+
+class RankingLearner(RatedSegments):
+    """R4: each step draws `batch` stacks of one rated segment per class
+    present, soft-ranks the stack's predicted returns and regresses them on
+    the ranks of the classes (rMSE). An update takes
+    max(1, ⌊max_steps · feedback / budget⌋) steps, growing with the feedback
+    held, as the R4 reference does (`train_online.py`, `num_generations`)."""
+
+    def __init__(self, members, p: TrainParams, max_steps: int, budget: int, strength: float = 1.0, seed: int = 0):
+        super().__init__(members, p, seed)
+        self.max_steps, self.budget, self.strength = max_steps, budget, strength
+
+    def stacks(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(batch, K) indices of segments, one per present class per row,
+        drawn with replacement within each class; and the (batch, K) classes."""
+        present = torch.unique(self.classes)
+        groups = [torch.nonzero(self.classes == c).squeeze(1) for c in present]
+        columns = stack_columns(groups, batch, lambda g, n: g[torch.randint(0, len(g), (n,), generator=self.rng)])
+        return torch.stack(columns, 1), present.float().repeat(batch, 1)
+
+    def train(self) -> dict:
+        self._begin()
+        if len(torch.unique(self.classes)) < 2:
+            return {"loss": None, "gradient_steps": 0, "labelled": len(self)}
+        steps = max(1, int(self.max_steps * len(self) / self.budget))
+        loss = torch.zeros(())
+        for _ in range(steps):
+            loss = torch.zeros(())
+            for member in self.members:
+                idx, classes = self.stacks(self.p.batch)
+                pred = member(self.segments[idx.reshape(-1)]).sum(-1).reshape(idx.shape)
+                loss = loss + rmse_loss(pred, classes, self.strength) + self._l2(member, pred)
+            self._step(loss)
+        return {"loss": float(loss.detach()), "gradient_steps": steps, "labelled": len(self)}
 
 
 class R4Online:

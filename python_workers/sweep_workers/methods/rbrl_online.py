@@ -34,7 +34,7 @@ SAC, pre-training, schedule and relabelling as PEBBLE's
 (`RbRLOnline.query`, `feedback.SegmentSelection`); the teacher, R4's
 simulated rater with fixed classes by default (`teachers.RatingTeacher`);
 the loss (`RbRLOnline.train`), RbRL's rating cross-entropy with class
-boundaries from the batch's label counts (`learners.RatingLearner`,
+boundaries from the batch's label counts (`RatingLearner`,
 `losses.rbrl_scores`); a query every `schedule.interval` steps.
 """
 
@@ -44,10 +44,12 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+import torch
 
 from .. import online
 from ..feedback import SegmentSelection, ask_ratings
-from ..learners import RatingLearner, TrainParams
+from ..learners import RatedSegments, TrainParams
+from ..losses import rbrl_scores
 from ..params import parse
 from ..protocol import Events, Job
 from ..protocol_choices import ProtocolName, resolve
@@ -92,6 +94,30 @@ class RbRLOnlineParams:
     (zero width) or `max` (RbRL's code, `reward_model.py:781`)."""
     selection: SegmentSelection = field(default_factory=lambda: SegmentSelection(how="disagreement", first="uniform"))
     teacher: RatingTeacherParams = field(default_factory=RatingTeacherParams)
+
+
+class RatingLearner(RatedSegments):
+    """RbRL's rating cross-entropy on batches of rated segments (RbRL
+    `reward_model.py`, `train_reward`): class scores of the batch's
+    min-max normalised predicted returns against boundaries from its label
+    counts (`losses.rbrl_scores`)."""
+
+    def __init__(self, members, p: TrainParams, n_classes_fn, k: float = 30.0, seed: int = 0, empty_class: str = "zero"):
+        super().__init__(members, p, seed)
+        self.n_classes_fn = n_classes_fn
+        self.k, self.empty_class = k, empty_class
+
+    def train(self) -> dict:
+        n_classes = self.n_classes_fn()
+
+        def batch_loss(member, idx: torch.Tensor) -> tuple[torch.Tensor, int, int]:
+            pred = member(self.segments[idx]).sum(-1)
+            labels = self.classes[idx]
+            q = rbrl_scores(pred, labels, n_classes, self.k, empty_class=self.empty_class)
+            loss = torch.nn.functional.cross_entropy(q, labels) + self._l2(member, pred)
+            return loss, int((q.argmax(1) == labels).sum()), len(idx)
+
+        return self._epochs(len(self), batch_loss)
 
 
 class RbRLOnline:

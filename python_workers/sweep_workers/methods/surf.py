@@ -18,8 +18,8 @@ Read in order — the shared parts named here are defined once, elsewhere:
    [segment − crop, segment + crop] at independent starts, plus λ_u ×
    the masked mean cross-entropy of unlabelled pairs the member already
    prefers with confidence ≥ τ, μ unlabelled per labelled pair
-   (`learners.PreferenceLearner` with `Crops` and `SemiSupervised`;
-   SURF `semi_train_reward`, `get_cropping_mask`), for
+   (`SurfLearner`: `learners.PreferenceLearner` with `Crops`, plus the
+   pseudo-labels; SURF `semi_train_reward`, `get_cropping_mask`), for
    ceil(1000·N/128) steps with no early stop.
 
 Defaults: the SURF README's walker values.
@@ -31,10 +31,12 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+import torch
 
 from .. import online
 from ..feedback import ask_preferences, check_pair_selection
-from ..learners import Crops, PreferenceLearner, SemiSupervised, TrainParams
+from ..learners import Crops, PreferenceLearner, TrainParams
+from ..losses import bradley_terry_loss
 from ..params import parse
 from ..protocol import Events, Job
 from ..protocol_choices import ProtocolName, resolve
@@ -94,13 +96,72 @@ class SurfParams:
     """Crops are segment ± crop steps long, one length per pair (`reward_model_semi_dataaug.py:436-447`)."""
 
 
+@dataclass
+class SemiSupervised:
+    """SURF's pseudo-labels: unlabelled pairs whose predicted preference on
+    the central windows is at least `threshold` confident join the loss with
+    that preference as label, weighted by `weight`."""
+
+    threshold: float = 0.99
+    weight: float = 1.0
+    ratio: int = 4
+    """Unlabelled pairs per labelled pair in a batch (SURF's μ)."""
+
+
+class SurfLearner(PreferenceLearner):
+    """Bradley–Terry on cropped labelled pairs plus SURF's pseudo-labelled
+    unlabelled pairs (`reward_model_semi_dataaug.py`, `semi_train_reward`)."""
+
+    def __init__(
+        self,
+        members: list,
+        p: TrainParams,
+        length: int,
+        window: int = 0,
+        crops: Crops | None = None,
+        semi: SemiSupervised | None = None,
+        unlabelled_capacity: int = 500_000,
+        seed: int = 0,
+    ):
+        super().__init__(members, p, length, window=window, crops=crops, seed=seed)
+        self.semi, self.unlabelled_capacity = semi or SemiSupervised(), unlabelled_capacity
+        self.u_first: torch.Tensor | None = None
+        self.u_second: torch.Tensor | None = None
+
+    def add_unlabelled(self, first: torch.Tensor, second: torch.Tensor) -> None:
+        """Keep the newest `unlabelled_capacity` pairs."""
+        if self.u_first is not None:
+            first, second = torch.cat([self.u_first, first]), torch.cat([self.u_second, second])
+        self.u_first, self.u_second = first[-self.unlabelled_capacity :], second[-self.unlabelled_capacity :]
+
+    def pseudo_labels(self, member, first: torch.Tensor, second: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Confident-enough mask and hard labels, on the uncropped central windows."""
+        with torch.no_grad():
+            p_first = torch.sigmoid(self._central(member, first) - self._central(member, second))
+        confident = torch.maximum(p_first, 1 - p_first) >= self.semi.threshold
+        return confident, (p_first >= 0.5).float()
+
+    def _batch_loss(self, member, idx: torch.Tensor) -> tuple[torch.Tensor, int, int]:
+        loss, correct, judged = super()._batch_loss(member, idx)
+        if self.u_first is None:
+            return loss, correct, judged
+        u = torch.randint(0, len(self.u_first), (self.semi.ratio * len(idx),), generator=self.rng)
+        confident, pseudo = self.pseudo_labels(member, self.u_first[u], self.u_second[u])
+        u1, u2 = self._pair_sums(member, self.u_first[u], self.u_second[u])
+        confident, pseudo = confident.repeat(len(u1) // len(u)), pseudo.repeat(len(u1) // len(u))
+        # As SURF: the mean over the whole unlabelled batch, the
+        # unconfident pairs counting zero.
+        unlabelled = (bradley_terry_loss(u1, u2, pseudo, reduction="none") * confident).mean()
+        return loss + self.semi.weight * unlabelled, correct, judged
+
+
 class Surf:
     """SURF's feedback: PEBBLE's pairs plus unlabelled ones, and its semi-supervised, cropped loss."""
 
     def __init__(self, p: SurfParams, members: list, rng: np.random.Generator, seed: int):
         check_pair_selection(p.selection)
         self.p, self.rng = p, rng
-        self.learner = PreferenceLearner(
+        self.learner = SurfLearner(
             members,
             p.train,
             p.segment,
