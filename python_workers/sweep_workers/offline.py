@@ -16,7 +16,6 @@ from typing import Callable, Literal, Protocol
 import numpy as np
 import torch
 from scipy.stats import kendalltau
-from stable_baselines3.common.monitor import Monitor
 
 from . import datasets
 from .envs import make_env
@@ -26,7 +25,7 @@ from .raters import PAPER_BINS, RatedSet, add_label_noise, balanced_sample, clas
 from .reward_models import Scaled, make_reward_model
 from .checkpoint import run_sac
 from .sac import SacParams, describe
-from .sac_backend import EpisodeLog, make_backend
+from .sac_backend import EpisodeLog, make_backend, monitored
 from .wrappers import LearnedReward
 
 
@@ -237,7 +236,7 @@ def run(job: Job, events: Events, params: PipelineParams, sample: Batch, loss_fn
 
     def build() -> dict:
         model, info = rate_and_learn_reward(job, events, params, sample, loss_fn)
-        env = LearnedReward(Monitor(make_env(job.env)), model)
+        env = LearnedReward(monitored(make_env(job.env)), model)
         sac = make_backend(env, params.sac, seed=job.seed + params.eval_seed_offset, device=job.device)
         logger = EpisodeLog(events, params.sac.total_steps, params.sac.total_episodes)
         return {"sac": sac, "loop": logger, "reward_model": model, "info": info}

@@ -27,7 +27,6 @@ from typing import Callable, Literal, Protocol
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3.common.monitor import Monitor
 
 from .envs import make_env
 from .offline import tac
@@ -35,7 +34,7 @@ from .protocol import BadSpec, Events, Job
 from .reward_models import SIZES, Ensemble, Scaled, make_reward_model
 from .checkpoint import run_sac
 from .sac import SacParams
-from .sac_backend import EpisodeLog, SacBackend, make_backend
+from .sac_backend import EpisodeLog, SacBackend, make_backend, monitored
 from .segments import Episode
 from .wrappers import LearnedReward
 
@@ -272,7 +271,7 @@ def run(job: Job, events: Events, p: LoopParams, make_feedback: Callable[[list[t
 
     def build() -> dict:
         rng = np.random.default_rng(job.seed)
-        base = Monitor(make_env(job.env))
+        base = monitored(make_env(job.env))
         in_dim = base.observation_space.shape[0] + base.action_space.shape[0]
         ensemble = make_ensemble(in_dim, p.reward_net)
         pool: deque = deque(maxlen=p.pool)

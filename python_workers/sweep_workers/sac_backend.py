@@ -31,6 +31,7 @@ from typing import Callable
 import gymnasium as gym
 import numpy as np
 import torch
+from stable_baselines3.common.monitor import Monitor
 
 from .protocol import Events
 from .replay import OnlineReplayBuffer, StateEntropy
@@ -195,6 +196,14 @@ class LeanBackend(SacBackend):
 
     def parameters_sha256(self) -> str:
         return self.agent.parameters_sha256()
+
+
+def monitored(env: gym.Env) -> gym.Env:
+    """`env` under SB3's Monitor, which puts each finished episode's return
+    and length into the step's info (what `EpisodeLog` reports). It goes
+    right on the environment, below any wrapper that replaces the reward,
+    so the return it reports is the true one."""
+    return Monitor(env)
 
 
 def wrap(agent) -> SacBackend:

@@ -124,3 +124,23 @@ def test_the_hooks_reach_what_the_update_samples():
     assert sac.parameters_sha256() != before
     sac.update(3)
     assert sac.gradient_updates == 23
+
+
+def test_methods_reach_sac_only_through_the_backend():
+    """No method, pipeline or stage module imports Stable-Baselines3 or
+    touches an agent's internals; `sac_backend.py` is where that happens."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).parent.parent / "sweep_workers"
+    modules = [*sorted((root / "methods").glob("*.py")), *sorted((root / "stages").glob("*.py"))]
+    modules += [root / name for name in ("online.py", "offline.py", "feedback.py", "learners.py")]
+    internals = {"agent", "replay_buffer", "num_timesteps", "_n_updates", "policy", "critic", "learn", "train_freq"}
+    for path in modules:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                assert not node.module.startswith("stable_baselines3"), f"{path.name} imports {node.module}"
+            if isinstance(node, ast.Import):
+                assert not any(a.name.startswith("stable_baselines3") for a in node.names), path.name
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "sac":
+                assert node.attr not in internals, f"{path.name}:{node.lineno} uses sac.{node.attr}"

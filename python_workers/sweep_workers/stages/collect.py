@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 import numpy as np
-from stable_baselines3.common.monitor import Monitor
 
 from .. import datasets
 from ..checkpoint import run_sac
@@ -19,7 +18,7 @@ from ..params import parse
 from ..protocol_choices import ProtocolName, resolve
 from ..protocol import Events, Job
 from ..sac import SacParams, describe
-from ..sac_backend import EpisodeLog, make_backend
+from ..sac_backend import EpisodeLog, make_backend, monitored
 from ..wrappers import TrajectoryRecorder
 
 
@@ -41,7 +40,7 @@ def run(job: Job, events: Events) -> dict:
 
     def build() -> dict:
         recorder = TrajectoryRecorder(make_env(job.env), gamma=params.gamma_returns)
-        sac = make_backend(Monitor(recorder), sac_params, seed=job.seed, device=job.device)
+        sac = make_backend(monitored(recorder), sac_params, seed=job.seed, device=job.device)
         logger = EpisodeLog(events, params.total_steps, params.total_episodes)
         return {"sac": sac, "loop": logger, "recorder": recorder}
 
