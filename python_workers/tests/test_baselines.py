@@ -12,13 +12,15 @@ import pytest
 import torch
 
 from sweep_workers import learners
-from sweep_workers.feedback import RatingFeedback, SegmentSelection
-from sweep_workers.learners import Crops, PreferenceLearner, RatingLearner, SemiSupervised, TrainParams
-from sweep_workers.online import FeedbackLoop, OnlineParams, ScheduleParams, make_ensemble
+from sweep_workers.methods import surf
+from sweep_workers.learners import Crops, PreferenceLearner, TrainParams
+from sweep_workers.methods.surf import SemiSupervised, SurfLearner
+from sweep_workers.online import FeedbackLoop, ScheduleParams, make_ensemble
 from sweep_workers.replay import OnlineReplayBuffer
+from sweep_workers.sac_backend import Sb3Backend
 from sweep_workers.reward_models import Scaled
 from sweep_workers.segments import Episode
-from sweep_workers.teachers import PreferenceTeacher, PreferenceTeacherParams, RatingTeacher, RatingTeacherParams
+from sweep_workers.teachers import PreferenceTeacher, PreferenceTeacherParams, RatingTeacherParams
 
 
 class Ones(torch.nn.Module):
@@ -53,7 +55,8 @@ def captured_pairs(monkeypatch, learner: PreferenceLearner) -> list[tuple[torch.
         seen.append((first.detach(), second.detach(), p_first.detach()))
         return original(first, second, p_first, reduction)
 
-    monkeypatch.setattr(learners, "bradley_terry_loss", spy)
+    for module in (learners, surf):  # the labelled loss, and SURF's unlabelled one
+        monkeypatch.setattr(module, "bradley_terry_loss", spy)
     learner.train()
     return seen
 
@@ -68,7 +71,7 @@ def pairs(n: int, stored: int, dim: int = 3, seed: int = 0) -> tuple[torch.Tenso
 
 def test_surf_crops_both_sides_of_every_pair_to_one_length(monkeypatch):
     # SURF: segment 50 stored with 5 extra steps either side, crops 45-55.
-    learner = PreferenceLearner(
+    learner = SurfLearner(
         [Ones()],
         TrainParams(epochs=3, batch=16, counting="passes", stop_accuracy=2.0),
         length=50,
@@ -178,19 +181,16 @@ def test_hybrid_replay_runs_from_the_first_reward_update_until_the_budget_is_spe
     buffer = OnlineReplayBuffer(100, obs_space, gym.spaces.Box(-1, 1, (1,), np.float32), device="cpu")
     for i in range(20):
         buffer.add(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 1)), np.zeros(1), np.array([False]), [{}])
-    p = OnlineParams(
-        unsupervised_steps=500, hybrid_fraction=0.5, schedule=ScheduleParams(first=1000, interval=100, per_query=2, budget=4)
-    )
+    from sweep_workers.methods.qpa import QpaParams
+
+    p = QpaParams(unsupervised_steps=500, reset_critic=False, schedule=ScheduleParams(first=1000, interval=100, per_query=2, budget=4))
     pool = deque([Episode(np.zeros((20, 3), np.float32), np.zeros(20, np.float32))])
-    loop = FeedbackLoop(Quiet(), p, Asks(), Scaled(Feature(1.0), 1.0), pool)
-    loop.model = SimpleNamespace(num_timesteps=0, replay_buffer=buffer, batch_size=8)
-    loop._on_training_start()
-    assert buffer.recent_fraction == 0.0, "pre-training samples uniformly"
-    loop.num_timesteps = 1000
-    loop._on_rollout_end()
+    sac = Sb3Backend(SimpleNamespace(num_timesteps=0, replay_buffer=buffer, batch_size=8))
+    loop = FeedbackLoop(Quiet(), p, Asks(), Scaled(Feature(1.0), 1.0), pool, sac)
+    assert buffer.intrinsic is not None and buffer.recent_fraction == 0.0, "pre-training samples uniformly"
+    loop.after_round(1000)
     assert loop.used == 2 and buffer.recent_fraction == 0.5
-    loop.num_timesteps = 1100
-    loop._on_rollout_end()
+    loop.after_round(1100)
     assert loop.used == 4 and buffer.recent_fraction == 0.0
 
 
@@ -198,7 +198,7 @@ def test_hybrid_replay_runs_from_the_first_reward_update_until_the_budget_is_spe
 
 
 def test_surfs_unlabelled_buffer_keeps_more_than_ten_thousand_pairs():
-    learner = PreferenceLearner([Ones()], TrainParams(), length=2, semi=SemiSupervised())
+    learner = SurfLearner([Ones()], TrainParams(), length=2, semi=SemiSupervised())
     for _ in range(3):
         learner.add_unlabelled(torch.zeros(5000, 2, 1), torch.zeros(5000, 2, 1))
     assert len(learner.u_first) == 15_000
@@ -225,15 +225,10 @@ def test_qpa_states_its_own_pretraining_and_critic_reset():
 
 def test_online_rbrl_asks_its_first_query_uniformly_then_by_disagreement():
     pool = [Episode(np.full((30, 3), float(v), np.float32), np.full(30, v / 30, np.float32)) for v in range(10)]
-    teacher = RatingTeacher(RatingTeacherParams(start_edges=[0, 250, 500, 750, 1000]))
-    members = [Feature(1.0), Feature(-1.0)]
-    feedback = RatingFeedback(
-        RatingLearner(members, TrainParams(), lambda: teacher.n_classes),
-        teacher,
-        SegmentSelection(how="disagreement", first="uniform"),
-        10,
-        np.random.default_rng(0),
-    )
+    from sweep_workers.methods.rbrl_online import RbRLOnline, RbRLOnlineParams
+
+    p = RbRLOnlineParams(segment=10, teacher=RatingTeacherParams(start_edges=[0, 250, 500, 750, 1000]))
+    feedback = RbRLOnline(p, [Feature(1.0), Feature(-1.0)], np.random.default_rng(0), seed=0)
     assert [feedback.query(pool, 4, [])["selection"] for _ in range(3)] == ["uniform", "disagreement", "disagreement"]
 
 
@@ -241,7 +236,7 @@ def test_online_rbrl_pretrains_first_and_asks_from_ten_episodes_with_its_own_net
     from sweep_workers.methods.rbrl_online import RbRLOnlineParams
 
     p = RbRLOnlineParams()
-    loop = FeedbackLoop(Quiet(), p, Asks(), Scaled(Feature(1.0), 1.0), deque())
+    loop = FeedbackLoop(Quiet(), p, Asks(), Scaled(Feature(1.0), 1.0), deque(), Sb3Backend(SimpleNamespace(replay_buffer=SimpleNamespace())))
     # 1000 seed steps and 9000 of pre-training: ten 1000-step DMC episodes.
     assert loop.schedule.next == 10_000
     assert p.reset_critic
