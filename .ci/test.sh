@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # The whole test suite, from a fresh clone: builds sweep, builds the workers'
-# Python environment from the lock file (cached by its hash), starts a
-# private single-node Slurm (.ci/slurm.sh; stopped on exit), then runs the
-# Rust tests (unit, mechanics with fixture workers, the real smoke
-# experiment locally and through Slurm) and the Python tests.
+# Python environment from the lock file (cached by its hash), installs
+# Debian's Chromium if missing (the report.html test opens the page in it,
+# headless; each test starts and closes its own browser), starts a private
+# single-node Slurm (.ci/slurm.sh; stopped on exit), then runs the Rust
+# tests (unit, mechanics with fixture workers, the real smoke experiment
+# locally and through Slurm) and the Python tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -23,6 +25,16 @@ cargo clippy --release --locked --workspace --all-targets -- -D warnings
 echo "== workers' Python environment"
 python="$("$CARGO_TARGET_DIR/release/sweep" setup)"
 echo "python: $python"
+
+echo "== headless Chromium"
+if [ ! -x /usr/bin/chromium ]; then
+    echo "installing chromium (Debian package)"
+    apt-get update -q >/dev/null
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends chromium >/dev/null
+fi
+/usr/bin/chromium --version 2>/dev/null
+# The browser test fails, rather than skips, without it.
+export SWEEP_BROWSER_TESTS=require
 
 echo "== single-node Slurm"
 slurm_dir="$(mktemp -d -t sweep-slurm.XXXXXX)"

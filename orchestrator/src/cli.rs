@@ -245,8 +245,8 @@ pub struct ReportArgs {
     /// Where to write [default: STORE/report].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Files to write, comma-separated: md, tex, csv, json.
-    #[arg(long, default_value = "md,tex,csv,json")]
+    /// Files to write, comma-separated: md, html, tex, csv, json.
+    #[arg(long, default_value = "md,html,tex,csv,json")]
     pub format: String,
     /// Skip the figures.
     #[arg(long)]

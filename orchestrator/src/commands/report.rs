@@ -119,11 +119,12 @@ fn parse_formats(list: &str) -> Result<Vec<Format>, Error> {
     list.split(',')
         .map(|f| match f.trim() {
             "md" => Ok(Format::Md),
+            "html" => Ok(Format::Html),
             "tex" => Ok(Format::Tex),
             "csv" => Ok(Format::Csv),
             "json" => Ok(Format::Json),
             other => Err(Error::Usage(format!(
-                "--format {other}: use md, tex, csv, json (comma-separated)"
+                "--format {other}: use md, html, tex, csv, json (comma-separated)"
             ))),
         })
         .collect()

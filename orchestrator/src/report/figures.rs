@@ -1,10 +1,19 @@
 //! Figures, each as PNG and SVG, drawn with plotters and a bundled font
 //! (DejaVu Sans), so they render the same on a headless node.
+//!
+//! What a paper needs of them, each asserted on the SVG in
+//! `tests/report_figures.rs`: tick labels as a person writes them (`20`,
+//! not `20.0`; `20k` and `1.5M` on step axes), a light minor grid under a
+//! darker major one, the smoothing window and band named in the caption,
+//! and one colour and one place in the legend per method across every
+//! figure of a report.
 
+use std::collections::BTreeMap;
 use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
+use plotters::chart::MeshStyle;
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
@@ -15,30 +24,101 @@ use super::load::{Loaded, Run};
 
 type Result<T> = std::result::Result<T, Box<dyn Error>>;
 
-const FONT: &str = "sans-serif";
+/// The family name the SVGs reference; `report.html` embeds the font under
+/// this name, so a browser draws the same glyphs the PNGs have.
+pub const FONT: &str = "DejaVu Sans";
 const SIZE: (u32, u32) = (960, 600);
 
-/// The paper's colours for its three methods (offline or online); other
-/// names take the remaining tab10 colours in order of appearance.
-pub fn colour(method: &str, index: usize) -> RGBColor {
-    match method {
-        "r4" | "r4_online" => RGBColor(0x1f, 0x77, 0xb4),
-        "rbrl" | "rbrl_online" => RGBColor(0xe3, 0x77, 0xc2),
-        "env_reward" => RGBColor(0xbc, 0xbd, 0x22),
-        _ => {
-            const REST: [RGBColor; 7] = [
-                RGBColor(0xff, 0x7f, 0x0e),
-                RGBColor(0x2c, 0xa0, 0x2c),
-                RGBColor(0xd6, 0x27, 0x28),
-                RGBColor(0x94, 0x67, 0xbd),
-                RGBColor(0x8c, 0x56, 0x4b),
-                RGBColor(0x7f, 0x7f, 0x7f),
-                RGBColor(0x17, 0xbe, 0xcf),
-            ];
-            REST[index % REST.len()]
+/// One colour per method for a whole report: the paper's for its three
+/// methods (offline or online), the remaining tab10 colours for the others
+/// in order of first appearance across the report, so a method keeps its
+/// colour from figure to figure and environment to environment.
+pub struct Palette(BTreeMap<String, RGBColor>);
+
+impl Palette {
+    pub fn new<'a>(methods: impl IntoIterator<Item = &'a str>) -> Palette {
+        const REST: [RGBColor; 7] = [
+            RGBColor(0xff, 0x7f, 0x0e),
+            RGBColor(0x2c, 0xa0, 0x2c),
+            RGBColor(0xd6, 0x27, 0x28),
+            RGBColor(0x94, 0x67, 0xbd),
+            RGBColor(0x8c, 0x56, 0x4b),
+            RGBColor(0x7f, 0x7f, 0x7f),
+            RGBColor(0x17, 0xbe, 0xcf),
+        ];
+        let mut map = BTreeMap::new();
+        let mut next = 0;
+        for m in methods {
+            if map.contains_key(m) {
+                continue;
+            }
+            let c = match m {
+                "r4" | "r4_online" => RGBColor(0x1f, 0x77, 0xb4),
+                "rbrl" | "rbrl_online" => RGBColor(0xe3, 0x77, 0xc2),
+                "env_reward" => RGBColor(0xbc, 0xbd, 0x22),
+                _ => {
+                    next += 1;
+                    REST[(next - 1) % REST.len()]
+                }
+            };
+            map.insert(m.to_string(), c);
         }
+        Palette(map)
+    }
+
+    pub fn of(&self, method: &str) -> RGBColor {
+        self.0.get(method).copied().unwrap_or(BLACK)
     }
 }
+
+/// How an axis writes its ticks.
+#[derive(Clone, Copy)]
+enum Ticks {
+    Plain,
+    /// Environment steps: thousands as `k`, millions as `M`.
+    Steps,
+}
+
+/// A tick value as a person writes it: no `.0` on integers, no float
+/// noise (`0.30000000000000004`), `20k` and `1.5M` on step axes.
+fn tick_label(v: f64, ticks: Ticks) -> String {
+    let scaled = |div: f64, unit: &str| format!("{}{unit}", plain_number(v / div));
+    match ticks {
+        Ticks::Steps if v.abs() >= 1e6 => scaled(1e6, "M"),
+        Ticks::Steps if v.abs() >= 1e3 => scaled(1e3, "k"),
+        _ => plain_number(v),
+    }
+}
+
+fn plain_number(v: f64) -> String {
+    if !v.is_finite() {
+        return v.to_string();
+    }
+    if (v - v.round()).abs() <= 1e-9 * v.abs().max(1.0) {
+        // `+ 0.0` turns -0 into 0.
+        return format!("{}", v.round() + 0.0);
+    }
+    // Five significant digits at most: ticks are round numbers, and this
+    // drops the float noise of their arithmetic.
+    let decimals = (4 - v.abs().log10().floor() as i32).clamp(0, 12) as usize;
+    let text = format!("{v:.decimals$}");
+    text.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+/// Grid lines: a darker major grid at the ticks, at most four light minor
+/// lines between two majors.
+fn mesh_style<'m, 'a, 'b, X: Ranged, Y: Ranged, DB: DrawingBackend>(
+    mesh: &'m mut MeshStyle<'a, 'b, X, Y, DB>,
+) -> &'m mut MeshStyle<'a, 'b, X, Y, DB> {
+    mesh.bold_line_style(BLACK.mix(GRID_MAJOR))
+        .light_line_style(BLACK.mix(GRID_MINOR))
+        .max_light_lines(4)
+        .label_style((FONT, 14))
+}
+
+/// Opacity of the major and the minor grid lines.
+pub const GRID_MAJOR: f64 = 0.2;
+pub const GRID_MINOR: f64 = 0.07;
 
 fn register_font() {
     static ONCE: Once = Once::new();
@@ -55,7 +135,7 @@ trait Figure {
         DB::ErrorType: 'static;
 }
 
-fn render(stem: &Path, fig: &impl Figure) -> Result<Vec<PathBuf>> {
+fn render(stem: &Path, fig: &impl Figure) -> Result<(PathBuf, PathBuf)> {
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
     {
@@ -70,7 +150,7 @@ fn render(stem: &Path, fig: &impl Figure) -> Result<Vec<PathBuf>> {
         fig.draw(&root)?;
         root.present()?;
     }
-    Ok(vec![png, svg])
+    Ok((png, svg))
 }
 
 /// The axes every figure shares: a caption, margins, label areas.
@@ -176,6 +256,28 @@ struct Curves<'a> {
     window: usize,
     /// Shade mean ± 1 SE across seeds.
     band: bool,
+    palette: &'a Palette,
+}
+
+impl Curves<'_> {
+    fn caption(&self) -> String {
+        format!(
+            "Learning curves on {}: the true return per {} of every run (thin lines) and their mean over seeds \
+             (thick), each a trailing moving average over {} episodes{}.",
+            self.env.env,
+            if self.env.auc_axis == "episode" {
+                "episode"
+            } else {
+                "environment step"
+            },
+            self.window,
+            if self.band {
+                "; the band is the mean ± 1 standard error across seeds"
+            } else {
+                ""
+            }
+        )
+    }
 }
 
 impl Figure for Curves<'_> {
@@ -230,28 +332,37 @@ impl Figure for Curves<'_> {
         let mut chart = frame(
             root,
             format!(
-                "{}: return per {} (moving average of {} episodes){}",
+                "{}: true return, moving average of {} episodes; thick: mean of seeds{}",
                 self.env.env,
-                axis,
                 self.window,
-                if self.band { ", mean ± 1 SE" } else { "" }
+                if self.band { ", band ± 1 SE" } else { "" }
             ),
             22,
             0.0..x_max,
             y_lo..y_hi,
         )?;
-        chart
-            .configure_mesh()
-            .x_desc(if axis == "episode" {
-                "episode"
-            } else {
-                "environment steps"
-            })
-            .y_desc("true return")
-            .label_style((FONT, 14))
-            .draw()?;
+        let x_ticks = if axis == "episode" {
+            Ticks::Plain
+        } else {
+            Ticks::Steps
+        };
+        let x_label = |x: &f64| tick_label(*x, x_ticks);
+        let y_label = |y: &f64| tick_label(*y, Ticks::Plain);
+        mesh_style(
+            chart
+                .configure_mesh()
+                .x_desc(if axis == "episode" {
+                    "episode"
+                } else {
+                    "environment steps"
+                })
+                .y_desc("true return")
+                .x_label_formatter(&x_label)
+                .y_label_formatter(&y_label),
+        )
+        .draw()?;
         for (i, m) in self.env.methods.iter().enumerate() {
-            let c = colour(&m.method, i);
+            let c = self.palette.of(&m.method);
             let mine: Vec<&Vec<Option<f64>>> =
                 curves.iter().filter(|x| x.0 == i).map(|x| &x.2).collect();
             for curve in &mine {
@@ -296,6 +407,17 @@ impl Figure for Curves<'_> {
 struct Scatter<'a> {
     env: &'a EnvReport,
     runs: Vec<&'a Run>,
+    palette: &'a Palette,
+}
+
+impl Scatter<'_> {
+    fn caption(&self) -> String {
+        format!(
+            "Learned against true return of the episodes on {} (at most 3,000 points a method, evenly \
+             thinned); the legend gives each method's mean TAC.",
+            self.env.env
+        )
+    }
 }
 
 impl Figure for Scatter<'_> {
@@ -334,15 +456,19 @@ impl Figure for Scatter<'_> {
             x_lo..x_hi,
             y_lo..y_hi,
         )?;
-        chart
-            .configure_mesh()
-            .x_desc("true return")
-            .y_desc("learned return")
-            .label_style((FONT, 14))
-            .draw()?;
+        let label = |v: &f64| tick_label(*v, Ticks::Plain);
+        mesh_style(
+            chart
+                .configure_mesh()
+                .x_desc("true return")
+                .y_desc("learned return")
+                .x_label_formatter(&label)
+                .y_label_formatter(&label),
+        )
+        .draw()?;
         for (i, points) in &pairs {
             let m = &self.env.methods[*i];
-            let c = colour(&m.method, *i);
+            let c = self.palette.of(&m.method);
             let tac = m
                 .tac
                 .map(|t| format!(", TAC {:.3}", t.mean))
@@ -364,6 +490,17 @@ impl Figure for Scatter<'_> {
 struct Finals<'a> {
     env: &'a EnvReport,
     last: usize,
+    palette: &'a Palette,
+}
+
+impl Finals<'_> {
+    fn caption(&self) -> String {
+        format!(
+            "Final return on {}: one point per run (the mean true return of its last {} episodes), \
+             with the mean over seeds and its 95% t-interval in black.",
+            self.env.env, self.last
+        )
+    }
 }
 
 impl Figure for Finals<'_> {
@@ -390,23 +527,26 @@ impl Figure for Finals<'_> {
             y_lo..y_hi,
         )?;
         let names: Vec<String> = methods.iter().map(|m| m.method.clone()).collect();
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
-            .x_labels(methods.len())
-            .x_label_formatter(&|x| {
-                let i = x.round();
-                if (x - i).abs() < 1e-6 && i >= 0.0 {
-                    names.get(i as usize).cloned().unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
-            .y_desc("final return")
-            .label_style((FONT, 14))
-            .draw()?;
+        let y_label = |y: &f64| tick_label(*y, Ticks::Plain);
+        mesh_style(
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(methods.len())
+                .x_label_formatter(&|x| {
+                    let i = x.round();
+                    if (x - i).abs() < 1e-6 && i >= 0.0 {
+                        names.get(i as usize).cloned().unwrap_or_default()
+                    } else {
+                        String::new()
+                    }
+                })
+                .y_desc("final return")
+                .y_label_formatter(&y_label),
+        )
+        .draw()?;
         for (i, m) in methods.iter().enumerate() {
-            let c = colour(&m.method, i);
+            let c = self.palette.of(&m.method);
             let x = i as f64;
             let k = m.runs.len().max(1) as f64;
             chart.draw_series(m.runs.iter().enumerate().map(|(j, r)| {
@@ -439,6 +579,18 @@ impl Figure for Finals<'_> {
 struct Sweep<'a> {
     ablation: &'a Ablation,
     last: usize,
+    palette: &'a Palette,
+}
+
+impl Sweep<'_> {
+    fn caption(&self) -> String {
+        let a = self.ablation;
+        format!(
+            "{} on {}: final return (mean of the last {} episodes) against `{}`, mean over seeds with its \
+             95% t-interval.",
+            a.worker_method, a.env, self.last, a.parameter
+        )
+    }
 }
 
 impl Figure for Sweep<'_> {
@@ -463,13 +615,17 @@ impl Figure for Sweep<'_> {
             x_lo..x_hi,
             y_lo..y_hi,
         )?;
-        chart
-            .configure_mesh()
-            .x_desc(a.parameter.as_str())
-            .y_desc("final return, mean and 95% t-interval")
-            .label_style((FONT, 14))
-            .draw()?;
-        let c = colour(&a.worker_method, 0);
+        let label = |v: &f64| tick_label(*v, Ticks::Plain);
+        mesh_style(
+            chart
+                .configure_mesh()
+                .x_desc(a.parameter.as_str())
+                .y_desc("final return, mean and 95% t-interval")
+                .x_label_formatter(&label)
+                .y_label_formatter(&label),
+        )
+        .draw()?;
+        let c = self.palette.of(&a.worker_method);
         chart.draw_series(LineSeries::new(
             a.points.iter().map(|p| (p.0, p.2.mean)),
             c.stroke_width(2),
@@ -487,7 +643,18 @@ impl Figure for Sweep<'_> {
     }
 }
 
-/// Every figure of the report under `dir`; returns the files written.
+/// One figure as written: its files, the section of the report it belongs
+/// to, and the caption that goes under it in `report.md` and `report.html`.
+pub struct Drawn {
+    pub png: PathBuf,
+    pub svg: PathBuf,
+    /// The environment (or, for a sweep figure, its environment).
+    pub env: String,
+    pub caption: String,
+}
+
+/// Every figure of the report under `dir`, in the order the report shows
+/// them.
 pub fn draw_all(
     loaded: &Loaded,
     analysis: &Analysis,
@@ -495,10 +662,32 @@ pub fn draw_all(
     last: usize,
     window: usize,
     band: bool,
-) -> Result<Vec<PathBuf>> {
+) -> Result<Vec<Drawn>> {
     register_font();
     std::fs::create_dir_all(dir)?;
-    let mut files = Vec::new();
+    let palette = Palette::new(
+        analysis
+            .envs
+            .iter()
+            .flat_map(|e| e.methods.iter().map(|m| m.method.as_str()))
+            .chain(analysis.ablations.iter().map(|a| a.worker_method.as_str())),
+    );
+    let palette = &palette;
+    let mut drawn = Vec::new();
+    let mut put = |stem: String,
+                   env: &str,
+                   caption: String,
+                   fig: &dyn Fn(&Path) -> Result<(PathBuf, PathBuf)>|
+     -> Result<()> {
+        let (png, svg) = fig(&dir.join(stem))?;
+        drawn.push(Drawn {
+            png,
+            svg,
+            env: env.to_string(),
+            caption,
+        });
+        Ok(())
+    };
     for env in &analysis.envs {
         let runs: Vec<&Run> = loaded
             .runs
@@ -508,41 +697,91 @@ pub fn draw_all(
         if runs.is_empty() {
             continue;
         }
-        files.extend(render(
-            &dir.join(format!("curves-{}", env.env)),
-            &Curves {
-                env,
-                runs: runs.clone(),
-                window,
-                band,
-            },
-        )?);
-        files.extend(render(
-            &dir.join(format!("final-{}", env.env)),
-            &Finals { env, last },
-        )?);
+        let curves = Curves {
+            env,
+            runs: runs.clone(),
+            window,
+            band,
+            palette,
+        };
+        put(
+            format!("curves-{}", env.env),
+            &env.env,
+            curves.caption(),
+            &|p| render(p, &curves),
+        )?;
+        let finals = Finals { env, last, palette };
+        put(
+            format!("final-{}", env.env),
+            &env.env,
+            finals.caption(),
+            &|p| render(p, &finals),
+        )?;
         if runs
             .iter()
             .any(|r| r.episodes.iter().any(|e| e.learned_return.is_some()))
         {
-            files.extend(render(
-                &dir.join(format!("learned-vs-true-{}", env.env)),
-                &Scatter { env, runs },
-            )?);
+            let scatter = Scatter { env, runs, palette };
+            put(
+                format!("learned-vs-true-{}", env.env),
+                &env.env,
+                scatter.caption(),
+                &|p| render(p, &scatter),
+            )?;
         }
     }
     for a in &analysis.ablations {
-        files.extend(render(
-            &dir.join(format!("sweep-{}-{}", a.env, a.worker_method)),
-            &Sweep { ablation: a, last },
-        )?);
+        let sweep = Sweep {
+            ablation: a,
+            last,
+            palette,
+        };
+        put(
+            format!("sweep-{}-{}", a.env, a.worker_method),
+            &a.env,
+            sweep.caption(),
+            &|p| render(p, &sweep),
+        )?;
     }
-    Ok(files)
+    Ok(drawn)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ticks_read_as_a_person_writes_them() {
+        let plain = |v| tick_label(v, Ticks::Plain);
+        let steps = |v| tick_label(v, Ticks::Steps);
+        assert_eq!(plain(20.0), "20");
+        assert_eq!(plain(-15.0), "-15");
+        assert_eq!(plain(-0.0), "0");
+        assert_eq!(plain(0.1 + 0.2), "0.3");
+        assert_eq!(plain(0.065), "0.065");
+        assert_eq!(plain(1.5e-5), "0.000015");
+        assert_eq!(plain(1395.0), "1395");
+        assert_eq!(plain(-12.5), "-12.5");
+        assert_eq!(steps(0.0), "0");
+        assert_eq!(steps(500.0), "500");
+        assert_eq!(steps(2500.0), "2.5k");
+        assert_eq!(steps(20000.0), "20k");
+        assert_eq!(steps(1e6), "1M");
+        assert_eq!(steps(1.5e6), "1.5M");
+        assert_eq!(steps(3.0 * 0.1 * 1e6), "300k");
+    }
+
+    #[test]
+    fn a_method_keeps_its_colour_whatever_comes_before_it() {
+        let a = Palette::new(["r4", "pebble", "surf", "env_reward"]);
+        let b = Palette::new(["surf", "r4", "pebble"]);
+        // The paper's colours for its methods; tab10 after them in order.
+        assert_eq!(a.of("r4"), RGBColor(0x1f, 0x77, 0xb4));
+        assert_eq!(a.of("pebble"), RGBColor(0xff, 0x7f, 0x0e));
+        assert_eq!(a.of("surf"), RGBColor(0x2c, 0xa0, 0x2c));
+        assert_eq!(a.of("env_reward"), RGBColor(0xbc, 0xbd, 0x22));
+        assert_eq!(b.of("surf"), RGBColor(0xff, 0x7f, 0x0e));
+    }
 
     #[test]
     fn moving_average_warms_up() {

@@ -1,8 +1,12 @@
 //! `sweep report`: what a reviewer reads. [`load`] reads the store's
 //! current plan, [`analysis`] computes every number with the `stats`
 //! crate, [`tables`] and [`figures`] render them, and [`write`] puts
-//! `report.md`, LaTeX, CSV, `summary.json` and the figures under one
-//! directory, each file written atomically.
+//! `report.md`, `report.html`, LaTeX, CSV, `summary.json` and the figures
+//! under one directory, each file written atomically.
+//!
+//! `report.html` is `report.md` rendered (one text, two formats) with the
+//! figures inline as SVG and the figures' font embedded: one file that
+//! opens offline, makes no network request and prints.
 
 pub mod analysis;
 pub mod figures;
@@ -24,6 +28,7 @@ use crate::store::{StoreError, atomic_write};
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Format {
     Md,
+    Html,
     Tex,
     Csv,
     Json,
@@ -55,10 +60,10 @@ pub fn write(
     let (out, formats) = (output.dir, output.formats);
     std::fs::create_dir_all(out).map_err(crate::store::io_err(out))?;
     let mut files = Vec::new();
-    let mut figure_files = Vec::new();
+    let mut drawn = Vec::new();
     if let Some(style) = output.figures {
         let dir = out.join("figures");
-        figure_files = figures::draw_all(
+        drawn = figures::draw_all(
             loaded,
             analysis,
             &dir,
@@ -70,7 +75,7 @@ pub fn write(
             path: dir.clone(),
             source: std::io::Error::other(e.to_string()),
         })?;
-        files.extend(figure_files.iter().cloned());
+        files.extend(drawn.iter().flat_map(|d| [d.png.clone(), d.svg.clone()]));
     }
     let mut put = |name: &str, text: String| -> Result<(), StoreError> {
         let path = out.join(name);
@@ -81,8 +86,17 @@ pub fn write(
     if formats.contains(&Format::Md) {
         put(
             "report.md",
-            markdown(loaded, analysis, opts, out, &figure_files),
+            markdown(loaded, analysis, opts, &drawn, &|i| {
+                let d = &drawn[i];
+                let rel = d.png.strip_prefix(out).unwrap_or(&d.png).display();
+                format!("![{}]({rel})\n\n*{}*\n", d.caption, d.caption)
+            }),
         )?;
+    }
+    if formats.contains(&Format::Html) {
+        let page = html(loaded, analysis, opts, &drawn)
+            .map_err(|(path, source)| StoreError::Io { path, source })?;
+        put("report.html", page)?;
     }
     if formats.contains(&Format::Tex) {
         put("tables.tex", tables::latex(analysis, opts))?;
@@ -208,12 +222,14 @@ fn provenance_footer(p: &Provenance) -> String {
     s
 }
 
+/// The report's text; `figure(i)` writes figure `i` of `figures` where it
+/// goes (an image link in `report.md`, a placeholder for `report.html`).
 fn markdown(
     loaded: &Loaded,
     analysis: &Analysis,
     opts: &Options,
-    out: &Path,
-    figures: &[PathBuf],
+    figures: &[figures::Drawn],
+    figure: &dyn Fn(usize) -> String,
 ) -> String {
     let mut s = format!(
         "# Report: {} (stage `{}`)\n\n",
@@ -226,22 +242,12 @@ fn markdown(
     s.push_str("\n\n");
     for env in &analysis.envs {
         s.push_str(&tables::markdown_env(env, opts));
-        let mut figs: Vec<&PathBuf> = figures
-            .iter()
-            .filter(|f| f.extension().is_some_and(|e| e == "png"))
-            .filter(|f| {
-                let name = f.file_stem().and_then(|n| n.to_str()).unwrap_or_default();
-                name.ends_with(&format!("-{}", env.env))
-                    || name.starts_with(&format!("sweep-{}-", env.env))
-            })
+        let mine: Vec<usize> = (0..figures.len())
+            .filter(|i| figures[*i].env == env.env)
             .collect();
-        figs.sort();
-        if !figs.is_empty() {
+        for i in mine {
             s.push('\n');
-        }
-        for f in figs {
-            let rel = f.strip_prefix(out).unwrap_or(f);
-            let _ = writeln!(s, "![{}]({})", rel.display(), rel.display());
+            s.push_str(&figure(i));
         }
         s.push('\n');
     }
@@ -300,3 +306,71 @@ fn markdown(
     s.push_str(&provenance_footer(&loaded.provenance));
     s
 }
+
+/// `report.md`'s text as one self-contained HTML page: figures inline as
+/// SVG, their font embedded as a data URL, no script, nothing fetched.
+fn html(
+    loaded: &Loaded,
+    analysis: &Analysis,
+    opts: &Options,
+    figures: &[figures::Drawn],
+) -> Result<String, (PathBuf, std::io::Error)> {
+    use base64::Engine as _;
+    use pulldown_cmark::{Options as Md, Parser, html::push_html};
+
+    // Placeholders pass through the Markdown renderer as HTML comments and
+    // are swapped for the figures afterwards, so no SVG text is ever read
+    // as Markdown.
+    let placeholder = |i: usize| format!("<!--sweep-figure-{i}-->");
+    let text = markdown(loaded, analysis, opts, figures, &|i| {
+        format!("{}\n", placeholder(i))
+    });
+    let mut body = String::new();
+    push_html(&mut body, Parser::new_ext(&text, Md::ENABLE_TABLES));
+    for (i, d) in figures.iter().enumerate() {
+        let svg = std::fs::read_to_string(&d.svg).map_err(|e| (d.svg.clone(), e))?;
+        let svg = &svg[svg.find("<svg").unwrap_or(0)..];
+        let mut caption = String::new();
+        push_html(&mut caption, Parser::new(&d.caption));
+        body = body.replace(
+            &placeholder(i),
+            &format!("<figure>\n{svg}\n<figcaption>{caption}</figcaption>\n</figure>"),
+        );
+    }
+    let font = base64::engine::general_purpose::STANDARD.encode(dejavu::sans::regular());
+    let title = format!("Report: {} (stage {})", loaded.experiment, loaded.stage);
+    let title_html = title
+        .replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;");
+    Ok(format!(
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
+         <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n\
+         <title>{title_html}</title>\n<style>\n\
+         @font-face {{ font-family: \"{font_name}\"; src: url(data:font/ttf;base64,{font}) format(\"truetype\"); }}\n\
+         {STYLE}</style>\n</head>\n<body>\n{body}</body>\n</html>\n",
+        font_name = figures::FONT,
+    ))
+}
+
+/// The page's look: readable on a screen, tables and figures kept whole
+/// on paper.
+const STYLE: &str = r#"body { font-family: "DejaVu Sans", sans-serif; max-width: 62rem; margin: 2rem auto; padding: 0 1rem; line-height: 1.45; color: #1a1a1a; }
+h1 { font-size: 1.6rem; } h2 { font-size: 1.3rem; margin-top: 2.2rem; border-bottom: 1px solid #ddd; }
+table { border-collapse: collapse; margin: 1rem 0; font-size: 0.85rem; display: block; overflow-x: auto; max-width: 100%; }
+th, td { border: 1px solid #ccc; padding: 0.2rem 0.5rem; }
+td { white-space: nowrap; }
+th { background: #f3f3f3; }
+tr:nth-child(even) td { background: #fafafa; }
+code { font-size: 0.9em; background: #f3f3f3; padding: 0 0.2em; }
+blockquote { border-left: 4px solid #d9a400; margin: 1rem 0; padding: 0.2rem 1rem; background: #fff8e1; }
+figure { margin: 1.5rem 0; }
+figure svg { width: 100%; height: auto; }
+figcaption { font-size: 0.85rem; color: #444; }
+figcaption p { margin: 0.3rem 0; }
+@media print {
+  body { max-width: none; margin: 0; font-size: 10pt; }
+  table, figure { break-inside: avoid; }
+  h2 { break-after: avoid; }
+}
+"#;
