@@ -263,6 +263,11 @@ pub struct ReportArgs {
     /// Seed of the bootstrap.
     #[arg(long, default_value = "0")]
     pub seed: u64,
+    /// Average each method's runs per value of this parameter first (a
+    /// dotted params key, e.g. rater.participant: per participant, then
+    /// across participants); n then counts values, not runs.
+    #[arg(long, value_name = "KEY")]
+    pub per: Option<String>,
     /// Print nothing but the files written.
     #[arg(long, short)]
     pub quiet: bool,

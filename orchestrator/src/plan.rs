@@ -113,6 +113,13 @@ impl Plan {
             for &seed in &seeds {
                 for &env in &envs {
                     for &method in &methods {
+                        if exp
+                            .exclude
+                            .iter()
+                            .any(|m| m.matches(&stage.name, env, method, seed))
+                        {
+                            continue;
+                        }
                         let needs = needed_ids(&jobs, exp, stage, env, method, seed);
                         jobs.push(make_job(exp, stage, env, method, seed, needs));
                     }

@@ -375,3 +375,43 @@ fn a_string_parameter_outside_its_choices_gets_a_suggestion() {
         ],
     );
 }
+
+#[test]
+fn exclude_names_must_exist_and_must_not_drop_what_a_stage_needs() {
+    rejects(
+        "name: t\nseeds: [0]\nenvs: [a, b]\nmethods: [m, n]\nexclude:\n  - {env: c, method: m}\n  - {}\n  - {seed: 7}\n{worker}\n",
+        &[
+            "exp.yaml:6:5: key `exclude[0]`: unknown env `c`",
+            "exp.yaml:7:5: key `exclude[1]`: empty: it would drop every job",
+            "exp.yaml:8:5: key `exclude[2]`: seed 7 is not among the experiment's seeds",
+        ],
+    );
+    rejects(
+        "name: t\nenvs: [a, b]\nmethods: [m]\nstages:\n  - {name: collect, over: [env, seed]}\n  - {name: train, needs: [collect]}\nexclude:\n  - {env: b}\n{worker}\n",
+        &[
+            "exp.yaml:8:5: key `exclude[0]`: drops jobs of stage `collect`, which `train` needs",
+            "add `stage: train`",
+        ],
+    );
+}
+
+#[test]
+fn exclude_drops_exactly_the_jobs_it_matches() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0, 1]\nenvs: [reacher, hopper]\nmethods: [p1, p2, p3]\nexclude:\n  - {env: hopper, method: p3}\n  - {env: reacher, method: [p1, p2], seed: 1}\n{worker}\n",
+    );
+    let out = sb.run(&["plan", "exp.yaml", "--store", "store"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let jobs: Vec<&str> = text
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .filter(|id| id.starts_with("train."))
+        .collect();
+    // 2 envs × 3 methods × 2 seeds = 12, less hopper/p3 (2) and reacher/p1,p2 seed 1 (2).
+    assert_eq!(jobs.len(), 8, "{text}");
+    assert!(!jobs.iter().any(|j| j.starts_with("train.hopper.p3.")));
+    assert!(!jobs.iter().any(|j| j.starts_with("train.reacher.p1.s1-")));
+    assert!(jobs.iter().any(|j| j.starts_with("train.reacher.p3.s1-")));
+}

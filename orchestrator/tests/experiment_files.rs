@@ -241,17 +241,37 @@ fn paper_online_matches_the_papers_tables() {
     );
 }
 
+/// The human study: every participant a variant of r4 and of rbrl (the
+/// paper: five reward models per participant), each reading its own
+/// participant's ratings and nothing else differing between them.
 #[test]
-fn paper_human_reads_one_participant_per_run() {
+fn paper_human_runs_every_participant_as_a_variant() {
     let p = plan("experiments/paper/human.yaml");
-    assert_eq!(p["totals"]["jobs"], 30); // 2 envs x 3 methods x 5 seeds
+    // 2 envs × (8 participants × 2 methods + env_reward) × 5 seeds.
+    assert_eq!(p["totals"]["jobs"], 170);
     for env in ["reacher", "hopper"] {
-        for j in jobs(&p, "train", env, Some("r4")) {
-            assert_eq!(j["params"]["rater"]["source"], "human");
-            assert!(
-                j["needs"].as_array().unwrap().is_empty(),
-                "no collect stage: the data is the human dataset"
-            );
+        for method in ["r4", "rbrl"] {
+            let mut others: Option<Value> = None;
+            for participant in 1..=8 {
+                let variant = format!("{method}-p{participant}");
+                let js = jobs(&p, "train", env, Some(&variant));
+                assert_eq!(js.len(), 5, "{variant} on {env}");
+                for j in js {
+                    assert_eq!(j["uses"]["method"], method);
+                    assert_eq!(j["params"]["rater"]["source"], "human");
+                    assert_eq!(j["params"]["rater"]["participant"], participant);
+                    assert!(
+                        j["needs"].as_array().unwrap().is_empty(),
+                        "no collect stage: the data is the human dataset"
+                    );
+                    let mut rest = j["params"].clone();
+                    rest["rater"].as_object_mut().unwrap().remove("participant");
+                    match &others {
+                        None => others = Some(rest),
+                        Some(o) => assert_eq!(o, &rest, "{variant}: only the participant differs"),
+                    }
+                }
+            }
         }
         for j in jobs(&p, "train", env, Some("env_reward")) {
             assert!(j["params"].get("rater").is_none());

@@ -289,3 +289,89 @@ fn the_version_1_tac_over_logged_episodes_is_kept_for_old_stores() {
     );
     assert_eq!(s["options"]["tac"], "episodes");
 }
+
+/// `--per rater.participant`, the paper's human-study aggregation: each
+/// participant's seeds averaged first, then the test across participants.
+/// Expected numbers: numpy/scipy 1.17 on the per-participant means of the
+/// overrides' final returns (last 2 episodes): r4 [3.5, 4.75, 4.0], rbrl
+/// [1.25, 1.0, 2.0]; AUC (numpy.trapezoid) per participant [6.25, 9.0, 7.5].
+#[test]
+fn per_participant_then_across_participants() {
+    let experiment = "name: human
+seeds: [0, 1]
+envs: [a]
+methods:
+  r4-p1: {use: r4, params: {rater: {participant: 1}}}
+  r4-p2: {use: r4, params: {rater: {participant: 2}}}
+  r4-p3: {use: r4, params: {rater: {participant: 3}}}
+  rbrl-p1: {use: rbrl, params: {rater: {participant: 1}}}
+  rbrl-p2: {use: rbrl, params: {rater: {participant: 2}}}
+  rbrl-p3: {use: rbrl, params: {rater: {participant: 3}}}
+  env_reward: {}
+retry: {retries: 0}
+params:
+  returns_by_participant:
+    # participant: [seed 0's returns, seed 1's]
+    '1': [[0, 1, 2, 4], [0, 2, 3, 5]]
+    '2': [[1, 1, 4, 4], [1, 2, 5, 6]]
+    '3': [[0, 0, 2, 2], [2, 2, 6, 6]]
+overrides:
+  - when: {method: [rbrl-p1, rbrl-p2, rbrl-p3]}
+    params:
+      returns_by_participant:
+        '1': [[0, 0, 1, 1], [0, 1, 1, 2]]
+        '2': [[1, 0, 2, 2], [0, 0, 0, 0]]
+        '3': [[1, 1, 1, 3], [2, 2, 2, 2]]
+  - {when: {method: env_reward}, params: {episodes: 4, returns_by_participant: null}}
+{worker}
+";
+    let sb = Sandbox::new();
+    sb.experiment(experiment);
+    assert_eq!(sb.sweep_run(&["--jobs", "2"]).status.code(), Some(0));
+    let (out, s) = report(&sb, &["--per", "rater.participant", "--baseline", "r4"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert_eq!(s["options"]["per"], "rater.participant");
+    let names: Vec<&str> = s["envs"][0]["methods"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["method"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["r4", "rbrl", "env_reward"]);
+    let r4 = method(&s, "r4");
+    assert_eq!(r4["counts"]["done"], 3, "three participants, not six runs");
+    close(&r4["final_return"]["mean"], 4.083333333333333);
+    close(&r4["final_return"]["sd"], 0.6291528696058959);
+    close(&r4["auc"]["mean"], 7.583333333333333);
+    assert_eq!(method(&s, "env_reward")["counts"]["done"], 2, "its runs");
+    let c = comparison(&s, "final", "rbrl");
+    close(&c["t"], 5.656854249492379);
+    close(&c["p"], 0.005336226054554427);
+    let md = std::fs::read_to_string(sb.store().join("report/report.md")).unwrap();
+    assert!(
+        md.contains("averaged per value of `rater.participant`"),
+        "{md}"
+    );
+    assert!(md.contains("thin lines: the mean of its seeds"), "{md}");
+
+    // Variants that differ in more than the participant are not one method.
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: mixed
+seeds: [0]
+envs: [a]
+methods:
+  r4-p1: {use: r4, params: {rater: {participant: 1}}}
+  r4-p2: {use: r4, params: {rater: {participant: 2}, strength: 0.5}}
+{worker}
+",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let (out, _) = report(&sb, &["--per", "rater.participant", "--baseline", "r4"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("differ in more than `rater.participant` (`r4-p1` and `r4-p2`)"),
+        "{}",
+        stderr(&out)
+    );
+}

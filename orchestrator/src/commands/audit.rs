@@ -163,6 +163,7 @@ fn recompute(st: &store::Store, out: &Path) -> Result<store_audit::Check, Error>
         smooth: 10,
         bootstrap: o["bootstrap_resamples"].as_u64().unwrap_or(10_000) as usize,
         seed: o["seed"].as_u64().unwrap_or(0),
+        per: o["per"].as_str().map(str::to_string),
         quiet: true,
         // A store's report is recomputed by the definitions it was made with.
         tac: match crate::report::analysis::TacDefinition::of_version(

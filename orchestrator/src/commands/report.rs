@@ -25,6 +25,10 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
         }),
         other => Error::Usage(other.to_string()),
     })?;
+    let loaded = match &args.per {
+        Some(key) => load::per_unit(loaded, key).map_err(Error::Usage)?,
+        None => loaded,
+    };
     let methods: Vec<&str> = loaded.runs.iter().map(|r| r.method.as_str()).collect();
     if !methods.contains(&args.baseline.as_str()) {
         let mut known: Vec<&str> = methods.clone();
@@ -88,6 +92,7 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
             crate::cli::TacArg::FinalModel => analysis::TacDefinition::FinalModel,
             crate::cli::TacArg::Episodes => analysis::TacDefinition::Episodes,
         },
+        per: args.per.clone(),
     };
     let analysis = analysis::analyze(&loaded, &opts);
     let out = args

@@ -61,6 +61,8 @@ pub struct Experiment {
     pub retry: RetryPolicy,
     pub stages: Vec<Stage>,
     pub overrides: Vec<Override>,
+    /// Jobs not to plan: every combination one of these matches.
+    pub exclude: Vec<Matcher>,
     pub worker: Worker,
 }
 
@@ -466,6 +468,7 @@ const TOP_KEYS: &[&str] = &[
     "params",
     "stages",
     "overrides",
+    "exclude",
     "resources",
     "retry",
     "worker",
@@ -667,6 +670,7 @@ impl<'s> Reader<'s> {
         let overrides = get("overrides")
             .map(|n| self.overrides(n))
             .unwrap_or_default();
+        let exclude = get("exclude").map(|n| self.excludes(n)).unwrap_or_default();
         let worker = get("worker")
             .map(|n| self.worker(n))
             .unwrap_or(Worker::Default);
@@ -686,9 +690,11 @@ impl<'s> Reader<'s> {
             retry,
             stages,
             overrides,
+            exclude,
             worker,
         };
         self.check_references(&exp, root);
+        self.check_excludes(&exp, root);
         Some(exp)
     }
 
@@ -1003,29 +1009,7 @@ impl<'s> Reader<'s> {
             for (k, v) in fields {
                 let path = join(&key, &k.name);
                 match k.name.as_str() {
-                    "when" => {
-                        if let Some(conds) = self.map(v, &path, &["stage", "env", "method", "seed"])
-                        {
-                            for (ck, cv) in conds {
-                                let cpath = join(&path, &ck.name);
-                                match ck.name.as_str() {
-                                    "stage" => o.when.stages = self.names(cv, &cpath),
-                                    "env" => o.when.envs = self.names(cv, &cpath),
-                                    "method" => o.when.methods = self.names(cv, &cpath),
-                                    "seed" => {
-                                        o.when.seeds = match &cv.value {
-                                            Value::Seq(items) => items
-                                                .iter()
-                                                .filter_map(|n| self.uint(n, &cpath))
-                                                .collect(),
-                                            _ => self.uint(cv, &cpath).into_iter().collect(),
-                                        }
-                                    }
-                                    _ => {}
-                                }
-                            }
-                        }
-                    }
+                    "when" => o.when = self.matcher(v, &path),
                     "params" => o.params = self.params(v, &path),
                     "resources" => o.resources = self.resources(v, &path),
                     _ => {}
@@ -1040,6 +1024,55 @@ impl<'s> Reader<'s> {
                 );
             }
             out.push(o);
+        }
+        out
+    }
+
+    /// `{stage, env, method, seed}`, each a name or a list (seeds numbers).
+    fn matcher(&mut self, node: &Node, path: &str) -> Matcher {
+        let mut m = Matcher::default();
+        let Some(conds) = self.map(node, path, &["stage", "env", "method", "seed"]) else {
+            return m;
+        };
+        for (ck, cv) in conds {
+            let cpath = join(path, &ck.name);
+            match ck.name.as_str() {
+                "stage" => m.stages = self.names(cv, &cpath),
+                "env" => m.envs = self.names(cv, &cpath),
+                "method" => m.methods = self.names(cv, &cpath),
+                "seed" => {
+                    m.seeds = match &cv.value {
+                        Value::Seq(items) => {
+                            items.iter().filter_map(|n| self.uint(n, &cpath)).collect()
+                        }
+                        _ => self.uint(cv, &cpath).into_iter().collect(),
+                    }
+                }
+                _ => {}
+            }
+        }
+        m
+    }
+
+    /// `exclude:` — the combinations of the axes not to run (e.g. a human
+    /// participant who rated only one of the tasks).
+    fn excludes(&mut self, node: &Node) -> Vec<Matcher> {
+        let Some(items) = self.list(node, "exclude") else {
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        for (i, item) in items.iter().enumerate() {
+            let key = format!("exclude[{i}]");
+            let m = self.matcher(item, &key);
+            if m == Matcher::default() && matches!(item.value, Value::Map(_)) {
+                self.err(
+                    item.pos,
+                    &key,
+                    "empty: it would drop every job",
+                    Some("name what to leave out, e.g. {env: hopper, method: r4-p8}".into()),
+                );
+            }
+            out.push(m);
         }
         out
     }
@@ -1162,6 +1195,78 @@ impl<'s> Reader<'s> {
                         format!("seed {s} is not among the experiment's seeds"),
                         None,
                     );
+                }
+            }
+        }
+    }
+
+    /// Names in `exclude` must exist, and it may not drop what a kept stage
+    /// needs: an excluded upstream job would leave its dependents without
+    /// their input.
+    fn check_excludes(&mut self, exp: &Experiment, root: &Node) {
+        let stage_names: Vec<&str> = exp.stages.iter().map(|s| s.name.as_str()).collect();
+        let method_names: Vec<&str> = exp.methods.iter().map(|m| m.name.as_str()).collect();
+        let env_names: Vec<&str> = exp.envs.iter().map(|m| m.name.as_str()).collect();
+        let items: Vec<&Node> = match root.get("exclude").map(|n| &n.value) {
+            Some(Value::Seq(items)) => items.iter().collect(),
+            _ => Vec::new(),
+        };
+        for (i, m) in exp.exclude.iter().enumerate() {
+            let pos = items.get(i).map(|n| n.pos).unwrap_or(root.pos);
+            let key = format!("exclude[{i}]");
+            for s in &m.stages {
+                self.unknown_name(s, &stage_names, "stage", pos, &key);
+            }
+            for e in &m.envs {
+                self.unknown_name(e, &env_names, "env", pos, &key);
+            }
+            for name in &m.methods {
+                self.unknown_name(name, &method_names, "method", pos, &key);
+            }
+            for seed in &m.seeds {
+                if !exp.seeds.contains(seed) {
+                    self.err(
+                        pos,
+                        &key,
+                        format!("seed {seed} is not among the experiment's seeds"),
+                        None,
+                    );
+                }
+            }
+            for needed in exp
+                .stages
+                .iter()
+                .filter(|s| exp.stages.iter().any(|t| t.needs.contains(&s.name)))
+            {
+                if m.stages.is_empty() || m.stages.contains(&needed.name) {
+                    // A needed stage's jobs have an env, method or seed only
+                    // where the stage spans that axis.
+                    let reaches = (m.envs.is_empty() || needed.spans(Axis::Env))
+                        && (m.methods.is_empty() || needed.spans(Axis::Method))
+                        && (m.seeds.is_empty() || needed.spans(Axis::Seed));
+                    if reaches {
+                        let by = exp
+                            .stages
+                            .iter()
+                            .filter(|t| t.needs.contains(&needed.name))
+                            .map(|t| format!("`{}`", t.name))
+                            .collect::<Vec<_>>()
+                            .join(", ");
+                        self.err(
+                            pos,
+                            &key,
+                            format!("drops jobs of stage `{}`, which {by} needs", needed.name),
+                            Some(format!(
+                                "exclude only jobs no stage needs: add `stage: {}` (or the last stage) to it",
+                                exp.stages
+                                    .iter()
+                                    .rev()
+                                    .find(|s| !exp.stages.iter().any(|t| t.needs.contains(&s.name)))
+                                    .map(|s| s.name.as_str())
+                                    .unwrap_or("train")
+                            )),
+                        );
+                    }
                 }
             }
         }

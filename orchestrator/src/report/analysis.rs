@@ -29,6 +29,9 @@ pub struct Options {
     pub bootstrap_resamples: usize,
     pub seed: u64,
     pub tac: TacDefinition,
+    /// `--per KEY`: runs were averaged per value of this parameter before
+    /// anything else ([`super::load::per_unit`]); n counts its values.
+    pub per: Option<String>,
 }
 
 /// What a run's TAC is. Reports since version 2 ([`REPORT_VERSION`]) use

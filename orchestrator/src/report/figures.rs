@@ -257,13 +257,25 @@ struct Curves<'a> {
     /// Shade mean ± 1 SE across seeds.
     band: bool,
     palette: &'a Palette,
+    /// `--per KEY`: a thin line is one value's mean over its seeds.
+    per: Option<&'a str>,
 }
 
 impl Curves<'_> {
     fn caption(&self) -> String {
+        let (thin, across) = match self.per {
+            Some(key) => (
+                format!("of each value of `{key}` (thin lines: the mean of its seeds)"),
+                format!("their mean over the values of `{key}`"),
+            ),
+            None => (
+                "of every run (thin lines)".to_string(),
+                "their mean over seeds".to_string(),
+            ),
+        };
         format!(
-            "Learning curves on {}: the true return per {} of every run (thin lines) and their mean over seeds \
-             (thick), each a trailing moving average over {} episodes{}.",
+            "Learning curves on {}: the true return per {} {thin} and {across} (thick), each a trailing moving \
+             average over {} episodes{}.",
             self.env.env,
             if self.env.auc_axis == "episode" {
                 "episode"
@@ -662,6 +674,7 @@ pub fn draw_all(
     last: usize,
     window: usize,
     band: bool,
+    per: Option<&str>,
 ) -> Result<Vec<Drawn>> {
     register_font();
     std::fs::create_dir_all(dir)?;
@@ -703,6 +716,7 @@ pub fn draw_all(
             window,
             band,
             palette,
+            per,
         };
         put(
             format!("curves-{}", env.env),

@@ -308,3 +308,167 @@ impl Provenance {
         }
     }
 }
+
+/// The value at a dotted `key` of a run's params (`rater.participant`), as
+/// text: a string as it is, anything else as JSON.
+fn param_at(params: &Json, key: &str) -> Option<String> {
+    let value = key.split('.').try_fold(params, |v, k| v.get(k))?;
+    Some(match value {
+        Json::String(s) => s.clone(),
+        other => other.to_string(),
+    })
+}
+
+fn without(params: &Json, key: &str) -> Json {
+    let mut p = params.clone();
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let last = parts.pop().unwrap_or_default();
+    let mut node = &mut p;
+    for k in parts {
+        match node.get_mut(k) {
+            Some(n) => node = n,
+            None => return p,
+        }
+    }
+    if let Some(map) = node.as_object_mut() {
+        map.remove(last);
+    }
+    p
+}
+
+/// `sweep report --per KEY`: each method's runs averaged per value of a
+/// parameter first, so that every number after is across those values —
+/// the paper's human study: five SAC seeds per participant, averaged per
+/// participant, then across participants (`--per rater.participant`).
+///
+/// The runs of variants that differ only in `key` (`r4-p1`, `r4-p2`, … with
+/// `use: r4`) become one method named after the worker method; a unit is
+/// done when all its runs are, and its curve is theirs averaged episode by
+/// episode (up to the shortest), its TAC their mean. Runs without `key`
+/// (the true-reward baseline) stay one unit each.
+pub fn per_unit(loaded: Loaded, key: &str) -> Result<Loaded, String> {
+    struct Unit {
+        name: String,
+        env: String,
+        value: Option<String>,
+        members: Vec<Run>,
+    }
+    let mut units: Vec<Unit> = Vec::new();
+    for run in loaded.runs {
+        let Some(value) = param_at(&run.params, key) else {
+            units.push(Unit {
+                name: run.method.clone(),
+                env: run.env.clone(),
+                value: None,
+                members: vec![run],
+            });
+            continue;
+        };
+        let name = run
+            .worker_method
+            .clone()
+            .unwrap_or_else(|| run.method.clone());
+        match units
+            .iter_mut()
+            .find(|u| u.env == run.env && u.name == name && u.value.as_ref() == Some(&value))
+        {
+            Some(u) => u.members.push(run),
+            None => units.push(Unit {
+                name,
+                env: run.env.clone(),
+                value: Some(value),
+                members: vec![run],
+            }),
+        }
+    }
+    // One name, one method: its units may differ in `key` alone, and no
+    // run without `key` may carry the same name.
+    for (i, u) in units.iter().enumerate() {
+        for other in &units[..i] {
+            if other.env != u.env || other.name != u.name {
+                continue;
+            }
+            let (a, b) = (&other.members[0], &u.members[0]);
+            if u.value.is_none() && other.value.is_none() {
+                continue;
+            }
+            if u.value.is_none() || other.value.is_none() {
+                return Err(format!(
+                    "--per {key}: on `{}`, `{}` has runs with `{key}` and runs without it",
+                    u.env, u.name
+                ));
+            }
+            if without(&a.params, key) != without(&b.params, key) {
+                return Err(format!(
+                    "--per {key}: on `{}`, the runs of `{}` differ in more than `{key}` (`{}` and `{}`); \
+                     report them without --per, or make `{key}` their only difference",
+                    u.env, u.name, a.method, b.method
+                ));
+            }
+        }
+    }
+    let mean = |xs: &[f64]| xs.iter().sum::<f64>() / xs.len() as f64;
+    let runs = units
+        .into_iter()
+        .enumerate()
+        .map(|(i, u)| {
+            let Some(value) = u.value else {
+                return u.members.into_iter().next().expect("one member");
+            };
+            let first = &u.members[0];
+            let pending = u.members.iter().find(|r| !r.is_done());
+            let failures: Vec<String> = u
+                .members
+                .iter()
+                .filter(|r| r.condition == "failed")
+                .map(|r| {
+                    format!(
+                        "seed {} (`{}`): {}",
+                        r.seed,
+                        r.id,
+                        r.failure.as_deref().unwrap_or("failed")
+                    )
+                })
+                .collect();
+            let (episodes, final_tac) = if pending.is_none() {
+                let len = u
+                    .members
+                    .iter()
+                    .map(|r| r.episodes.len())
+                    .min()
+                    .unwrap_or(0);
+                let episodes = (0..len)
+                    .map(|k| {
+                        let at: Vec<&Episode> = u.members.iter().map(|r| &r.episodes[k]).collect();
+                        let all = |f: fn(&Episode) -> Option<f64>| -> Option<f64> {
+                            let xs: Option<Vec<f64>> = at.iter().map(|e| f(e)).collect();
+                            xs.map(|xs| mean(&xs))
+                        };
+                        Episode {
+                            step: all(|e| e.step),
+                            env_return: mean(&at.iter().map(|e| e.env_return).collect::<Vec<_>>()),
+                            learned_return: all(|e| e.learned_return),
+                        }
+                    })
+                    .collect();
+                let tacs: Option<Vec<f64>> = u.members.iter().map(|r| r.final_tac).collect();
+                (episodes, tacs.map(|t| mean(&t)))
+            } else {
+                (Vec::new(), None)
+            };
+            Run {
+                id: format!("{}[{key}={value}]", u.name),
+                env: u.env,
+                method: u.name,
+                seed: i as u64,
+                condition: pending.map_or("done", |r| r.condition),
+                failure: (!failures.is_empty()).then(|| failures.join("; ")),
+                episodes,
+                final_tac,
+                worker_method: first.worker_method.clone(),
+                params: without(&first.params, key),
+            }
+        })
+        .collect();
+    Ok(Loaded { runs, ..loaded })
+}

@@ -70,6 +70,7 @@ pub fn write(
             opts.last,
             style.smoothing,
             style.band,
+            opts.per.as_deref(),
         )
         .map_err(|e| StoreError::Io {
             path: dir.clone(),
@@ -133,6 +134,7 @@ fn summary_json(loaded: &Loaded, analysis: &Analysis, opts: &Options) -> serde_j
             "bootstrap_resamples": opts.bootstrap_resamples,
             "seed": opts.seed,
             "tac": opts.tac,
+            "per": opts.per,
         },
         "envs": analysis.envs,
         "ablations": analysis.ablations,
@@ -150,6 +152,18 @@ fn summary_json(loaded: &Loaded, analysis: &Analysis, opts: &Options) -> serde_j
 }
 
 fn methods_paragraph(analysis: &Analysis, opts: &Options) -> String {
+    let per = opts.per.as_ref().map(|key| {
+        format!(
+            "**Units.** Runs are first averaged per value of `{key}` (a unit: that value's runs, its seeds; its \
+             curve their mean episode by episode, its TAC their mean), and every number below is across those \
+             units, as the paper's human study averages per participant, then across participants: n counts \
+             values of `{key}`, not runs. A run without `{key}` (the true reward) is a unit of its own.\n\n"
+        )
+    });
+    per.unwrap_or_default() + &methods_text(analysis, opts)
+}
+
+fn methods_text(analysis: &Analysis, opts: &Options) -> String {
     let axes: Vec<String> = analysis
         .envs
         .iter()
