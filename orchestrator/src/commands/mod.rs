@@ -1,6 +1,6 @@
 //! The subcommands, each a function from parsed arguments to an exit code.
 //!
-//! Exit codes (also in the README):
+//! Exit codes (also in docs/reference.md):
 //! 0 everything asked for is done; 1 a job failed or was skipped;
 //! 2 bad input (experiment file, `--set`, `--only`); 3 store problem
 //! (locked, another experiment's, unreadable); 4 the Python environment
@@ -10,6 +10,7 @@
 mod audit;
 mod cancel;
 mod clean;
+mod completions;
 mod plan;
 mod report;
 mod run;
@@ -21,6 +22,7 @@ use std::path::{Path, PathBuf};
 pub use audit::audit;
 pub use cancel::cancel;
 pub use clean::clean;
+pub use completions::completions;
 pub use plan::plan;
 pub use report::report;
 pub use run::run;
