@@ -214,6 +214,27 @@ fn methods_with_different_budgets_fail_protocol_parity() {
     );
 }
 
+/// One comparison on two SAC implementations is not like for like
+/// (issue 16): the audit names each backend with its methods.
+#[test]
+fn methods_on_different_sac_backends_fail_protocol_parity() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods:\n  m1: {params: {sac: {backend: lean, precision: bf16}}}\n  m2: {params: {sac: {backend: sb3}}}\n  m3: {}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(1));
+    let c = check(&checks, "protocol parity");
+    assert_eq!(c["level"], "fail");
+    let e = evidence(c);
+    assert!(
+        e.contains("SAC backend lean (bf16) for m1")
+            && e.contains("SAC backend sb3 (fp32) for m2, m3"),
+        "{e}"
+    );
+}
+
 #[test]
 fn a_report_number_that_is_not_what_the_runs_give_fails_recompute() {
     let sb = Sandbox::new();

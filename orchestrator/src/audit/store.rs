@@ -374,11 +374,16 @@ fn integrity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
 /// Within each stage and environment, every method's runs must have had the
 /// same budget: the SAC step budget and episode cap their specs set
 /// (`total_steps`, `total_episodes`, at the top of `params` or under
-/// `sac`), else the steps their `done` summary reports. The report's AUC
+/// `sac`), else the steps their `done` summary reports; and the same SAC
+/// backend and precision (`sac.backend`, `sac.precision`; the workers'
+/// defaults `sb3`, `fp32` where unset), since a comparison across SAC
+/// implementations measures the implementations too. The report's AUC
 /// axis and correction family are stated.
 fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
     let mut c = Check::new("protocol parity");
     let mut budgets: BTreeMap<(String, String), BTreeMap<String, BTreeSet<String>>> =
+        BTreeMap::new();
+    let mut backends: BTreeMap<(String, String), BTreeMap<String, BTreeSet<String>>> =
         BTreeMap::new();
     for job in &plan.jobs {
         let (Some(env), Some(method)) = (&job.env, &job.method) else {
@@ -412,6 +417,35 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
             .entry(budget)
             .or_default()
             .insert(method.clone());
+        // Only runs that train SAC have a backend: a `collect` or
+        // non-SAC job carries neither key and counts as the default.
+        let text = |v: Json, default: &str| v.as_str().unwrap_or(default).to_string();
+        let backend = format!(
+            "SAC backend {} ({})",
+            text(setting("backend"), "sb3"),
+            text(setting("precision"), "fp32")
+        );
+        backends
+            .entry((job.stage.clone(), env.clone()))
+            .or_default()
+            .entry(backend)
+            .or_default()
+            .insert(method.clone());
+    }
+    for ((stage, env), by_backend) in &backends {
+        if by_backend.len() > 1 {
+            for (backend, methods) in by_backend {
+                let list: Vec<&str> = methods.iter().map(String::as_str).collect();
+                c.note(
+                    Level::Fail,
+                    format!("stage {stage}, {env}: {backend} for {}", list.join(", ")),
+                );
+            }
+        } else if let Some((backend, _)) = by_backend.iter().next() {
+            c.evidence.push(format!(
+                "stage {stage}, {env}: every method on the {backend}"
+            ));
+        }
     }
     for ((stage, env), by_budget) in &budgets {
         if by_budget.len() > 1 {
