@@ -254,8 +254,8 @@ pub struct ReportArgs {
     /// Where to write [default: STORE/report].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Files to write, comma-separated: md, tex, csv, json.
-    #[arg(long, default_value = "md,tex,csv,json")]
+    /// Files to write, comma-separated: md, html, tex, csv, json.
+    #[arg(long, default_value = "md,html,tex,csv,json")]
     pub format: String,
     /// Skip the figures.
     #[arg(long)]
@@ -272,6 +272,11 @@ pub struct ReportArgs {
     /// Seed of the bootstrap.
     #[arg(long, default_value = "0")]
     pub seed: u64,
+    /// Average each method's runs per value of this parameter first (a
+    /// dotted params key, e.g. rater.participant: per participant, then
+    /// across participants); n then counts values, not runs.
+    #[arg(long, value_name = "KEY")]
+    pub per: Option<String>,
     /// Print nothing but the files written.
     #[arg(long, short)]
     pub quiet: bool,
