@@ -382,27 +382,29 @@ pub fn per_unit(loaded: Loaded, key: &str) -> Result<Loaded, String> {
         }
     }
     // One name, one method: its units may differ in `key` alone, and no
-    // run without `key` may carry the same name.
-    for (i, u) in units.iter().enumerate() {
-        for other in &units[..i] {
-            if other.env != u.env || other.name != u.name {
-                continue;
-            }
-            let (a, b) = (&other.members[0], &u.members[0]);
-            if u.value.is_none() && other.value.is_none() {
-                continue;
-            }
-            if u.value.is_none() || other.value.is_none() {
-                return Err(format!(
-                    "--per {key}: on `{}`, `{}` has runs with `{key}` and runs without it",
-                    u.env, u.name
-                ));
-            }
-            if without(&a.params, key) != without(&b.params, key) {
+    // run without `key` may carry the same name. Each unit is held against
+    // the first of its (env, name).
+    let mut first: BTreeMap<(&str, &str), &Unit> = BTreeMap::new();
+    for u in &units {
+        let Some(other) = first.get(&(u.env.as_str(), u.name.as_str())) else {
+            first.insert((&u.env, &u.name), u);
+            continue;
+        };
+        let (a, b) = (&other.members[0], &u.members[0]);
+        match (&other.value, &u.value) {
+            (None, None) => {}
+            (Some(_), Some(_)) if without(&a.params, key) == without(&b.params, key) => {}
+            (Some(_), Some(_)) => {
                 return Err(format!(
                     "--per {key}: on `{}`, the runs of `{}` differ in more than `{key}` (`{}` and `{}`); \
                      report them without --per, or make `{key}` their only difference",
                     u.env, u.name, a.method, b.method
+                ));
+            }
+            _ => {
+                return Err(format!(
+                    "--per {key}: on `{}`, `{}` has runs with `{key}` and runs without it",
+                    u.env, u.name
                 ));
             }
         }
