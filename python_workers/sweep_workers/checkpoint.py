@@ -11,7 +11,8 @@ the resumed attempt's `events.jsonl` starts with them (`protocol`).
 
 When: every `every_seconds` of wall time, and when the worker is asked to
 stop (SIGTERM: Ctrl-C locally; on Slurm the end-of-allocation warning,
-preemption or requeue): at the next step it saves and exits 85
+preemption or requeue): at the next round start (up to `train_freq`
+steps later) it saves and exits 85
 ("checkpointed, requeue me"). Stopping during a long reward update waits
 for its end, so sweep's grace period may run out first; the periodic
 checkpoint is then the one resumed from.

@@ -10,11 +10,17 @@ is the one place that does.
 
 Both agents are SB3 `OffPolicyAlgorithm`s, so the stepping (`begin`,
 `act`, `step`, `store`) is SB3's own code, called in the order of SB3's
-`OffPolicyAlgorithm.learn`/`collect_rollouts` (stable_baselines3
-2.x, `common/off_policy_algorithm.py`): a run made of `train` here is, bit
-for bit, the run `agent.learn(...)` with callbacks made
-(`tests/test_golden_episodes.py` pins it). Only updating, critic reset and
-the parameter hash differ between the backends.
+`OffPolicyAlgorithm.learn`/`collect_rollouts` (stable_baselines3 2.9.2,
+the locked version: `begin` calls the private `_setup_learn` with
+positional arguments, so another SB3 version needs this checked again).
+A run made of `train` here has the numbers of the run `agent.learn(...)`
+with callbacks made — parameters, replay buffer, update counts, episode
+ends (`tests/test_sac_backend.py`, `tests/test_golden_episodes.py`) —
+but not its logging bookkeeping, which changes no number: SB3's
+`ep_info_buffer` stays empty and `_episode_num` 0, and nothing is dumped
+to SB3's logger (episodes are logged by `EpisodeLog`). Only critic reset
+and the parameter hash differ between the backends; an update is each
+agent's own `train`.
 
 Checkpoints: a backend pickles with its agent, environment and replay
 buffer (`checkpoint.py`); after `torch.load`, `begin` continues the run
@@ -122,11 +128,12 @@ class SacBackend(ABC):
         a._store_transition(a.replay_buffer, t.buffer_action, t.new_obs, t.rewards, t.dones, t.infos)
         a._update_current_progress_remaining(a.num_timesteps, a._total_timesteps)
 
-    @abstractmethod
     def update(self, gradient_steps: int) -> None:
         """`gradient_steps` SAC updates (critics, actor, temperature, and
         the target critics where `target_update_interval` says), each on a
-        fresh batch of `batch_size` from the replay buffer."""
+        fresh batch of `batch_size` from the replay buffer: the agent's own
+        `train`, SB3's or the lean one."""
+        self.agent.train(gradient_steps=gradient_steps, batch_size=self.agent.batch_size)
 
     # --- hooks of online reward learning ----------------------------------------
 
@@ -166,9 +173,6 @@ class SacBackend(ABC):
 class Sb3Backend(SacBackend):
     """Stable-Baselines3's SAC (`sac._SAC`), the reference backend."""
 
-    def update(self, gradient_steps: int) -> None:
-        self.agent.train(gradient_steps=gradient_steps, batch_size=self.agent.batch_size)
-
     def reset_critic(self) -> None:
         agent = self.agent
         for module in agent.critic.modules():
@@ -187,9 +191,6 @@ class Sb3Backend(SacBackend):
 
 class LeanBackend(SacBackend):
     """The lean SAC of `sac_lean.py` (`sac.backend: lean`)."""
-
-    def update(self, gradient_steps: int) -> None:
-        self.agent.train(gradient_steps=gradient_steps, batch_size=self.agent.batch_size)
 
     def reset_critic(self) -> None:
         self.agent.reset_critic()

@@ -15,9 +15,11 @@ Read in order — the shared parts named here are defined once, elsewhere:
    predicted return, each window the highest-predicted one or a random
    one with equal probability (`segments.stratified`, r4-paper.tex:233;
    where the R4 code differs: `selection.stratum`, `window_search`).
-4. Teacher: the simulated rater with dynamic classes — fine edges for
-   the first 40 ratings, then merged into coarse ones
-   (`teachers.RatingTeacher`; `train_online.py:133-140, 280-300`).
+4. Teacher: the simulated rater (`teachers.RatingTeacher`). With
+   `teacher.end_edges` set, its classes are dynamic — fine edges for the
+   first 40 ratings, then merged into coarse ones
+   (`train_online.py:133-140, 280-300`), as every online experiment file
+   sets them; the default (`end_edges: []`) keeps the start edges fixed.
 5. Loss (`R4Online.train`): rMSE — each step draws `train.batch` stacks
    of one rated segment per class, soft-ranks their predicted returns and
    regresses them on the class ranks, plus β·L2; each of three Large
