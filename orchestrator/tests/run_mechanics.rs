@@ -783,25 +783,6 @@ fn a_descendant_that_left_the_process_group_dies_with_its_job() {
     assert!(!alive(pid), "the setsid grandchild {pid} outlived its job");
 }
 
-#[cfg(target_os = "linux")]
-fn cgroups_writable() -> bool {
-    let table = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
-    table.lines().any(|l| {
-        let path = l.splitn(3, ':').nth(2).unwrap_or("");
-        let v1 = l
-            .split(':')
-            .nth(1)
-            .is_some_and(|c| c.split(',').any(|c| c == "memory"));
-        let dir = std::path::Path::new("/sys/fs/cgroup/memory").join(path.trim_start_matches('/'));
-        v1 && {
-            let probe = dir.join(format!("sweep-probe-{}", std::process::id()));
-            let ok = std::fs::create_dir(&probe).is_ok();
-            let _ = std::fs::remove_dir(&probe);
-            ok
-        }
-    })
-}
-
 /// A choice no layer sets is what the job's `protocol` picks (the workers'
 /// table in catalog.json), and `--explain` says so; a choice set on its own
 /// beats the protocol (issue 13).

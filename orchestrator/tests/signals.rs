@@ -254,3 +254,61 @@ fn a_checkpointing_worker_resumes_after_ctrl_c_and_after_asking_to_be_requeued()
         .collect();
     assert_eq!(reasons, ["preempted", "ok"]);
 }
+
+/// Issue 14: the stop deadline (grace + 5 s after the first stop) killed
+/// every worker's process group but not a descendant that left it
+/// (setsid), which outlived the sweep. Here the runner is stuck in a
+/// system call (an open(2) of a FIFO nobody writes), so only the deadline
+/// can end the sweep; the escaped descendant must die with it.
+#[test]
+fn the_stop_deadline_kills_descendants_that_left_the_process_group() {
+    if !cgroups_writable() {
+        eprintln!("skipped: no writable memory cgroup here");
+        return;
+    }
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {escape: true, fifo_events: true}\n{worker}\n",
+    );
+    let child = sb
+        .cmd(&[
+            "run",
+            "exp.yaml",
+            "--store",
+            "store",
+            "--grace",
+            "1",
+            "--progress",
+            "none",
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let fifo = |sb: &Sandbox| {
+        sb.run_dirs().first().is_some_and(|d| {
+            use std::os::unix::fs::FileTypeExt;
+            std::fs::metadata(d.join("events.jsonl")).is_ok_and(|m| m.file_type().is_fifo())
+        })
+    };
+    wait_until("the FIFO", Duration::from_secs(20), || fifo(&sb));
+    let dir = sb.run_dirs()[0].clone();
+    let escaped = read_pid(&dir.join("escaped.pid")).unwrap();
+    // The runner polls events.jsonl every 200 ms: let it block.
+    std::thread::sleep(Duration::from_millis(600));
+    let started = Instant::now();
+    kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let took = started.elapsed();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(
+        err.contains("still not stopped 6s after the stop began"),
+        "{err}"
+    );
+    assert!(took < Duration::from_secs(1 + 5 + 3), "took {took:?}");
+    wait_until(
+        "the escaped descendant to die",
+        Duration::from_secs(2),
+        || !alive(escaped),
+    );
+}

@@ -14,8 +14,10 @@
 //! can be written (no root, a read-only mount), workers run without one,
 //! as before, and nothing else changes.
 
+use std::collections::BTreeSet;
 use std::ffi::CString;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -48,6 +50,7 @@ impl JobGroup {
         );
         let dir = parent.join(name);
         std::fs::create_dir(&dir).ok()?;
+        live().insert(dir.clone());
         let group = JobGroup {
             procs: CString::new(
                 dir.join("cgroup.procs")
@@ -112,6 +115,7 @@ impl JobGroup {
 impl Drop for JobGroup {
     fn drop(&mut self) {
         kill_members(&self.dir);
+        live().remove(&self.dir);
         // The kernel frees the group once its last process is reaped;
         // a few retries cover the moment between SIGKILL and exit.
         for _ in 0..50 {
@@ -121,6 +125,24 @@ impl Drop for JobGroup {
             std::thread::sleep(std::time::Duration::from_millis(10));
         }
     }
+}
+
+/// The groups of this process's workers, for [`kill_all_live`]: from
+/// creation to removal, so a group whose worker was already reaped but
+/// whose escaped descendants live on is still in it.
+static LIVE: Mutex<BTreeSet<PathBuf>> = Mutex::new(BTreeSet::new());
+
+fn live() -> std::sync::MutexGuard<'static, BTreeSet<PathBuf>> {
+    // A panic elsewhere while holding it leaves the set itself intact.
+    LIVE.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// SIGKILLs every process in the groups of this process's workers: for
+/// the stop deadline, which must also reach descendants that left their
+/// worker's process group. Returns how many processes it killed.
+pub fn kill_all_live() -> usize {
+    let dirs: Vec<PathBuf> = live().iter().cloned().collect();
+    dirs.iter().map(|dir| kill_members(dir)).sum()
 }
 
 /// Removes the groups of sweeps that died (SIGKILL gives them no chance

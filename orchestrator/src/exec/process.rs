@@ -79,15 +79,21 @@ fn live_groups() -> std::sync::MutexGuard<'static, BTreeSet<u32>> {
     LIVE_GROUPS.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// SIGKILLs every worker group still running: the last resort of a stop
-/// that did not finish in time. Returns how many groups it signalled.
-pub fn kill_all_groups() -> usize {
+/// SIGKILLs every worker group still running, and every process left in
+/// the workers' cgroups (descendants that left their process group): the
+/// last resort of a stop that did not finish in time. Returns how many
+/// groups it signalled and how many cgroup members it killed.
+pub fn kill_all_groups() -> (usize, usize) {
     let groups: Vec<u32> = live_groups().iter().copied().collect();
     for &pgid in &groups {
         #[cfg(unix)]
         signal_group(pgid, nix::sys::signal::Signal::SIGKILL);
     }
-    groups.len()
+    #[cfg(target_os = "linux")]
+    let members = super::cgroup::kill_all_live();
+    #[cfg(not(target_os = "linux"))]
+    let members = 0;
+    (groups.len(), members)
 }
 
 /// Starts `argv` in its own process group; its stdout and stderr go to

@@ -5,7 +5,8 @@
 //! and followers watch it. The first request also arms a deadline: if the
 //! process has not ended `grace + 5 s` later, whatever it is stuck in (a
 //! worker ignoring SIGTERM, a blocked write to a dead file system), every
-//! worker group still running is SIGKILLed and sweep exits. So no path
+//! worker group still running is SIGKILLed, with every process left in the
+//! workers' cgroups (descendants that left their group), and sweep exits. So no path
 //! outlives the grace period by more than a few seconds.
 
 use std::sync::Arc;
@@ -13,7 +14,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use tokio::sync::{mpsc, watch};
-use tokio::task::JoinHandle;
 
 use super::{Cancel, RunEvent, process};
 
@@ -35,10 +35,11 @@ pub struct Options {
 }
 
 /// Installed signal handlers and the cancel level they raise; dropping it
-/// stops listening (the level stays where it is).
+/// stops listening (the level stays where it is; later signals are
+/// swallowed).
 pub struct Signals {
     shared: Arc<Shared>,
-    task: JoinHandle<()>,
+    listener: Listener,
 }
 
 struct Shared {
@@ -51,7 +52,9 @@ struct Shared {
 }
 
 impl Signals {
-    /// Starts listening; call inside a tokio runtime.
+    /// Starts listening. The handlers are installed here, before anything
+    /// starts a worker: a signal in between would otherwise get its
+    /// default action (USR1's: terminate).
     pub fn install(options: Options) -> Signals {
         let shared = Arc::new(Shared {
             cancel: watch::channel(Cancel::None).0,
@@ -61,12 +64,8 @@ impl Signals {
             grace: options.grace,
             events: options.events,
         });
-        // Registered here, before anything starts a worker, not in the
-        // task: a signal between the worker's start and the task's first
-        // poll would otherwise get its default action (USR1's: terminate).
-        let streams = Streams::register(options.usr1);
-        let task = tokio::spawn(listen(shared.clone(), streams));
-        Signals { shared, task }
+        let listener = Listener::start(shared.clone(), options.usr1);
+        Signals { shared, listener }
     }
 
     pub fn subscribe(&self) -> watch::Receiver<Cancel> {
@@ -91,7 +90,7 @@ impl Signals {
 
 impl Drop for Signals {
     fn drop(&mut self) {
-        self.task.abort();
+        self.listener.stop();
     }
 }
 
@@ -121,6 +120,16 @@ impl Shared {
         };
         self.raise(next, crate::commands::EXIT_INTERRUPTED);
     }
+
+    fn on_signal(&self, usr1: bool) {
+        if usr1 {
+            eprintln!(
+                "sweep: Slurm's end-of-allocation warning; stopping the worker to be requeued"
+            );
+            self.warned.store(true, Ordering::SeqCst);
+        }
+        self.escalate();
+    }
 }
 
 /// A plain thread, not a task: it must fire even if every async thread is
@@ -128,9 +137,9 @@ impl Shared {
 fn arm_deadline(after: Duration, exit_code: i32) {
     std::thread::spawn(move || {
         std::thread::sleep(after);
-        let killed = process::kill_all_groups();
+        let (groups, members) = process::kill_all_groups();
         let message = format!(
-            "sweep: still not stopped {:.0}s after the stop began; killed {killed} worker group(s) and exiting\n  hint: run the same command again to resume\n",
+            "sweep: still not stopped {:.0}s after the stop began; killed {groups} worker group(s) and {members} process(es) of their cgroups and exiting\n  hint: run the same command again to resume\n",
             after.as_secs_f64()
         );
         // Not eprintln! (another thread may hold stderr's lock, blocked on a
@@ -144,69 +153,138 @@ fn arm_deadline(after: Duration, exit_code: i32) {
     });
 }
 
-/// The signal streams a dispatcher listens to.
-struct Streams {
-    #[cfg(unix)]
-    int: Option<tokio::signal::unix::Signal>,
-    #[cfg(unix)]
-    term: Option<tokio::signal::unix::Signal>,
-    /// Without USR1 asked for, its default action (terminate) stays.
-    #[cfg(unix)]
-    warn: Option<tokio::signal::unix::Signal>,
-}
+/// Signals reach the dispatcher through a pipe read by a plain thread,
+/// not through tokio's signal streams: those are read by the runtime's
+/// I/O driver, which a worker thread blocked in a system call (an open of
+/// a hung network file) can hold, so a SIGTERM would never arm the
+/// deadline that exists for exactly that case.
+#[cfg(unix)]
+mod listener {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicI32, Ordering};
 
-impl Streams {
-    fn register(usr1: bool) -> Streams {
-        #[cfg(unix)]
-        {
-            use tokio::signal::unix::{SignalKind, signal};
-            Streams {
-                int: signal(SignalKind::interrupt()).ok(),
-                term: signal(SignalKind::terminate()).ok(),
-                warn: usr1
-                    .then(|| signal(SignalKind::user_defined1()).ok())
-                    .flatten(),
+    use nix::libc;
+    use nix::sys::signal::{SaFlags, SigAction, SigHandler, SigSet, Signal, sigaction};
+
+    use super::Shared;
+
+    /// The pipe's write end while a dispatcher listens, else -1.
+    static PIPE: AtomicI32 = AtomicI32::new(-1);
+
+    /// Tells the thread to end (no signal is numbered 0).
+    const STOP: u8 = 0;
+
+    extern "C" fn on_signal(signal: libc::c_int) {
+        // Only async-signal-safe calls: an atomic load and write(2), with
+        // errno kept for the code the signal interrupted.
+        // SAFETY: errno is thread-local; the buffer is one valid byte.
+        unsafe {
+            let errno = *libc::__errno_location();
+            let fd = PIPE.load(Ordering::SeqCst);
+            if fd >= 0 {
+                let byte = signal as u8;
+                libc::write(fd, (&byte as *const u8).cast(), 1);
             }
-        }
-        #[cfg(not(unix))]
-        {
-            let _ = usr1;
-            Streams {}
+            *libc::__errno_location() = errno;
         }
     }
-}
 
-async fn listen(shared: Arc<Shared>, streams: Streams) {
-    #[cfg(unix)]
-    {
-        let Streams {
-            int,
-            term,
-            mut warn,
-        } = streams;
-        let (Some(mut int), Some(mut term)) = (int, term) else {
-            return;
-        };
-        loop {
-            tokio::select! {
-                _ = int.recv() => {}
-                _ = term.recv() => {}
-                Some(()) = async { match warn.as_mut() { Some(w) => w.recv().await, None => std::future::pending().await } } => {
-                    eprintln!("sweep: Slurm's end-of-allocation warning; stopping the worker to be requeued");
-                    shared.warned.store(true, Ordering::SeqCst);
+    pub struct Listener {
+        write: libc::c_int,
+    }
+
+    impl Listener {
+        pub fn start(shared: Arc<Shared>, usr1: bool) -> Listener {
+            let mut fds = [0 as libc::c_int; 2];
+            // SAFETY: pipe2 fills the two descriptors on success.
+            if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC) } != 0 {
+                eprintln!(
+                    "sweep: cannot listen for signals ({}); Ctrl-C will end sweep at once",
+                    std::io::Error::last_os_error()
+                );
+                return Listener { write: -1 };
+            }
+            let [read, write] = fds;
+            // A handler must never block on a full pipe.
+            // SAFETY: fcntl on a descriptor just made.
+            unsafe { libc::fcntl(write, libc::F_SETFL, libc::O_NONBLOCK) };
+            PIPE.store(write, Ordering::SeqCst);
+            let action = SigAction::new(
+                SigHandler::Handler(on_signal),
+                SaFlags::SA_RESTART,
+                SigSet::empty(),
+            );
+            let mut signals = vec![Signal::SIGINT, Signal::SIGTERM];
+            if usr1 {
+                signals.push(Signal::SIGUSR1);
+            }
+            for signal in signals {
+                // SAFETY: the handler makes only async-signal-safe calls.
+                let _ = unsafe { sigaction(signal, &action) };
+            }
+            std::thread::spawn(move || {
+                let mut byte = 0u8;
+                loop {
+                    // SAFETY: reads one byte into a valid buffer.
+                    let n = unsafe { libc::read(read, (&mut byte as *mut u8).cast(), 1) };
+                    if n == 1 && byte == STOP {
+                        break;
+                    } else if n == 1 {
+                        shared.on_signal(i32::from(byte) == libc::SIGUSR1);
+                    } else if n == 0
+                        || std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted
+                    {
+                        break;
+                    }
                 }
-            }
-            shared.escalate();
+                // SAFETY: the read end is this thread's alone.
+                unsafe { libc::close(read) };
+            });
+            Listener { write }
         }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = streams;
-        while tokio::signal::ctrl_c().await.is_ok() {
-            shared.escalate();
+
+        /// Later signals are swallowed (the handler stays, writing
+        /// nowhere). The write end stays open for good: a handler that
+        /// loaded it just before must not write into a file that reused
+        /// its number.
+        pub fn stop(&mut self) {
+            if self.write >= 0 {
+                PIPE.store(-1, Ordering::SeqCst);
+                // SAFETY: one valid byte to our own pipe.
+                unsafe { libc::write(self.write, (&STOP as *const u8).cast(), 1) };
+                self.write = -1;
+            }
         }
     }
 }
+
+#[cfg(not(unix))]
+mod listener {
+    use std::sync::Arc;
+
+    use super::Shared;
+
+    pub struct Listener {
+        task: tokio::task::JoinHandle<()>,
+    }
+
+    impl Listener {
+        pub fn start(shared: Arc<Shared>, _usr1: bool) -> Listener {
+            let task = tokio::spawn(async move {
+                while tokio::signal::ctrl_c().await.is_ok() {
+                    shared.escalate();
+                }
+            });
+            Listener { task }
+        }
+
+        pub fn stop(&mut self) {
+            self.task.abort();
+        }
+    }
+}
+
+use listener::Listener;
 
 #[cfg(test)]
 mod tests {

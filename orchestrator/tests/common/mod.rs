@@ -142,3 +142,24 @@ pub fn wait_until(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
+
+/// Whether this process may make memory cgroups (cgroup v1, as root):
+/// where not, the tests of what cgroups add skip.
+#[cfg(target_os = "linux")]
+pub fn cgroups_writable() -> bool {
+    let table = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
+    table.lines().any(|l| {
+        let path = l.splitn(3, ':').nth(2).unwrap_or("");
+        let v1 = l
+            .split(':')
+            .nth(1)
+            .is_some_and(|c| c.split(',').any(|c| c == "memory"));
+        let dir = std::path::Path::new("/sys/fs/cgroup/memory").join(path.trim_start_matches('/'));
+        v1 && {
+            let probe = dir.join(format!("sweep-probe-{}", std::process::id()));
+            let ok = std::fs::create_dir(&probe).is_ok();
+            let _ = std::fs::remove_dir(&probe);
+            ok
+        }
+    })
+}
