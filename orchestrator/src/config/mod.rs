@@ -34,7 +34,36 @@ use crate::catalog::Catalog;
 
 /// The most seeds a `seeds: {count}` may ask for: a bound on the plan, so
 /// a typo'd count is an error instead of gigabytes of jobs.
-pub const MAX_SEEDS: u64 = 100_000;
+pub const MAX_SEEDS: u64 = MAX_JOBS as u64;
+
+/// The most jobs one plan may hold: planning is linear in memory but not
+/// in time, and no study of this kind needs more.
+pub const MAX_JOBS: u128 = 100_000;
+
+/// How many jobs `Plan::expand` makes of `exp`, counted without making
+/// them (a product of axis sizes cannot overflow u128 here: each is at
+/// most a file's worth of entries or `MAX_SEEDS`).
+fn job_count(exp: &Experiment) -> u128 {
+    exp.stages
+        .iter()
+        .map(|stage| {
+            let axis = |axis: Axis, n: usize| if stage.spans(axis) { n as u128 } else { 1 };
+            let methods = exp
+                .methods
+                .iter()
+                .filter(|m| {
+                    stage
+                        .methods
+                        .as_ref()
+                        .is_none_or(|only| only.iter().any(|o| o == &m.name))
+                })
+                .count();
+            axis(Axis::Seed, exp.seeds.len())
+                * axis(Axis::Env, exp.envs.len())
+                * axis(Axis::Method, methods)
+        })
+        .sum()
+}
 
 /// Free-form parameters handed to workers; maps merge deeply.
 pub type Params = serde_json::Map<String, Json>;
@@ -281,23 +310,32 @@ pub fn read_text(path: &Path, what: &str) -> Result<String, (Option<Pos>, String
         .map_err(|e| (None, format!("cannot read the {what}: {e}")))?;
     if bytes.len() > yaml::MAX_BYTES {
         return Err((
-            None,
+            Some(position_of(&bytes[..yaml::MAX_BYTES])),
             format!(
-                "the {what} is larger than {} bytes; such files are a few KiB",
+                "the {what} is larger than {} bytes (this is the first byte past them); such files are a few KiB",
                 yaml::MAX_BYTES
             ),
         ));
     }
     String::from_utf8(bytes).map_err(|e| {
-        let good = &e.as_bytes()[..e.utf8_error().valid_up_to()];
-        let line = 1 + good.iter().filter(|&&b| b == b'\n').count();
-        let line_start = good.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-        let col = 1 + String::from_utf8_lossy(&good[line_start..]).chars().count();
         (
-            Some(Pos { line, col }),
+            Some(position_of(&e.as_bytes()[..e.utf8_error().valid_up_to()])),
             "this byte is not UTF-8: save the file as UTF-8".to_string(),
         )
     })
+}
+
+/// The line and column (in characters) of the byte just after `before`.
+fn position_of(before: &[u8]) -> Pos {
+    let line = 1 + before.iter().filter(|&&b| b == b'\n').count();
+    let line_start = before
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .map_or(0, |i| i + 1);
+    let col = 1 + String::from_utf8_lossy(&before[line_start..])
+        .chars()
+        .count();
+    Pos { line, col }
 }
 
 /// Reads, overrides and validates an experiment file.
@@ -346,8 +384,12 @@ pub fn load(
         e.param_sets = param_sets;
         e
     });
+    // A `worker` key that did not parse (e.g. an empty command) is its own
+    // error: the file meant a worker of its own, so the default workers'
+    // names are not its business.
     if let Some(exp) = &experiment
         && exp.worker == Worker::Default
+        && root.get("worker").is_none()
     {
         match catalog() {
             Ok(catalog) => reader.check_catalog(exp, &root, &catalog),
@@ -688,6 +730,22 @@ impl<'s> Reader<'s> {
             overrides,
             worker,
         };
+        let jobs = job_count(&exp);
+        if jobs > MAX_JOBS {
+            let (pos, key) = match get("seeds") {
+                Some(n) => (n.pos, "seeds"),
+                None => (root.pos, ""),
+            };
+            self.err(
+                pos,
+                key,
+                format!(
+                    "the plan would hold {jobs} jobs, more than the {MAX_JOBS} a plan may hold (seeds x envs x methods, summed over the stages)"
+                ),
+                Some("split the experiment into several files, or use fewer seeds".into()),
+            );
+            return None;
+        }
         self.check_references(&exp, root);
         Some(exp)
     }
@@ -1367,6 +1425,19 @@ fn to_json(node: &Node) -> Result<Json, (Pos, String)> {
 }
 
 fn parse_memory(node: &Node) -> Result<u64, String> {
+    // Bytes must fit a u64 for the cgroup limit (a larger size wrapped
+    // round to a tiny limit there); 1 PiB is more than any node has.
+    const MAX_MB: u64 = 1 << 30;
+    let mb = parse_memory_mb(node)?;
+    if mb > MAX_MB {
+        return Err(format!(
+            "{mb} MB is more memory than any machine has (at most {MAX_MB} MB, 1 PiB)"
+        ));
+    }
+    Ok(mb)
+}
+
+fn parse_memory_mb(node: &Node) -> Result<u64, String> {
     match &node.value {
         Value::Int(mb) if *mb > 0 => Ok(*mb as u64),
         Value::Str(s) => {
