@@ -11,7 +11,6 @@ use std::path::PathBuf;
 use serde_json::json;
 use sweep::config::Resources;
 use sweep::plan::Job;
-use sweep::provenance::sha256_hex;
 use sweep::store::{self, OutputFile, PlanEntry, PlanFile, State, Status, Store};
 
 const ENVS: [&str; 2] = ["reacher", "inverted_double_pendulum"];
@@ -88,11 +87,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 status.state = State::Succeeded;
                 status.outputs.insert(
                     "metrics.parquet".into(),
-                    OutputFile {
-                        bytes: bytes.len() as u64,
-                        sha256: sha256_hex(&bytes),
-                    },
+                    OutputFile::of(&run_dir.join("metrics.parquet"), &bytes),
                 );
+                // A finished run holds a manifest (the store counts it
+                // incomplete without one).
+                store::write_json(
+                    &run_dir.join("manifest.json"),
+                    &json!({"id": id, "synthetic": true}),
+                    false,
+                )?;
                 store::write_json(&run_dir.join("status.json"), &status, false)?;
                 store::write_json(
                     &run_dir.join("job.json"),

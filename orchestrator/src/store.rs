@@ -218,6 +218,50 @@ pub struct Attempt {
 pub struct OutputFile {
     pub bytes: u64,
     pub sha256: String,
+    /// Its modification time when recorded, in nanoseconds since the
+    /// epoch (absent in older stores: their files are checked by size).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modified_ns: Option<u64>,
+}
+
+impl OutputFile {
+    /// The record of `path`, just written with `bytes`.
+    pub fn of(path: &Path, bytes: &[u8]) -> OutputFile {
+        OutputFile {
+            bytes: bytes.len() as u64,
+            sha256: crate::provenance::sha256_hex(bytes),
+            modified_ns: fs::metadata(path).ok().and_then(|m| modified_ns(&m)),
+        }
+    }
+
+    /// Whether `path` still holds what was recorded. Size first (a cut
+    /// or deleted file); then the modification time, and only where that
+    /// moved (a rewrite in place, or a copy of the store that did not keep
+    /// times) the content's hash, so a sweep's start reads no file whole
+    /// that nobody touched.
+    pub fn intact(&self, path: &Path) -> bool {
+        let Ok(meta) = fs::metadata(path) else {
+            return false;
+        };
+        if meta.len() != self.bytes {
+            return false;
+        }
+        match self.modified_ns {
+            None => true,
+            Some(ns) if modified_ns(&meta) == Some(ns) => true,
+            Some(_) => fs::read(path)
+                .is_ok_and(|bytes| crate::provenance::sha256_hex(&bytes) == self.sha256),
+        }
+    }
+}
+
+fn modified_ns(meta: &fs::Metadata) -> Option<u64> {
+    let since = meta
+        .modified()
+        .ok()?
+        .duration_since(std::time::UNIX_EPOCH)
+        .ok()?;
+    u64::try_from(since.as_nanos()).ok()
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -310,6 +354,9 @@ impl JobState {
     }
 }
 
+/// The JSON files every finished run holds besides `status.json`.
+const RECORDS: [&str; 2] = ["job.json", "manifest.json"];
+
 /// What `plan.json` holds: enough to read the store without the YAML.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PlanFile {
@@ -382,6 +429,41 @@ impl Store {
 
     pub fn read_plan(&self) -> Result<Option<PlanFile>, StoreError> {
         read_json(&self.root.join("plan.json"))
+    }
+
+    /// A stand-in for a damaged or missing `plan.json`: every run on disk,
+    /// with its coordinates where its `job.json` gives them.
+    pub fn plan_of_runs_on_disk(&self) -> Result<PlanFile, StoreError> {
+        let jobs = self
+            .run_ids()?
+            .into_iter()
+            .map(|id| {
+                let spec = read_json::<Json>(&self.run_dir(&id).join("job.json"))
+                    .ok()
+                    .flatten()
+                    .and_then(|j| j.get("spec").cloned())
+                    .unwrap_or(Json::Null);
+                let text = |k: &str| spec.get(k).and_then(Json::as_str).map(String::from);
+                PlanEntry {
+                    stage: text("stage").unwrap_or_default(),
+                    env: text("env"),
+                    method: text("method"),
+                    seed: spec.get("seed").and_then(Json::as_u64).unwrap_or(0),
+                    needs: Vec::new(),
+                    id,
+                }
+            })
+            .collect();
+        Ok(PlanFile {
+            experiment: self
+                .root
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            protocol: 0,
+            sets: Vec::new(),
+            jobs,
+        })
     }
 
     /// A run's status; [`StoreError::Damaged`] when the file is there but
@@ -526,10 +608,18 @@ impl Store {
     /// Whether a run is complete: its status says so and its outputs are
     /// there with the sizes recorded when they were written.
     pub fn is_complete(&self, id: &str, status: &Status) -> bool {
+        let dir = self.run_dir(id);
         status.state == State::Succeeded
-            && status.outputs.iter().all(|(name, out)| {
-                fs::metadata(self.run_dir(id).join(name)).is_ok_and(|m| m.len() == out.bytes)
-            })
+            && status
+                .outputs
+                .iter()
+                .all(|(name, out)| out.intact(&dir.join(name)))
+            // The run's own records, small and read by the report and the
+            // audit: one that is gone or does not parse makes the run
+            // incomplete, rerun with the damaged one kept under attempts/.
+            && RECORDS
+                .iter()
+                .all(|name| read_json::<Json>(&dir.join(name)).is_ok_and(|v| v.is_some()))
     }
 
     /// One word for where a run stands: done, running, interrupted, failed,
@@ -552,8 +642,9 @@ impl Store {
     /// Runs on disk that are not in `plan`, with their coordinates.
     pub fn superseded(&self, plan_ids: &[&str]) -> Result<Vec<Superseded>, StoreError> {
         let mut out = Vec::new();
+        let plan_ids: std::collections::HashSet<&str> = plan_ids.iter().copied().collect();
         for id in self.run_ids()? {
-            if plan_ids.contains(&id.as_str()) {
+            if plan_ids.contains(id.as_str()) {
                 continue;
             }
             let spec: Option<Json> = read_json::<Json>(&self.run_dir(&id).join("job.json"))

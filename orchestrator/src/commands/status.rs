@@ -11,10 +11,40 @@ use crate::exec::slurm::{client, records};
 use crate::store::{Store, StoreError};
 
 pub fn status(args: StatusArgs) -> Result<i32, Error> {
-    let store = existing_store(args.store_pos.as_deref(), args.store.as_deref())?;
-    let plan = store
-        .read_plan()?
-        .expect("existing_store checked plan.json");
+    let plan_of = |store: &Store| match store.read_plan() {
+        Ok(Some(plan)) => Ok(Some(plan)),
+        Ok(None) => Ok(None),
+        Err(StoreError::Json { path, source }) => {
+            eprintln!(
+                "sweep: {} is damaged ({source}); showing the runs on disk\n  hint: `sweep run` or `sweep plan` with the experiment file rewrites it",
+                path.display()
+            );
+            Ok(None)
+        }
+        Err(e) => Err(e),
+    };
+    // plan.json is derived data: a store whose plan.json is damaged or gone
+    // still shows its runs.
+    let (store, plan) = match existing_store(args.store_pos.as_deref(), args.store.as_deref()) {
+        Ok(store) => {
+            let plan = plan_of(&store)?;
+            (store, plan)
+        }
+        Err(e) => match args.store_pos.as_deref().or(args.store.as_deref()) {
+            Some(dir) if Store::new(dir).runs_dir().is_dir() => {
+                eprintln!(
+                    "sweep: {}/plan.json is gone; showing the runs on disk\n  hint: `sweep run` or `sweep plan` with the experiment file rewrites it",
+                    dir.display()
+                );
+                (Store::new(dir), None)
+            }
+            _ => return Err(e),
+        },
+    };
+    let plan = match plan {
+        Some(plan) => plan,
+        None => store.plan_of_runs_on_disk()?,
+    };
     let active = store.is_locked();
     let mut counts: BTreeMap<&'static str, usize> = BTreeMap::new();
     let mut failed = Vec::new();

@@ -14,7 +14,7 @@ use super::process::{self, Exit};
 use super::slurm::client::SlurmTask;
 use super::{Cancel, RunEvent};
 use crate::plan::Job;
-use crate::provenance::{self, SweepProvenance, sha256_hex};
+use crate::provenance::{self, SweepProvenance};
 use crate::store::{
     self, Attempt, EndReason, JobState, OutputFile, State, Status, Store, StoreError,
 };
@@ -520,14 +520,19 @@ fn ingest(
         Ok(bytes) => bytes,
         Err(e) => return Ok(Err(e.to_string())),
     };
-    store::atomic_write(&run_dir.join("metrics.parquet"), &bytes, true)?;
-    status.outputs.insert(
-        "metrics.parquet".into(),
-        OutputFile {
-            bytes: bytes.len() as u64,
-            sha256: sha256_hex(&bytes),
-        },
-    );
+    let parquet = run_dir.join("metrics.parquet");
+    store::atomic_write(&parquet, &bytes, true)?;
+    status
+        .outputs
+        .insert("metrics.parquet".into(), OutputFile::of(&parquet, &bytes));
+    // The events are the run's raw data: recorded too, so a cut or
+    // rewritten events.jsonl makes the run incomplete instead of silently
+    // disagreeing with its table.
+    let events = run_dir.join("events.jsonl");
+    let raw = fs::read(&events).map_err(store::io_err(&events))?;
+    status
+        .outputs
+        .insert("events.jsonl".into(), OutputFile::of(&events, &raw));
     Ok(Ok(()))
 }
 
