@@ -361,8 +361,10 @@ fn downstream_of_a_failed_job_is_skipped() {
 #[test]
 fn timeout_kills_the_whole_process_group() {
     let sb = Sandbox::new();
+    // 3 s: on a loaded machine Python took over 1 s to start, and the
+    // SIGTERM came before the worker ignored it (signal 15, not 9).
     sb.experiment(
-        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60, child: true, ignore_term: true}\nresources: {time_limit: 1s}\nretry: {retries: 0}\n{worker}\n",
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60, child: true, ignore_term: true}\nresources: {time_limit: 3s}\nretry: {retries: 0}\n{worker}\n",
     );
     let started = std::time::Instant::now();
     let out = sb.sweep_run(&["--grace", "1"]);
