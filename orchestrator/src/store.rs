@@ -161,8 +161,15 @@ pub enum EndReason {
 }
 
 impl EndReason {
-    /// Whether the attempt spends the retry budget. Interruptions,
-    /// preemptions and the store's own faults are not the job's fault.
+    /// Whether the attempt spends the retry budget: the one retry policy,
+    /// with [`EndReason::is_deterministic`] (local runner and Slurm tasks
+    /// both decide through these two). Interruptions, preemptions and the
+    /// store's own faults are not the job's fault: retried without
+    /// spending it. A node failure is retried too, but spends it: most
+    /// are the node's fault, yet a job can take its node down (local disk
+    /// or memory outside its cgroup filled), and the budget keeps such a
+    /// job from taking down one node after another. OOM and timeout spend
+    /// it as any failure does.
     pub fn counts_as_failure(self) -> bool {
         !matches!(
             self,

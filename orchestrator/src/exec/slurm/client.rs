@@ -2,8 +2,11 @@
 //! one process, found on `PATH`. What they print is parsed by separate
 //! functions, tested without a Slurm.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
+
+use crate::store::EndReason;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SlurmError {
@@ -105,6 +108,105 @@ pub fn parse_queue(text: &str) -> Vec<QueuedTask> {
         .collect()
 }
 
+/// How Slurm recorded the end of each task of these jobs, by the name
+/// squeue and scancel use (`ARRAY_INDEX`, or the job id of a plain job):
+/// from `sacct` where the cluster keeps accounting, else from `scontrol`,
+/// which knows a job until MinJobAge after its end. Empty where neither
+/// answers (a finished job long forgotten, no Slurm commands).
+pub fn final_states(job_ids: &[String]) -> BTreeMap<String, String> {
+    final_states_with(job_ids, output)
+}
+
+/// [`final_states`] through `run` (the program and its arguments to its
+/// stdout), so tests feed it recorded outputs.
+pub fn final_states_with(
+    job_ids: &[String],
+    run: impl Fn(&'static str, &[String]) -> Result<String, SlurmError>,
+) -> BTreeMap<String, String> {
+    if job_ids.is_empty() {
+        return BTreeMap::new();
+    }
+    let sacct = run(
+        "sacct",
+        &[
+            "--parsable2".into(),
+            "--noheader".into(),
+            format!("--jobs={}", job_ids.join(",")),
+            "--format=JobID,State".into(),
+        ],
+    );
+    if let Ok(text) = sacct {
+        let states = parse_sacct(&text);
+        if !states.is_empty() {
+            return states;
+        }
+    }
+    // No accounting ("Slurm accounting storage is disabled"): scontrol
+    // still holds recently ended jobs.
+    let mut states = BTreeMap::new();
+    for id in job_ids {
+        if let Ok(text) = run(
+            "scontrol",
+            &["show".into(), "job".into(), "-o".into(), id.clone()],
+        ) {
+            states.extend(parse_scontrol(&text));
+        }
+    }
+    states
+}
+
+/// Lines of `sacct --parsable2 --noheader --format=JobID,State`: one per
+/// job or array task, then one per step (`.batch`, `.extern`), whose
+/// states are the steps' own (a step of a timed-out job is CANCELLED).
+/// Only the allocations' lines count; `CANCELLED by 1000` is `CANCELLED`.
+pub fn parse_sacct(text: &str) -> BTreeMap<String, String> {
+    text.lines()
+        .filter_map(|line| {
+            let (id, state) = line.trim().split_once('|')?;
+            let state = state.split('|').next()?.split_whitespace().next()?;
+            let plain = id.chars().all(|c| c.is_ascii_digit() || c == '_');
+            (plain && !id.is_empty()).then(|| (id.to_string(), state.to_string()))
+        })
+        .collect()
+}
+
+/// Lines of `scontrol show job -o ID`: one per job, or per array task
+/// (`ArrayJobId=` and `ArrayTaskId=`; a range of pending tasks such as
+/// `5-9` is left out).
+pub fn parse_scontrol(text: &str) -> BTreeMap<String, String> {
+    text.lines()
+        .filter_map(|line| {
+            let field = |key: &str| {
+                line.split_whitespace()
+                    .find_map(|f| f.strip_prefix(key)?.strip_prefix('='))
+            };
+            let state = field("JobState")?;
+            let name = match (field("ArrayJobId"), field("ArrayTaskId")) {
+                (Some(array), Some(task)) => {
+                    task.parse::<usize>().ok()?;
+                    format!("{array}_{task}")
+                }
+                _ => field("JobId")?.to_string(),
+            };
+            Some((name, state.to_string()))
+        })
+        .collect()
+}
+
+/// The end reason a Slurm job state means, for the states that say more
+/// than what the task could record itself: a task killed with its node,
+/// by Slurm's OOM handling, at the allocation's time limit, or preempted
+/// ends without (or with a misleading) record of its own.
+pub fn end_reason_of(state: &str) -> Option<EndReason> {
+    match state {
+        "OUT_OF_MEMORY" => Some(EndReason::Oom),
+        "NODE_FAIL" | "BOOT_FAIL" => Some(EndReason::NodeFail),
+        "TIMEOUT" | "DEADLINE" => Some(EndReason::Timeout),
+        "PREEMPTED" => Some(EndReason::Preempted),
+        _ => None,
+    }
+}
+
 /// Cancels these jobs (an array's id cancels all its tasks).
 pub fn scancel(job_ids: &[String]) -> Result<(), SlurmError> {
     if job_ids.is_empty() {
@@ -158,6 +260,86 @@ mod tests {
         assert_eq!(parse_job_id("4711;big-cluster\n").unwrap(), "4711");
         assert!(parse_job_id("Submitted batch job 4711").is_err());
         assert!(parse_job_id("").is_err());
+    }
+
+    /// Recorded `sacct --parsable2` output of an array whose tasks ended
+    /// every way, with their steps, a pending range and a plain job.
+    const SACCT: &str = include_str!("../../../tests/fixtures/slurm/sacct.txt");
+    /// Recorded `scontrol show job -o` of an array on a cluster without
+    /// accounting.
+    const SCONTROL: &str = include_str!("../../../tests/fixtures/slurm/scontrol.txt");
+    const SACCT_DISABLED: &str = include_str!("../../../tests/fixtures/slurm/sacct_disabled.txt");
+
+    #[test]
+    fn sacct_states_of_tasks_not_of_their_steps() {
+        let states = parse_sacct(SACCT);
+        let get = |k: &str| states.get(k).map(String::as_str);
+        assert_eq!(get("4711_0"), Some("COMPLETED"));
+        assert_eq!(get("4711_1"), Some("OUT_OF_MEMORY"));
+        // Its batch step says CANCELLED; the task's line says why.
+        assert_eq!(get("4711_2"), Some("NODE_FAIL"));
+        assert_eq!(get("4711_3"), Some("TIMEOUT"));
+        assert_eq!(get("4711_4"), Some("PREEMPTED"));
+        assert_eq!(get("4711_5"), Some("CANCELLED"));
+        assert_eq!(get("4711_6"), Some("FAILED"));
+        assert_eq!(get("4720"), Some("OUT_OF_MEMORY"));
+        // Steps and the pending range are not tasks.
+        assert_eq!(states.len(), 8, "{states:?}");
+    }
+
+    #[test]
+    fn scontrol_states_of_array_tasks() {
+        let states = parse_scontrol(SCONTROL);
+        let get = |k: &str| states.get(k).map(String::as_str);
+        assert_eq!(get("4712_0"), Some("OUT_OF_MEMORY"));
+        assert_eq!(get("4712_1"), Some("NODE_FAIL"));
+        assert_eq!(get("4712_2"), Some("TIMEOUT"));
+        assert_eq!(get("4712_3"), Some("PREEMPTED"));
+        // The array's own record is its last task, under the array's id.
+        assert_eq!(get("4712_4"), Some("COMPLETED"));
+        assert_eq!(states.len(), 5, "{states:?}");
+    }
+
+    #[test]
+    fn without_accounting_the_states_come_from_scontrol() {
+        let asked = std::cell::RefCell::new(Vec::new());
+        let states = final_states_with(&["4712".to_string()], |program, args| {
+            asked
+                .borrow_mut()
+                .push(format!("{program} {}", args.join(" ")));
+            match program {
+                "sacct" => Err(SlurmError::Failed {
+                    command: "sacct".into(),
+                    stderr: SACCT_DISABLED.trim().into(),
+                }),
+                _ => Ok(SCONTROL.to_string()),
+            }
+        });
+        assert_eq!(
+            *asked.borrow(),
+            [
+                "sacct --parsable2 --noheader --jobs=4712 --format=JobID,State",
+                "scontrol show job -o 4712"
+            ]
+        );
+        assert_eq!(states.get("4712_1").map(String::as_str), Some("NODE_FAIL"));
+        // With accounting, scontrol is not asked.
+        let states = final_states_with(&["4711".to_string()], |program, _| match program {
+            "sacct" => Ok(SACCT.to_string()),
+            _ => panic!("scontrol asked"),
+        });
+        assert_eq!(end_reason_of(&states["4711_1"]), Some(EndReason::Oom));
+    }
+
+    #[test]
+    fn the_states_that_name_an_end_reason() {
+        assert_eq!(end_reason_of("OUT_OF_MEMORY"), Some(EndReason::Oom));
+        assert_eq!(end_reason_of("NODE_FAIL"), Some(EndReason::NodeFail));
+        assert_eq!(end_reason_of("TIMEOUT"), Some(EndReason::Timeout));
+        assert_eq!(end_reason_of("PREEMPTED"), Some(EndReason::Preempted));
+        for other in ["COMPLETED", "FAILED", "CANCELLED", "PENDING", "RUNNING"] {
+            assert_eq!(end_reason_of(other), None, "{other}");
+        }
     }
 
     #[test]

@@ -22,7 +22,7 @@ use super::RunEvent;
 use super::local::Summary;
 use super::runner::Context;
 use crate::plan::{Job, Plan};
-use crate::store::{self, State, Store, StoreError};
+use crate::store::{self, EndReason, State, Store, StoreError};
 use crate::worker::EventTail;
 use client::SlurmError;
 use records::{Submitted, SubmittedArray, TaskSpec};
@@ -200,7 +200,17 @@ pub async fn follow(
         }
     }
     // Tasks write their status before they exit, so what the store holds
-    // now is how each ended.
+    // now is how each ended, except where Slurm ended the task itself.
+    let states = client::final_states(&job_ids);
+    for id in settle_with_slurm(store, arrays, &states)? {
+        if let (Some(i), Some(status)) = (
+            ids.iter().position(|x| *x == id),
+            store.read_status(&id).or_else(store::no_damage)?,
+        ) {
+            let before = seen.entry(id.clone()).or_default();
+            report_changes(&id, i, by_id[id.as_str()], &status, before, &events);
+        }
+    }
     let mut summary = Summary {
         already_done,
         stopped,
@@ -233,6 +243,69 @@ pub async fn follow(
         }
     }
     Ok(summary)
+}
+
+/// Records why Slurm ended a task where the task could not say: killed
+/// with its node (no end recorded at all), by Slurm's memory enforcement
+/// or at the allocation's time limit (recorded as a SIGKILL or as sweep's
+/// own shutdown), or preempted. `states` is [`client::final_states`]; a
+/// run's last attempt is rewritten only while the follower holds its
+/// claim, and only if its recorded end is open, `interrupted`, or a
+/// signal's `error`. Returns the runs rewritten.
+pub fn settle_with_slurm(
+    store: &Store,
+    arrays: &[SubmittedArray],
+    states: &BTreeMap<String, String>,
+) -> Result<Vec<String>, StoreError> {
+    let mut settled = Vec::new();
+    for array in arrays {
+        for (index, id) in array.tasks.iter().enumerate() {
+            let task = format!("{}_{index}", array.job_id);
+            let Some((state, reason)) = states
+                .get(&task)
+                .and_then(|s| client::end_reason_of(s).map(|r| (s, r)))
+            else {
+                continue;
+            };
+            // A task that never started has nothing to settle.
+            if !store.run_dir(id).join("status.json").exists() {
+                continue;
+            }
+            let Ok(_claim) = store.claim_run(id, "the Slurm follower")? else {
+                continue;
+            };
+            let Some(mut status) = store.read_status(id).or_else(store::no_damage)? else {
+                continue;
+            };
+            let Some(last) = status.attempts.last_mut() else {
+                continue;
+            };
+            let open = last.ended.is_none();
+            let signalled = last.reason == Some(EndReason::Interrupted)
+                || last.reason == Some(EndReason::Error) && last.signal.is_some();
+            if !open && !signalled {
+                continue;
+            }
+            last.ended.get_or_insert_with(crate::provenance::now);
+            last.reason = Some(reason);
+            last.message = Some(format!(
+                "Slurm ended task {task}: {state}{}",
+                if open {
+                    " (the task recorded no end of its own)"
+                } else {
+                    ""
+                }
+            ));
+            status.state = if reason.counts_as_failure() {
+                State::Failed
+            } else {
+                State::Interrupted
+            };
+            store::write_json(&store.run_dir(id).join("status.json"), &status, true)?;
+            settled.push(id.clone());
+        }
+    }
+    Ok(settled)
 }
 
 /// What was last reported about one run.
@@ -279,5 +352,100 @@ fn report_changes(
                 retrying,
             });
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::{Attempt, Status};
+
+    fn attempt(reason: Option<EndReason>, signal: Option<i32>) -> Attempt {
+        Attempt {
+            number: 1,
+            started: "2026-12-16T10:00:01Z".into(),
+            ended: reason.map(|_| "2026-12-16T10:00:08Z".into()),
+            host: "node01".into(),
+            pid: Some(4242),
+            exit_code: None,
+            signal,
+            reason,
+            message: None,
+            seconds: None,
+        }
+    }
+
+    /// The recorded sacct output of tests/fixtures/slurm/sacct.txt
+    /// (array 4711) against the records its tasks could have left.
+    #[test]
+    fn slurms_record_settles_what_the_tasks_could_not_record() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::new(dir.path());
+        let states = client::parse_sacct(include_str!("../../../tests/fixtures/slurm/sacct.txt"));
+        // (run, its last attempt as the task left it, the reason after).
+        let cases = [
+            ("ok", attempt(Some(EndReason::Ok), None), EndReason::Ok),
+            (
+                "oom",
+                attempt(Some(EndReason::Error), Some(9)),
+                EndReason::Oom,
+            ),
+            ("node", attempt(None, None), EndReason::NodeFail),
+            (
+                "time",
+                attempt(Some(EndReason::Interrupted), None),
+                EndReason::Timeout,
+            ),
+            (
+                "preempt",
+                attempt(Some(EndReason::Interrupted), None),
+                EndReason::Preempted,
+            ),
+            // Cancelled by the user: the task's own record stands.
+            (
+                "cancel",
+                attempt(Some(EndReason::Interrupted), None),
+                EndReason::Interrupted,
+            ),
+            // A failure the task saw itself is not Slurm's to rename.
+            (
+                "failed",
+                attempt(Some(EndReason::Error), None),
+                EndReason::Error,
+            ),
+        ];
+        for (id, last, _) in &cases {
+            let mut status = Status::new(id);
+            status.state = State::Running;
+            status.attempts.push(last.clone());
+            std::fs::create_dir_all(store.run_dir(id)).unwrap();
+            store::write_json(&store.run_dir(id).join("status.json"), &status, false).unwrap();
+        }
+        let array = SubmittedArray {
+            name: "train".into(),
+            stage: "train".into(),
+            job_id: "4711".into(),
+            tasks: cases.iter().map(|(id, _, _)| id.to_string()).collect(),
+            submitted: String::new(),
+            after: Vec::new(),
+        };
+        let settled = settle_with_slurm(&store, &[array], &states).unwrap();
+        assert_eq!(settled, ["oom", "node", "time", "preempt"]);
+        for (id, _, want) in &cases {
+            let status = store.read_status(id).unwrap().unwrap();
+            let last = status.attempts.last().unwrap();
+            assert_eq!(last.reason, Some(*want), "{id}");
+            assert!(last.ended.is_some(), "{id}");
+        }
+        let node = store.read_status("node").unwrap().unwrap();
+        assert_eq!(node.state, State::Failed);
+        assert_eq!(
+            node.attempts[0].message.as_deref(),
+            Some("Slurm ended task 4711_2: NODE_FAIL (the task recorded no end of its own)")
+        );
+        assert_eq!(
+            store.read_status("preempt").unwrap().unwrap().state,
+            State::Interrupted
+        );
     }
 }
