@@ -75,7 +75,11 @@ impl Tally {
         let started = Instant::now();
         match std::panic::catch_unwind(AssertUnwindSafe(f)) {
             Ok(Ok(())) => {}
-            Ok(Err(why)) => self.failures.push(format!("{name}: {why}")),
+            // One line each, for the table's notes.
+            Ok(Err(why)) => self.failures.push(format!(
+                "{name}: {}",
+                why.split_whitespace().collect::<Vec<_>>().join(" ")
+            )),
             Err(panic) => {
                 let why = panic
                     .downcast_ref::<String>()
@@ -1094,16 +1098,25 @@ impl Tmpfs {
         self.dir.path()
     }
 
+    /// Remounts with `how` (`ro`, `rw`). The files of a process killed a
+    /// moment ago are closed a little after it is gone (the kernel defers
+    /// the last close), and until then a read-only remount is refused as
+    /// busy: tried for up to 5 s.
     fn remount(&self, how: &str) -> Result<(), String> {
-        let out = Command::new("mount")
-            .args(["-o", &format!("remount,{how}")])
-            .arg(self.path())
-            .output()
-            .map_err(|e| e.to_string())?;
-        if out.status.success() {
-            Ok(())
-        } else {
-            Err(String::from_utf8_lossy(&out.stderr).trim().to_string())
+        let deadline = Instant::now() + Duration::from_secs(5);
+        loop {
+            let out = Command::new("mount")
+                .args(["-o", &format!("remount,{how}")])
+                .arg(self.path())
+                .output()
+                .map_err(|e| e.to_string())?;
+            if out.status.success() {
+                return Ok(());
+            }
+            if Instant::now() > deadline {
+                return Err(String::from_utf8_lossy(&out.stderr).trim().to_string());
+            }
+            std::thread::sleep(Duration::from_millis(100));
         }
     }
 }
