@@ -9,6 +9,8 @@ set -uo pipefail
 cd "$(dirname "$0")/../.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/sweep/target}"
 cargo build --release --locked -q -p sweep --tests || exit 1
+# The commit is taken before the run: the tree may change while it runs.
+commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- orchestrator || echo ' (with local changes)')"
 table="$(mktemp)"
 log="$(mktemp)"
 trap 'rm -f "$table" "$log"' EXIT
@@ -19,7 +21,7 @@ SWEEP_CHAOS=long SWEEP_CHAOS_TABLE="$table" \
 status=$?
 took=$(( $(date +%s) - started ))
 
-echo "chaos suite at $(git rev-parse --short HEAD)$(git diff --quiet HEAD -- orchestrator || echo ' (with local changes)') on $(hostname), $(nproc) cores, load average $(cut -d' ' -f1-3 /proc/loadavg) at the end; ${took}s"
+echo "chaos suite at $commit on $(hostname), $(nproc) cores, load average $(cut -d' ' -f1-3 /proc/loadavg) at the end; ${took}s"
 echo
 printf '| %-13s | %6s | %6s | %6s | %7s |\n' line trials passed failed skipped
 printf '|%s|%s|%s|%s|%s|\n' ---------------  --------  --------  --------  ---------

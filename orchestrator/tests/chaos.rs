@@ -216,9 +216,10 @@ fn temp_files(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// Memory cgroups of sweeps that are no longer alive, under this
-/// process's own cgroup (where sweep makes them).
-fn stale_cgroups() -> Vec<String> {
+/// Memory cgroups left by the sweeps with these pids (all dead by now),
+/// under this process's own cgroup (where sweep makes them). Only these:
+/// a test running beside may have a SIGKILLed sweep of its own.
+fn cgroups_of(sweeps: &[i32]) -> Vec<String> {
     let table = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
     let Some(path) = table.lines().find_map(|l| {
         let mut parts = l.splitn(3, ':');
@@ -237,7 +238,7 @@ fn stale_cgroups() -> Vec<String> {
             n.strip_prefix("sweep-")
                 .and_then(|r| r.split('-').next())
                 .and_then(|p| p.parse::<i32>().ok())
-                .is_some_and(|pid| !Path::new(&format!("/proc/{pid}")).exists())
+                .is_some_and(|pid| sweeps.contains(&pid))
         })
         .collect()
 }
@@ -324,8 +325,10 @@ fn chaos_sigkill_at_random_moments() {
         tally.trial(&format!("trial {trial} (kills at {kills:?} ms)"), || {
             let sb = Sandbox::new();
             sb.experiment(KILL_EXPERIMENT);
+            let mut sweeps = Vec::new();
             for &ms in &kills {
                 let mut child = spawn_sweep(&sb, &["--jobs", "2"]);
+                sweeps.push(child.id() as i32);
                 std::thread::sleep(Duration::from_millis(ms));
                 let _ = kill(Pid::from_raw(child.id() as i32), Signal::SIGKILL);
                 let _ = child.wait();
@@ -362,7 +365,7 @@ fn chaos_sigkill_at_random_moments() {
             let temps = temp_files(&sb.store());
             ensure!(temps.is_empty(), "temp files left: {temps:?}");
             no_orphans(&sb)?;
-            let cgroups = stale_cgroups();
+            let cgroups = cgroups_of(&sweeps);
             ensure!(
                 cgroups.is_empty(),
                 "cgroups of dead sweeps left: {cgroups:?}"
