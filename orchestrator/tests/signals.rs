@@ -11,6 +11,16 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use serde_json::Value;
 
+/// Every sweep that starts removes the cgroups of dead sweeps and kills
+/// what is left in them, whichever test's they are: the test that counts
+/// its own leftovers being reaped runs alone (write), the others beside
+/// each other (read).
+static LEFTOVERS: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+fn shared() -> std::sync::RwLockReadGuard<'static, ()> {
+    LEFTOVERS.read().unwrap_or_else(|p| p.into_inner())
+}
+
 fn worker_pids(sb: &Sandbox) -> Vec<i32> {
     sb.run_dirs()
         .iter()
@@ -20,6 +30,7 @@ fn worker_pids(sb: &Sandbox) -> Vec<i32> {
 
 #[test]
 fn sigint_and_sigterm_interrupt_running_workers() {
+    let _shared = shared();
     for signal in [Signal::SIGINT, Signal::SIGTERM] {
         let sb = Sandbox::new();
         sb.experiment(
@@ -62,6 +73,7 @@ fn sigint_and_sigterm_interrupt_running_workers() {
 
 #[test]
 fn second_ctrl_c_kills_at_once() {
+    let _shared = shared();
     let sb = Sandbox::new();
     sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60, ignore_term: true}\n{worker}\n");
     let mut child = sb
@@ -95,6 +107,7 @@ fn second_ctrl_c_kills_at_once() {
 
 #[test]
 fn sigkill_leaves_no_orphans_and_resume_completes_each_job_once() {
+    let _shared = shared();
     let sb = Sandbox::new();
     sb.experiment(
         "name: t\nseeds: {count: 10}\nenvs: [a, b]\nmethods: [m]\nparams: {sleep: 0.3}\n{worker}\n",
@@ -167,6 +180,7 @@ fn sigkill_leaves_no_orphans_and_resume_completes_each_job_once() {
 
 #[test]
 fn leftovers_of_a_sigkilled_sweep_are_reaped_on_resume() {
+    let _alone = LEFTOVERS.write().unwrap_or_else(|p| p.into_inner());
     let sb = Sandbox::new();
     sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60, child: true}\n{worker}\n");
     let mut child = sb
@@ -208,6 +222,7 @@ fn leftovers_of_a_sigkilled_sweep_are_reaped_on_resume() {
 
 #[test]
 fn a_checkpointing_worker_resumes_after_ctrl_c_and_after_asking_to_be_requeued() {
+    let _shared = shared();
     let sb = Sandbox::new();
     // retries: 0, so an attempt counted as a failure would end the run.
     sb.experiment(
@@ -262,6 +277,7 @@ fn a_checkpointing_worker_resumes_after_ctrl_c_and_after_asking_to_be_requeued()
 /// can end the sweep; the escaped descendant must die with it.
 #[test]
 fn the_stop_deadline_kills_descendants_that_left_the_process_group() {
+    let _shared = shared();
     if !cgroups_writable() {
         eprintln!("skipped: no writable memory cgroup here");
         return;
