@@ -933,7 +933,12 @@ const RUN_FILES: &[&str] = &[
     "metrics.parquet",
     "claim",
 ];
-const STORE_FILES: &[&str] = &["plan.json", "experiment.yaml", "sweep.lock"];
+const STORE_FILES: &[&str] = &[
+    "plan.json",
+    "experiment.yaml",
+    "sweep.lock",
+    "slurm/submitted.json",
+];
 
 fn run_damaged(file: &str, in_run: bool, how: Damage) -> Result<(), String> {
     let sb = Sandbox::new();
@@ -950,6 +955,16 @@ fn run_damaged(file: &str, in_run: bool, how: Damage) -> Result<(), String> {
         .iter()
         .map(|d| std::fs::read(d.join("status.json")).unwrap())
         .collect();
+    if file == "slurm/submitted.json" {
+        // As a store that once submitted its runs to a Slurm since gone.
+        let ids: Vec<String> = dirs
+            .iter()
+            .map(|d| d.file_name().unwrap().to_str().unwrap().to_string())
+            .collect();
+        std::fs::create_dir_all(sb.store().join("slurm")).unwrap();
+        let record = serde_json::json!({"arrays": [{"name": "t-train", "stage": "train", "job_id": "999999", "tasks": ids, "submitted": "2026-12-16T10:00:00Z", "after": []}]});
+        std::fs::write(&path, serde_json::to_vec_pretty(&record).unwrap()).unwrap();
+    }
     let original = std::fs::read(&path).unwrap();
     damage(&path, how);
 

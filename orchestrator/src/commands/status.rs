@@ -49,7 +49,18 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
     let mut counts: BTreeMap<&'static str, usize> = BTreeMap::new();
     let mut failed = Vec::new();
     let mut running = Vec::new();
-    let submitted = records::Submitted::read(&store)?;
+    // Only for what is queued: a damaged record costs that column, not
+    // the whole status (run and cancel, which act on it, refuse).
+    let submitted = match records::Submitted::read(&store) {
+        Err(StoreError::Json { path, source }) => {
+            eprintln!(
+                "sweep: {} is damaged ({source}); not asking Slurm what is queued",
+                path.display()
+            );
+            records::Submitted::default()
+        }
+        other => other?,
+    };
     let queue = if submitted.arrays.is_empty() {
         Ok(Vec::new())
     } else {
