@@ -914,6 +914,40 @@ mod tests {
     use super::*;
 
     #[test]
+    fn an_output_is_intact_until_its_size_or_its_content_changes() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("events.jsonl");
+        fs::write(&path, b"abcdef\n").unwrap();
+        let record = OutputFile::of(&path, b"abcdef\n");
+        assert_eq!(record.bytes, 7);
+        // sha256("abcdef\n"), from `printf 'abcdef\n' | sha256sum`.
+        assert_eq!(
+            record.sha256,
+            "ae0666f161fed1a5dde998bbd0e140550d2da0db27db1d0e31e370f2bd366a57"
+        );
+        assert!(record.intact(&path));
+        // Rewritten with the same bytes (a copy that did not keep times):
+        // the time moved, the hash says it is the same.
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        fs::write(&path, b"abcdef\n").unwrap();
+        assert!(record.intact(&path));
+        // Same size, other bytes: the time moved and the hash differs.
+        fs::write(&path, b"abcxef\n").unwrap();
+        assert!(!record.intact(&path));
+        fs::write(&path, b"abc").unwrap();
+        assert!(!record.intact(&path));
+        fs::remove_file(&path).unwrap();
+        assert!(!record.intact(&path));
+        // A record from before times were kept is checked by size alone.
+        fs::write(&path, b"abcxef\n").unwrap();
+        let old = OutputFile {
+            modified_ns: None,
+            ..record
+        };
+        assert!(old.intact(&path));
+    }
+
+    #[test]
     fn stale_temporaries_of_atomic_writes_are_removed_and_nothing_else() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::new(dir.path());
