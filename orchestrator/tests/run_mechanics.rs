@@ -361,8 +361,10 @@ fn downstream_of_a_failed_job_is_skipped() {
 #[test]
 fn timeout_kills_the_whole_process_group() {
     let sb = Sandbox::new();
+    // 3 s: on a loaded machine Python took over 1 s to start, and the
+    // SIGTERM came before the worker ignored it (signal 15, not 9).
     sb.experiment(
-        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60, child: true, ignore_term: true}\nresources: {time_limit: 1s}\nretry: {retries: 0}\n{worker}\n",
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60, child: true, ignore_term: true}\nresources: {time_limit: 3s}\nretry: {retries: 0}\n{worker}\n",
     );
     let started = std::time::Instant::now();
     let out = sb.sweep_run(&["--grace", "1"]);
@@ -781,25 +783,6 @@ fn a_descendant_that_left_the_process_group_dies_with_its_job() {
     let pid =
         read_pid(&sb.run_dirs()[0].join("escaped.pid")).expect("the fixture wrote escaped.pid");
     assert!(!alive(pid), "the setsid grandchild {pid} outlived its job");
-}
-
-#[cfg(target_os = "linux")]
-fn cgroups_writable() -> bool {
-    let table = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
-    table.lines().any(|l| {
-        let path = l.splitn(3, ':').nth(2).unwrap_or("");
-        let v1 = l
-            .split(':')
-            .nth(1)
-            .is_some_and(|c| c.split(',').any(|c| c == "memory"));
-        let dir = std::path::Path::new("/sys/fs/cgroup/memory").join(path.trim_start_matches('/'));
-        v1 && {
-            let probe = dir.join(format!("sweep-probe-{}", std::process::id()));
-            let ok = std::fs::create_dir(&probe).is_ok();
-            let _ = std::fs::remove_dir(&probe);
-            ok
-        }
-    })
 }
 
 /// A choice no layer sets is what the job's `protocol` picks (the workers'
