@@ -1,7 +1,9 @@
 //! Writes a synthetic run store for benchmarking `sweep report`:
 //! 2 envs × 5 methods × (runs / 10) seeds, each run `episodes` episodes
 //! of made-up learning curves, ingested by sweep's own `metrics.parquet`
-//! writer so the files are exactly what real runs leave.
+//! writer so the files are exactly what real runs leave. A reward-learning
+//! run ends with its `tac` metric, as the offline worker logs it (τ-b of
+//! true against learned return over its episodes), so a report has a TAC.
 //!
 //!     cargo run --release --example synthetic_store -- DIR [RUNS] [EPISODES]
 
@@ -64,6 +66,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     std::io::BufWriter::new(std::fs::File::create(run_dir.join("events.jsonl"))?);
                 // A saturating curve whose ceiling depends on the method.
                 let ceiling = 100.0 - 12.0 * m as f64;
+                let (mut trues, mut learneds) = (Vec::new(), Vec::new());
                 for i in 0..episodes {
                     let progress = 1.0 - (-(i as f64) / (episodes as f64 / 4.0)).exp();
                     let ret = ceiling * progress + 10.0 * (uniform() - 0.5);
@@ -71,6 +74,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let learned = if *method == "env_reward" {
                         json!(null)
                     } else {
+                        trues.push(ret);
+                        learneds.push(learned);
                         json!(learned)
                     };
                     writeln!(
@@ -78,6 +83,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         "{}",
                         json!({"event": "episode", "step": (i + 1) * 50, "episode": i + 1, "length": 50,
                                "env_return": ret, "learned_return": learned, "t": 0.0})
+                    )?;
+                }
+                if !learneds.is_empty() {
+                    let tac = stats::tau_b(&trues, &learneds);
+                    writeln!(
+                        events,
+                        "{}",
+                        json!({"event": "metric", "name": "tac", "value": tac, "t": 0.0})
                     )?;
                 }
                 events.flush()?;
