@@ -176,8 +176,15 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
     })
 }
 
-/// Fills the episodes and the final-model TAC of every done run from one
-/// lazy scan of all their `metrics.parquet` files.
+/// Run files per polars scan. A scan's rows are held as one DataFrame,
+/// about 100 bytes a row (the job id as a string on every row), beside the
+/// curves being filled: the 5M rows of 1,000 runs in one scan peaked at
+/// 0.73 GiB of RSS, in scans of this many files the report stays under
+/// 0.5 GiB, and each scan still reads its files in parallel.
+const FILES_PER_SCAN: usize = 64;
+
+/// Fills the episodes and the final-model TAC of every done run from lazy
+/// scans of their `metrics.parquet` files, [`FILES_PER_SCAN`] at a time.
 fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
     let paths: Vec<PlRefPath> = runs
         .iter()
@@ -187,29 +194,55 @@ fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
             PlRefPath::new(p.to_string_lossy().as_ref())
         })
         .collect();
-    if paths.is_empty() {
-        return Ok(());
+    let index: BTreeMap<&str, usize> = runs
+        .iter()
+        .enumerate()
+        .map(|(i, r)| (r.id.as_str(), i))
+        .collect();
+    let mut curves: Vec<Vec<(i64, Episode)>> = vec![Vec::new(); runs.len()];
+    let mut tacs: Vec<Option<f64>> = vec![None; runs.len()];
+    for batch in paths.chunks(FILES_PER_SCAN) {
+        let df = LazyFrame::scan_parquet_files(
+            batch.iter().cloned().collect(),
+            ScanArgsParquet::default(),
+        )?
+        .filter(
+            col("event").eq(lit("episode")).or(col("event")
+                .eq(lit("metric"))
+                .and(col("name").eq(lit("tac")))),
+        )
+        .select([
+            col("job_id"),
+            col("event"),
+            col("episode"),
+            col("step").cast(DataType::Float64),
+            col("env_return"),
+            col("learned_return"),
+            col("value"),
+        ])
+        .collect()?;
+        add_rows(&df, &index, &mut curves, &mut tacs)?;
     }
-    let df =
-        LazyFrame::scan_parquet_files(paths.into_iter().collect(), ScanArgsParquet::default())?
-            .filter(
-                col("event").eq(lit("episode")).or(col("event")
-                    .eq(lit("metric"))
-                    .and(col("name").eq(lit("tac")))),
-            )
-            .select([
-                col("job_id"),
-                col("event"),
-                col("episode"),
-                col("step").cast(DataType::Float64),
-                col("env_return"),
-                col("learned_return"),
-                col("value"),
-            ])
-            .collect()?;
+    for ((run, mut curve), tac) in runs.iter_mut().zip(curves).zip(tacs) {
+        run.final_tac = tac;
+        if !curve.is_sorted_by_key(|(n, _)| *n) {
+            curve.sort_by_key(|(n, _)| *n);
+        }
+        run.episodes = curve.into_iter().map(|(_, e)| e).collect();
+    }
+    Ok(())
+}
+
+/// Appends one scan's rows to the curves and TACs of the runs they belong to.
+fn add_rows(
+    df: &DataFrame,
+    index: &BTreeMap<&str, usize>,
+    curves: &mut [Vec<(i64, Episode)>],
+    tacs: &mut [Option<f64>],
+) -> Result<(), LoadError> {
     // No sort: a scan keeps its files' order and each file is in event
     // order, so a run's rows come together and in episode order; a run
-    // whose rows are not (a hand-made file) is sorted on its own below.
+    // whose rows are not (a hand-made file) is sorted on its own after.
     let ids = df.column("job_id")?.str()?;
     let kinds = df.column("event")?.str()?;
     let values = df.column("value")?.f64()?;
@@ -217,14 +250,7 @@ fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
     let steps = df.column("step")?.f64()?;
     let env_returns = df.column("env_return")?.f64()?;
     let learned = df.column("learned_return")?.f64()?;
-    let index: BTreeMap<&str, usize> = runs
-        .iter()
-        .enumerate()
-        .map(|(i, r)| (r.id.as_str(), i))
-        .collect();
-    let mut curves: Vec<Vec<(i64, Episode)>> = vec![Vec::new(); runs.len()];
     let mut current: (Option<&str>, Option<usize>) = (None, None);
-    let mut tacs: Vec<Option<f64>> = vec![None; runs.len()];
     let rows = ids
         .iter()
         .zip(kinds.iter())
@@ -253,13 +279,6 @@ fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
             };
             curves[i].push((number.unwrap_or(0), episode));
         }
-    }
-    for ((run, mut curve), tac) in runs.iter_mut().zip(curves).zip(tacs) {
-        run.final_tac = tac;
-        if !curve.is_sorted_by_key(|(n, _)| *n) {
-            curve.sort_by_key(|(n, _)| *n);
-        }
-        run.episodes = curve.into_iter().map(|(_, e)| e).collect();
     }
     Ok(())
 }
@@ -471,4 +490,118 @@ pub fn per_unit(loaded: Loaded, key: &str) -> Result<Loaded, String> {
         })
         .collect();
     Ok(Loaded { runs, ..loaded })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io::Write as _;
+
+    use serde_json::json;
+
+    use super::*;
+    use crate::config::Resources;
+    use crate::plan::Job;
+    use crate::store::{self, OutputFile, PlanFile, State, Status};
+
+    fn job(i: usize) -> Job {
+        Job {
+            id: format!("train.a.m{}.s{i}", i % 3),
+            stage: "train".into(),
+            env: Some("a".into()),
+            method: Some(format!("m{}", i % 3)),
+            worker_env: Some("a".into()),
+            worker_method: Some(format!("m{}", i % 3)),
+            seed: i as u64,
+            params: Default::default(),
+            resources: Resources {
+                threads: 1,
+                memory_mb: None,
+                time_limit: None,
+                gpus: 0,
+            },
+            retry: Default::default(),
+            needs: vec![],
+            shared: false,
+            spec: json!({}),
+        }
+    }
+
+    /// Run i's episode k returns 1000·i + k, so a row given to the wrong
+    /// run, lost or repeated shows in its numbers.
+    fn episode_return(i: usize, k: usize) -> f64 {
+        (1000 * i + k) as f64
+    }
+
+    /// Runs in more scans than one, one of them failed in the middle of a
+    /// scan: every done run gets exactly its own episodes and TAC.
+    #[test]
+    fn runs_read_in_several_scans_get_their_own_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::new(dir.path());
+        let count = 2 * FILES_PER_SCAN + 5;
+        let failed = FILES_PER_SCAN + 3;
+        let mut entries = Vec::new();
+        for i in 0..count {
+            let job = job(i);
+            let run_dir = store.run_dir(&job.id);
+            std::fs::create_dir_all(&run_dir).unwrap();
+            let mut status = Status::new(&job.id);
+            if i == failed {
+                status.state = State::Failed;
+            } else {
+                let mut events = std::fs::File::create(run_dir.join("events.jsonl")).unwrap();
+                for k in 0..1 + i % 4 {
+                    let line = json!({"event": "episode", "step": 10 * (k + 1), "episode": k + 1,
+                                      "env_return": episode_return(i, k), "t": 0.0});
+                    writeln!(events, "{line}").unwrap();
+                }
+                if i % 2 == 0 {
+                    let line = json!({"event": "metric", "name": "tac", "value": i as f64 / 1000.0, "t": 0.0});
+                    writeln!(events, "{line}").unwrap();
+                }
+                drop(events);
+                let bytes =
+                    crate::ingest::metrics_parquet(&job, &run_dir.join("events.jsonl")).unwrap();
+                store::atomic_write(&run_dir.join("metrics.parquet"), &bytes, false).unwrap();
+                status.state = State::Succeeded;
+                status.outputs.insert(
+                    "metrics.parquet".into(),
+                    OutputFile {
+                        bytes: bytes.len() as u64,
+                        sha256: String::new(),
+                    },
+                );
+            }
+            store::write_json(&run_dir.join("status.json"), &status, false).unwrap();
+            entries.push(PlanEntry::of(&job));
+        }
+        let plan = PlanFile {
+            experiment: "batches".into(),
+            protocol: 1,
+            sets: vec![],
+            jobs: entries,
+        };
+        store::write_json(&dir.path().join("plan.json"), &plan, false).unwrap();
+
+        let loaded = load(&store, None).unwrap();
+        assert_eq!(loaded.runs.len(), count);
+        for (i, run) in loaded.runs.iter().enumerate() {
+            assert_eq!(run.id, job(i).id);
+            if i == failed {
+                assert_eq!(run.condition, "failed");
+                assert!(run.episodes.is_empty() && run.final_tac.is_none());
+                continue;
+            }
+            let returns: Vec<f64> = run.episodes.iter().map(|e| e.env_return).collect();
+            let want: Vec<f64> = (0..1 + i % 4).map(|k| episode_return(i, k)).collect();
+            assert_eq!(returns, want, "run {i}");
+            let steps: Vec<Option<f64>> = run.episodes.iter().map(|e| e.step).collect();
+            let want: Vec<Option<f64>> = (0..1 + i % 4)
+                .map(|k| Some(10.0 * (k + 1) as f64))
+                .collect();
+            assert_eq!(steps, want, "run {i}");
+            let tac = (i % 2 == 0).then(|| i as f64 / 1000.0);
+            assert_eq!(run.final_tac, tac, "run {i}");
+        }
+    }
 }
