@@ -79,7 +79,15 @@ fn noncentral_t_cdf(t: f64, df: f64, delta: f64) -> f64 {
     let steps = 4000;
     let h = hi / steps as f64;
     let f = |w: f64| normal.cdf(t * w / df.sqrt() - delta) * chi.pdf(w * w) * 2.0 * w;
-    let mut sum = f(0.0) + f(hi);
+    // At w = 0 the χ²₁ density is infinite and ∞·0 is NaN, which made every
+    // power NaN and the MDE 0 at n_a + n_b = 3; the limit of f there is
+    // Φ(−δ)·2/√(2π) for ν = 1 and 0 for ν > 1 (the density is finite).
+    let at_zero = if df == 1.0 {
+        normal.cdf(-delta) * 2.0 / (2.0 * std::f64::consts::PI).sqrt()
+    } else {
+        0.0
+    };
+    let mut sum = at_zero + f(hi);
     for i in 1..steps {
         sum += f(i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
     }
@@ -135,6 +143,25 @@ mod tests {
     fn probability_of_improvement_counts_ties_half() {
         assert_eq!(probability_of_improvement(&[2.0, 3.0], &[1.0, 2.0]), 0.875);
         assert!(probability_of_improvement(&[], &[1.0]).is_nan());
+    }
+
+    /// One degree of freedom (n_a + n_b = 3): the integrand's first point
+    /// was NaN and the MDE came out 4.4e-16. References from scipy 1.17.1:
+    /// `stats.nct.cdf(x, 1, δ)`, and the MDE by `optimize.brentq` on
+    /// `1 - nct.cdf(c, 1, δ) + nct.cdf(-c, 1, δ) - 0.8`, c = `t.ppf(1 - α/2, 1)`
+    /// (a simulation of 400,000 tests at that d gave power 0.7995).
+    #[test]
+    fn one_degree_of_freedom_has_a_defined_power() {
+        for (x, delta, want) in [
+            (1.5, 0.7, 0.627999468608105),
+            (-2.0, 1.0, 0.03184888155829535),
+            (12.7, 3.0, 0.813803218007604),
+        ] {
+            let got = noncentral_t_cdf(x, 1.0, delta);
+            assert!((got - want).abs() < 1e-9, "{x}, {delta}: {got} vs {want}");
+        }
+        let d = min_detectable_effect(2, 1, 0.05 / 3.0, 0.8);
+        assert!((d / 59.96014848119404 - 1.0).abs() < 1e-6, "{d}");
     }
 
     #[test]
