@@ -199,7 +199,7 @@ fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
         .enumerate()
         .map(|(i, r)| (r.id.as_str(), i))
         .collect();
-    let mut curves: Vec<Vec<(i64, Episode)>> = vec![Vec::new(); runs.len()];
+    let mut curves: Vec<Curve> = vec![Curve::default(); runs.len()];
     let mut tacs: Vec<Option<f64>> = vec![None; runs.len()];
     for batch in paths.chunks(FILES_PER_SCAN) {
         let df = LazyFrame::scan_parquet_files(
@@ -223,21 +223,34 @@ fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
         .collect()?;
         add_rows(&df, &index, &mut curves, &mut tacs)?;
     }
-    for ((run, mut curve), tac) in runs.iter_mut().zip(curves).zip(tacs) {
+    for ((run, curve), tac) in runs.iter_mut().zip(curves).zip(tacs) {
         run.final_tac = tac;
-        if !curve.is_sorted_by_key(|(n, _)| *n) {
-            curve.sort_by_key(|(n, _)| *n);
-        }
-        run.episodes = curve.into_iter().map(|(_, e)| e).collect();
+        let Curve { numbers, episodes } = curve;
+        run.episodes = if numbers.is_sorted() {
+            episodes
+        } else {
+            // Stable, as a sort of (number, episode) pairs by number is.
+            let mut order: Vec<usize> = (0..numbers.len()).collect();
+            order.sort_by_key(|&k| numbers[k]);
+            order.into_iter().map(|k| episodes[k]).collect()
+        };
     }
     Ok(())
+}
+
+/// One run's rows as read: the episode numbers beside the episodes, so the
+/// episodes become the run's as they are when in order (nearly always).
+#[derive(Debug, Clone, Default)]
+struct Curve {
+    numbers: Vec<i64>,
+    episodes: Vec<Episode>,
 }
 
 /// Appends one scan's rows to the curves and TACs of the runs they belong to.
 fn add_rows(
     df: &DataFrame,
     index: &BTreeMap<&str, usize>,
-    curves: &mut [Vec<(i64, Episode)>],
+    curves: &mut [Curve],
     tacs: &mut [Option<f64>],
 ) -> Result<(), LoadError> {
     // No sort: a scan keeps its files' order and each file is in event
@@ -250,6 +263,23 @@ fn add_rows(
     let steps = df.column("step")?.f64()?;
     let env_returns = df.column("env_return")?.f64()?;
     let learned = df.column("learned_return")?.f64()?;
+    // Rows counted per run first, so that each curve is allocated once:
+    // grown by doubling, the 5M rows' curves cost a share of the load in
+    // copies and page faults.
+    let mut counts = vec![0usize; curves.len()];
+    let mut current: (Option<&str>, Option<usize>) = (None, None);
+    for id in ids.iter().flatten() {
+        if current.0 != Some(id) {
+            current = (Some(id), index.get(id).copied());
+        }
+        if let Some(i) = current.1 {
+            counts[i] += 1;
+        }
+    }
+    for (curve, n) in curves.iter_mut().zip(counts) {
+        curve.numbers.reserve_exact(n);
+        curve.episodes.reserve_exact(n);
+    }
     let mut current: (Option<&str>, Option<usize>) = (None, None);
     let rows = ids
         .iter()
@@ -277,7 +307,8 @@ fn add_rows(
                 env_return: ret,
                 learned_return: l,
             };
-            curves[i].push((number.unwrap_or(0), episode));
+            curves[i].numbers.push(number.unwrap_or(0));
+            curves[i].episodes.push(episode);
         }
     }
     Ok(())
@@ -533,7 +564,8 @@ mod tests {
     }
 
     /// Runs in more scans than one, one of them failed in the middle of a
-    /// scan: every done run gets exactly its own episodes and TAC.
+    /// scan, one written out of order: every done run gets exactly its own
+    /// episodes, in episode order, and its TAC.
     #[test]
     fn runs_read_in_several_scans_get_their_own_rows() {
         let dir = tempfile::tempdir().unwrap();
@@ -550,7 +582,14 @@ mod tests {
                 status.state = State::Failed;
             } else {
                 let mut events = std::fs::File::create(run_dir.join("events.jsonl")).unwrap();
-                for k in 0..1 + i % 4 {
+                // Run 7's file is out of episode order (a hand-made file):
+                // it must come back sorted.
+                let order: Vec<usize> = if i == 7 {
+                    (0..1 + i % 4).rev().collect()
+                } else {
+                    (0..1 + i % 4).collect()
+                };
+                for k in order {
                     let line = json!({"event": "episode", "step": 10 * (k + 1), "episode": k + 1,
                                       "env_return": episode_return(i, k), "t": 0.0});
                     writeln!(events, "{line}").unwrap();
