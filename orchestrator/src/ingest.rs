@@ -70,13 +70,7 @@ pub fn metrics_parquet_of(job: &PlanEntry, events: &Path) -> Result<Vec<u8>, Ing
     }
     let mut df = rows.into_frame(job)?;
     let mut bytes = Vec::new();
-    // LZ4, not polars' default zstd: a report reads every run's file, and
-    // on 1,000 runs × 5,000 episodes zstd's decoding (a fresh context per
-    // column chunk) was a fifth of `sweep report`'s CPU; LZ4 files are ~30%
-    // larger (77 KB a run there) and every number read is the same.
-    ParquetWriter::new(Cursor::new(&mut bytes))
-        .with_compression(ParquetCompression::Lz4Raw)
-        .finish(&mut df)?;
+    ParquetWriter::new(Cursor::new(&mut bytes)).finish(&mut df)?;
     Ok(bytes)
 }
 
