@@ -25,7 +25,7 @@ stages:
     over: [env]
     share: true
     seed: 0
-    params: {total_steps: 30000, learning_starts: 1000, buffer_size: 100000}
+    params: {sac: {total_steps: 30000, learning_starts: 1000, buffer_size: 100000}}
   - name: train
     needs: [collect]
 overrides:
@@ -35,7 +35,7 @@ overrides:
       reward: {model: large, members: 3, updates: 2000}
       sac: {total_steps: 20000, learning_starts: 1000, buffer_size: 100000}
   - when: {stage: train, method: env_reward}
-    params: {total_steps: 20000, learning_starts: 1000, buffer_size: 100000}
+    params: {sac: {total_steps: 20000, learning_starts: 1000, buffer_size: 100000}}
 resources:
   threads: 1
   memory: 4G

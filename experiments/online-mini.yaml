@@ -26,23 +26,22 @@ name: online-mini
 seeds: {count: 3}
 envs: [walker_stand, walker_walk]
 methods: [r4_online, pebble, surf, qpa, rbrl_online, env_reward]
+params:
+  sac:            # one SAC for every method
+    total_steps: 30000
+    buffer_size: 30000
+    learning_starts: 1000
+    net_arch: [128, 128]
+    batch_size: 128
+    learning_rate: 5.0e-4
+    init_temperature: 0.1
+    alpha_learning_rate: 1.0e-4
+    target_update_interval: 2
 stages:
   - name: train
 overrides:
-  - when: {method: env_reward}
-    params: &sac
-      total_steps: 30000
-      buffer_size: 30000
-      learning_starts: 1000
-      net_arch: [128, 128]
-      batch_size: 128
-      learning_rate: 5.0e-4
-      init_temperature: 0.1
-      alpha_learning_rate: 1.0e-4
-      target_update_interval: 2
   - when: {method: [r4_online, pebble, surf, qpa, rbrl_online]}
     params:
-      sac: *sac
       segment: 50
       schedule: {budget: 100, per_query: 10}
       normalize_reward: true

@@ -8,22 +8,21 @@ description: Real online workers with tiny budgets, for CI.
 seeds: [0]
 envs: [walker_stand]
 methods: [env_reward, pebble, surf, qpa, rbrl_online, r4_online]
+params:
+  sac:            # one SAC for every method
+    total_steps: 2600
+    learning_starts: 200
+    batch_size: 64
+    buffer_size: 5000
+    net_arch: [64, 64]
+    init_temperature: 0.1
+    alpha_learning_rate: 1.0e-4
+    target_update_interval: 2
 stages:
   - name: train
 overrides:
-  - when: {method: env_reward}
-    params: &sac
-      total_steps: 2600
-      learning_starts: 200
-      batch_size: 64
-      buffer_size: 5000
-      net_arch: [64, 64]
-      init_temperature: 0.1
-      alpha_learning_rate: 1.0e-4
-      target_update_interval: 2
   - when: {method: [pebble, surf, qpa, rbrl_online, r4_online]}
     params:
-      sac: *sac
       segment: 20
       # Queries at steps 1000, 1700 and 2400, 6 items each, budget 18.
       schedule: {first: 1000, interval: 700, intervals: [1000, 700], per_query: 6, budget: 18}

@@ -14,9 +14,7 @@ stages:
     share: true    # reuse the dataset another file under results/ already collected
     seed: 0
     params:
-      total_steps: 12000
-      learning_starts: 1000
-      buffer_size: 50000
+      sac: {total_steps: 12000, learning_starts: 1000, buffer_size: 50000}
   - name: train
     needs: [collect]
 overrides:
@@ -34,7 +32,7 @@ overrides:
       reward: {model: large, members: 3, updates: 1000}
       sac: {total_steps: 7000, learning_starts: 500, buffer_size: 50000}
   - when: {stage: train, method: env_reward}
-    params: {total_steps: 7000, learning_starts: 500, buffer_size: 50000}
+    params: {sac: {total_steps: 7000, learning_starts: 500, buffer_size: 50000}}
 resources:
   threads: 1
   time_limit: 30m

@@ -33,7 +33,7 @@ stages:
     over: [env]          # results root, the datasets are collected once
     share: true
     seed: 0
-    params: {total_steps: 30000, learning_starts: 1000, buffer_size: 100000}
+    params: {sac: {total_steps: 30000, learning_starts: 1000, buffer_size: 100000}}
   - name: train
     needs: [collect]
 overrides:

@@ -67,9 +67,9 @@ overrides:
       reward: {updates: 3000, model: large}
       sac: {total_steps: 1000000, learning_starts: 100}
   - when: {env: reacher, method: env_reward}
-    params: {total_episodes: 5000, total_steps: 250000, learning_starts: 100}
+    params: {sac: {total_episodes: 5000, total_steps: 250000, learning_starts: 100}}
   - when: {env: hopper, method: env_reward}
-    params: {total_steps: 1000000, learning_starts: 100}
+    params: {sac: {total_steps: 1000000, learning_starts: 100}}
 resources:
   threads: 1
   time_limit: 8h

@@ -42,9 +42,9 @@ stages:
 overrides:
   # The dataset: SB3 SAC (default hyperparameters) on the true reward.
   - when: {stage: collect, env: [reacher, inverted_double_pendulum]}
-    params: {total_steps: 100000, learning_starts: 100}
+    params: {sac: {total_steps: 100000, learning_starts: 100}}
   - when: {stage: collect, env: half_cheetah}
-    params: {total_steps: 1000000, learning_starts: 100}
+    params: {sac: {total_steps: 1000000, learning_starts: 100}}
 
   # Reward learning, common: B = 64, paper bins, 1000 rated trajectories.
   - when: {stage: train, method: [r4, rbrl]}
@@ -71,11 +71,11 @@ overrides:
       reward: {updates: 1000, model: large}
       sac: {total_episodes: 1000, total_steps: 1000000, learning_starts: 100}
   - when: {stage: train, env: reacher, method: env_reward}
-    params: {total_episodes: 5000, total_steps: 250000, learning_starts: 100}
+    params: {sac: {total_episodes: 5000, total_steps: 250000, learning_starts: 100}}
   - when: {stage: train, env: inverted_double_pendulum, method: env_reward}
-    params: {total_episodes: 650, total_steps: 650000, learning_starts: 100}
+    params: {sac: {total_episodes: 650, total_steps: 650000, learning_starts: 100}}
   - when: {stage: train, env: half_cheetah, method: env_reward}
-    params: {total_episodes: 1000, total_steps: 1000000, learning_starts: 100}
+    params: {sac: {total_episodes: 1000, total_steps: 1000000, learning_starts: 100}}
 resources:
   threads: 1
   memory: 8G

@@ -44,44 +44,30 @@ params:
   # text; `--set params.protocol=reference` follows the code instead (IRLL/R4;
   # each baseline's own code). No choice is set on its own in this file.
   protocol: paper
+  # PEBBLE's SAC (Table "Hyperparameters of PEBBLE SAC"), for every method
+  # (`sac:` is one path for all of them, so one layer reaches every job).
+  # Actor and critic share one learning rate here, as in the paper.
+  sac:
+    total_steps: 1000000
+    buffer_size: 1000000
+    learning_starts: 1000
+    net_arch: [1024, 1024]
+    batch_size: 1024
+    learning_rate: 1.0e-4
+    init_temperature: 0.1
+    alpha_learning_rate: 1.0e-4
+    target_update_interval: 2
+    tau: 0.005
+    gamma: 0.99
 stages:
   - name: train
 overrides:
-  # PEBBLE's SAC (Table "Hyperparameters of PEBBLE SAC"), for every method.
-  # Actor and critic share one learning rate here, as in the paper.
-  - when: {env: [walker_walk, walker_stand, cheetah_run], method: env_reward}
-    params: &sac_1m
-      total_steps: 1000000
-      buffer_size: 1000000
-      learning_starts: 1000
-      net_arch: [1024, 1024]
-      batch_size: 1024
-      learning_rate: 1.0e-4
-      init_temperature: 0.1
-      alpha_learning_rate: 1.0e-4
-      target_update_interval: 2
-      tau: 0.005
-      gamma: 0.99
-  - when: {env: [quadruped_walk, quadruped_run, humanoid_stand], method: env_reward}
-    params: &sac_2m
-      total_steps: 2000000
-      buffer_size: 2000000
-      learning_starts: 1000
-      net_arch: [1024, 1024]
-      batch_size: 1024
-      learning_rate: 1.0e-4
-      init_temperature: 0.1
-      alpha_learning_rate: 1.0e-4
-      target_update_interval: 2
-      tau: 0.005
-      gamma: 0.99
-  - when: {env: [walker_walk, cheetah_run], method: env_reward}
-    params: {learning_rate: 5.0e-4}
-  - when: {env: [walker_walk, walker_stand, cheetah_run], method: [r4_online, pebble, surf, qpa, rbrl_online]}
-    params: {sac: *sac_1m}
-  - when: {env: [quadruped_walk, quadruped_run, humanoid_stand], method: [r4_online, pebble, surf, qpa, rbrl_online]}
-    params: {sac: *sac_2m}
-  - when: {env: [walker_walk, cheetah_run], method: [r4_online, pebble, surf, qpa, rbrl_online]}
+  # 2M steps on humanoid and quadruped (Table "Online Hyperparameters");
+  # actor and critic lr 5e-4 on walker_walk and cheetah_run (Table
+  # "Hyperparameters of PEBBLE SAC").
+  - when: {env: [quadruped_walk, quadruped_run, humanoid_stand]}
+    params: {sac: {total_steps: 2000000, buffer_size: 2000000}}
+  - when: {env: [walker_walk, cheetah_run]}
     params: {sac: {learning_rate: 5.0e-4}}
 
   # Common to the reward learners: δ = 50, budget 100 (humanoid 1000).

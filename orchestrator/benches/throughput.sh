@@ -22,7 +22,7 @@ name: throughput
 seeds: [0, 1]
 envs: [reacher]
 methods: [env_reward]
-params: {total_steps: $STEPS, learning_starts: 1000, buffer_size: 100000}
+params: {sac: {total_steps: $STEPS, learning_starts: 1000, buffer_size: 100000}}
 YAML
 
 # Steps/s of each job, from its done event, summed.

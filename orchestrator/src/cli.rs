@@ -124,7 +124,7 @@ pub struct ExperimentArgs {
     /// The run store [default: results/<experiment name>].
     #[arg(long, value_name = "DIR")]
     pub store: Option<PathBuf>,
-    /// Override a key of the file, e.g. `params.total_steps=1000` or
+    /// Override a key of the file, e.g. `params.sac.total_steps=1000` or
     /// `seeds=[0,1]`; part of every job's spec. Repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,

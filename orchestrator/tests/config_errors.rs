@@ -332,12 +332,12 @@ fn a_byte_that_is_not_utf8_is_named_by_line_and_column() {
 #[test]
 fn worker_parameters_are_checked_against_the_workers_schema_at_plan_time() {
     rejects(
-        "name: t\nenvs: [reacher]\nmethods: [r4, env_reward]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\noverrides:\n  - when: {method: r4}\n    params:\n      reward: {updates: 10.5}\n      sac: {learning_rat: 0.001}\n  - when: {method: env_reward}\n    params: {total_steps: many}\n",
+        "name: t\nenvs: [reacher]\nmethods: [r4, env_reward]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\noverrides:\n  - when: {method: r4}\n    params:\n      reward: {updates: 10.5}\n      sac: {learning_rat: 0.001}\n  - when: {method: env_reward}\n    params: {sac: {total_steps: many}}\n",
         &[
             "exp.yaml:11:13: key `overrides[0].params.sac.learning_rat`: unknown parameter for method `r4` (stage `train`)",
             "did you mean `learning_rate`?",
             "exp.yaml:10:16: key `overrides[0].params.reward.updates`: expected an integer, found a float",
-            "exp.yaml:13:14: key `overrides[1].params.total_steps`: expected an integer, found a string for method `env_reward`",
+            "exp.yaml:13:20: key `overrides[1].params.sac.total_steps`: expected an integer, found a string for method `env_reward`",
         ],
     );
 }
@@ -352,17 +352,51 @@ fn a_bad_parameter_from_set_is_named_as_the_set() {
         "--store",
         "store",
         "--set",
-        "params.batch_sise=64",
+        "params.sac.batch_sise=64",
     ]);
     let err = stderr(&out);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(
         err.contains(
-            "--set #1 (params.batch_sise=64): key `params.batch_sise`: unknown parameter for method `env_reward`"
+            "--set #1 (params.sac.batch_sise=64): key `params.sac.batch_sise`: unknown parameter for method `env_reward`"
         ),
         "{err}"
     );
     assert!(err.contains("did you mean `batch_size`?"), "{err}");
+}
+
+/// Issue 16: `collect` and `env_reward` took their SAC settings at the top
+/// of `params`, every other method under `sac:`; now all do under `sac:`.
+/// A file (or a `--set`) from before is rejected at plan time, at the key,
+/// with the place it moved to.
+#[test]
+fn a_sac_setting_at_the_top_of_params_is_sent_under_sac() {
+    rejects(
+        "name: t\nenvs: [reacher]\nmethods: [env_reward]\nstages:\n  - name: collect\n    over: [env]\n    params: {total_steps: 600}\n  - name: train\n    needs: [collect]\noverrides:\n  - when: {method: env_reward}\n    params: {learning_starts: 300}\n",
+        &[
+            "exp.yaml:7:14: key `stages[0].params.total_steps`: unknown parameter for stage `collect`",
+            "hint: did you mean `sac.total_steps`?",
+            "exp.yaml:12:14: key `overrides[0].params.learning_starts`: unknown parameter for method `env_reward` (stage `train`)",
+            "hint: did you mean `sac.learning_starts`?",
+        ],
+    );
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nenvs: [reacher]\nmethods: [env_reward]\n");
+    let out = sb.run(&[
+        "plan",
+        "exp.yaml",
+        "--store",
+        "store",
+        "--set",
+        "params.total_steps=1000",
+    ]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--set #1 (params.total_steps=1000): key `params.total_steps`: unknown parameter for method `env_reward`")
+            && err.contains("did you mean `sac.total_steps`?"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -117,7 +117,7 @@ fn paper_offline_matches_the_papers_tables() {
             }
         }
         for j in jobs(&p, "train", env, Some("env_reward")) {
-            assert_eq!(j["params"]["total_episodes"], episodes);
+            assert_eq!(j["params"]["sac"]["total_episodes"], episodes);
         }
     }
 }
@@ -145,11 +145,7 @@ fn paper_online_matches_the_papers_tables() {
                 let at = format!("{env} {method}");
                 let params = &j["params"];
                 // PEBBLE's SAC for every method (Table "Hyperparameters of PEBBLE SAC").
-                let sac = if method == "env_reward" {
-                    params
-                } else {
-                    &params["sac"]
-                };
+                let sac = &params["sac"];
                 assert_eq!(sac["total_steps"], steps, "{at}");
                 assert_eq!(sac["learning_rate"], lr, "{at}");
                 assert_eq!(sac["net_arch"], serde_json::json!([1024, 1024]), "{at}");

@@ -445,7 +445,7 @@ fn a_real_sac_run_warned_and_requeued_resumes_from_its_checkpoint_bit_for_bit() 
     let file = sb.path().join("resume.yaml");
     std::fs::write(
         &file,
-        "name: resume\nseeds: [0]\nenvs: [inverted_double_pendulum]\nmethods: [env_reward]\nstages: [{name: train}]\nparams: {total_steps: 5000, learning_starts: 500, buffer_size: 10000, net_arch: [64, 64]}\nresources: {threads: 1}\nretry: {retries: 0}\n",
+        "name: resume\nseeds: [0]\nenvs: [inverted_double_pendulum]\nmethods: [env_reward]\nstages: [{name: train}]\nparams: {sac: {total_steps: 5000, learning_starts: 500, buffer_size: 10000, net_arch: [64, 64]}}\nresources: {threads: 1}\nretry: {retries: 0}\n",
     )
     .unwrap();
     let sweep = |store: &Path, extra: &[&str]| {

@@ -82,7 +82,7 @@ CHOICES: tuple[Choice, ...] = (
         "offline SAC initial temperature",
         0.1,
         0.0,
-        {"r4": "sac.init_temperature", "rbrl": "sac.init_temperature", "env_reward/offline": "init_temperature"},
+        {"r4": "sac.init_temperature", "rbrl": "sac.init_temperature", "env_reward/offline": "sac.init_temperature"},
         "0.1 (r4-paper.tex:1446; :1435 says SB3's defaults)",
         "SB3's `auto`, α₀ = 1.0 (IRLL/R4 src/algos/sac.py:16)",
     ),

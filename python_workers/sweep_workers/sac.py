@@ -113,18 +113,18 @@ class _SAC(SAC):
 
 def make_sac(env: gym.Env, params: SacParams, seed: int, device: str, replay_buffer_class=None) -> SAC | LeanSAC:
     if params.target_update_counting not in ("run", "call"):
-        raise BadSpec(f"params.target_update_counting: {params.target_update_counting!r}; use run or call")
+        raise BadSpec(f"params.sac.target_update_counting: {params.target_update_counting!r}; use run or call")
     if params.target_update_interval < 1:
-        raise BadSpec(f"params.target_update_interval: {params.target_update_interval}; use at least 1")
+        raise BadSpec(f"params.sac.target_update_interval: {params.target_update_interval}; use at least 1")
     if params.backend not in ("sb3", "lean"):
-        raise BadSpec(f"params.backend: {params.backend!r}; use sb3 or lean")
+        raise BadSpec(f"params.sac.backend: {params.backend!r}; use sb3 or lean")
     if params.precision not in ("fp32", "bf16"):
-        raise BadSpec(f"params.precision: {params.precision!r}; use fp32 or bf16")
+        raise BadSpec(f"params.sac.precision: {params.precision!r}; use fp32 or bf16")
     by_run = params.target_update_counting == "run"
     if params.backend == "lean":
         return _make_lean(env, params, seed, device, replay_buffer_class, by_run)
     if params.precision != "fp32":
-        raise BadSpec(f"params.precision: {params.precision!r} needs backend: lean (SB3's SAC runs in fp32)")
+        raise BadSpec(f"params.sac.precision: {params.precision!r} needs backend: lean (SB3's SAC runs in fp32)")
     agent = _SAC(
         "MlpPolicy",
         env,
@@ -158,7 +158,7 @@ def _loop_settings(params: SacParams) -> dict:
 
 def _make_lean(env: gym.Env, params: SacParams, seed: int, device: str, replay_buffer_class, by_run: bool) -> LeanSAC:
     if device != "cpu":
-        raise BadSpec(f"params.backend: lean runs on the CPU, the job asks for {device!r}; use backend: sb3")
+        raise BadSpec(f"params.sac.backend: lean runs on the CPU, the job asks for {device!r}; use backend: sb3")
     return LeanSAC(
         env,
         **_loop_settings(params),

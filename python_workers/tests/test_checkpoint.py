@@ -18,7 +18,7 @@ SAC = {"total_steps": 1300, "learning_starts": 200, "buffer_size": 5000, "net_ar
 LEAN = {**SAC, "backend": "lean"}
 # name -> (method, env, params)
 JOBS = {
-    "env_reward": ("env_reward", "inverted_double_pendulum", SAC),
+    "env_reward": ("env_reward", "inverted_double_pendulum", {"sac": SAC}),
     # Online: the stop falls between two of three feedback queries.
     "r4_online": (
         "r4_online",
@@ -47,8 +47,8 @@ JOBS = {
             "reward_net": {"hidden": [32]},
         },
     ),
-    "env_reward-lean": ("env_reward", "inverted_double_pendulum", LEAN),
-    "env_reward-lean-bf16": ("env_reward", "inverted_double_pendulum", {**LEAN, "precision": "bf16"}),
+    "env_reward-lean": ("env_reward", "inverted_double_pendulum", {"sac": LEAN}),
+    "env_reward-lean-bf16": ("env_reward", "inverted_double_pendulum", {"sac": {**LEAN, "precision": "bf16"}}),
     # State entropy from step 200; queries once the first 1000-step episode
     # is in, at 1000 (then the critic reset and its 20 updates), 1400, 1800.
     "pebble-lean": (

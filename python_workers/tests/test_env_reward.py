@@ -8,7 +8,7 @@ import pytest
 from sweep_workers.__main__ import main as worker_main
 
 
-def run(tmp_path: Path, env: str, seed: int, steps: int = 400, needs: dict | None = None, **params) -> list[dict]:
+def run(tmp_path: Path, env: str, seed: int, steps: int = 400, needs: dict | None = None, sac: dict | None = None, **params) -> list[dict]:
     tmp_path.mkdir(parents=True, exist_ok=True)
     job = {
         "protocol": 1,
@@ -17,7 +17,7 @@ def run(tmp_path: Path, env: str, seed: int, steps: int = 400, needs: dict | Non
         "env": env,
         "method": "env_reward",
         "seed": seed,
-        "params": {"total_steps": steps, "learning_starts": 200, "buffer_size": 5000, **params},
+        "params": {"sac": {"total_steps": steps, "learning_starts": 200, "buffer_size": 5000, **(sac or {})}, **params},
         "threads": 1,
         "device": "cpu",
         "attempt": 1,
@@ -56,11 +56,11 @@ def test_offline_it_trains_on_the_seed_r4_and_rbrl_train_on(tmp_path):
     # reward learners; online (no collect job) the seed is the job's.
     small = {"net_arch": [16, 16], "batch_size": 16}
     needs = {"collect": [{"id": "collect.x", "artifacts": str(tmp_path / "data")}]}
-    offline = run(tmp_path / "offline", "inverted_double_pendulum", 0, steps=300, needs=needs, **small)
-    online = run(tmp_path / "online", "inverted_double_pendulum", 0, steps=300, **small)
+    offline = run(tmp_path / "offline", "inverted_double_pendulum", 0, steps=300, needs=needs, sac=small)
+    online = run(tmp_path / "online", "inverted_double_pendulum", 0, steps=300, sac=small)
     assert episodes(offline) != episodes(online)
     assert offline[-1]["summary"]["seed"] == 1000 and online[-1]["summary"]["seed"] == 0
-    seed_7 = run(tmp_path / "seed_7", "inverted_double_pendulum", 7, steps=300, **small)
-    offline_7 = run(tmp_path / "offline_7", "inverted_double_pendulum", 0, steps=300, needs=needs, eval_seed_offset=7, **small)
+    seed_7 = run(tmp_path / "seed_7", "inverted_double_pendulum", 7, steps=300, sac=small)
+    offline_7 = run(tmp_path / "offline_7", "inverted_double_pendulum", 0, steps=300, needs=needs, sac=small, eval_seed_offset=7)
     assert episodes(offline_7) == episodes(seed_7)
     assert offline_7[-1]["summary"]["policy_sha256"] == seed_7[-1]["summary"]["policy_sha256"]

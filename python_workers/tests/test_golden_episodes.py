@@ -13,6 +13,11 @@ SB3 backend, with
 
     cd python_workers && OMP_NUM_THREADS=1 PYTHONPATH=. python tests/test_golden_episodes.py --record
 
+`collect`'s and `env_reward`'s SAC settings were recorded at the top of
+their params; when every stage took them under `sac:` (issue 16), their
+inputs here moved there and their values were kept, not recorded again:
+the same settings must give the same runs.
+
 A fix that changes a method's behaviour comes with a setting that undoes
 it; `FIXES_OFF` applies those settings, so the golden runs show that the
 only behaviour a fix changes is the one it names. Where undoing a fix
@@ -65,11 +70,11 @@ def merged(*layers: dict) -> dict:
 
 # name -> (stage, env, method, params, needs the collect job)
 JOBS: dict[str, tuple[str, str, str | None, dict, bool]] = {
-    "collect": ("collect", "reacher", None, {**SAC_OFFLINE, "total_steps": 600, "learning_starts": 300}, False),
-    "env_reward_offline": ("train", "reacher", "env_reward", SAC_OFFLINE, True),
+    "collect": ("collect", "reacher", None, {"sac": {**SAC_OFFLINE, "total_steps": 600, "learning_starts": 300}}, False),
+    "env_reward_offline": ("train", "reacher", "env_reward", {"sac": SAC_OFFLINE}, True),
     "r4": ("train", "reacher", "r4", {"rater": RATER, "reward": {"model": "medium", "updates": 50}, "sac": SAC_OFFLINE}, True),
     "rbrl": ("train", "reacher", "rbrl", {"rater": RATER, "reward": {"model": "medium", "updates": 50}, "sac": SAC_OFFLINE}, True),
-    "env_reward_online": ("train", "walker_stand", "env_reward", SAC_ONLINE, False),
+    "env_reward_online": ("train", "walker_stand", "env_reward", {"sac": SAC_ONLINE}, False),
     "pebble": ("train", "walker_stand", "pebble", merged(ONLINE, PREFERENCES), False),
     "surf": ("train", "walker_stand", "surf", merged(ONLINE, PREFERENCES, {"unlabelled_per_label": 5}), False),
     "qpa": ("train", "walker_stand", "qpa", merged(ONLINE, PREFERENCES), False),
@@ -90,8 +95,7 @@ def fix_off(names: list[str], params: dict) -> None:
 ONLINE_LEARNERS = ["pebble", "surf", "qpa", "r4_online", "rbrl_online"]
 # Fix 1: target critics every `target_update_interval` updates of the run;
 # SB3's in-call count made every update move them.
-fix_off(["env_reward_online"], {"target_update_counting": "call"})
-fix_off(ONLINE_LEARNERS, {"sac": {"target_update_counting": "call"}})
+fix_off(["env_reward_online", *ONLINE_LEARNERS], {"sac": {"target_update_counting": "call"}})
 # Fix 3: online RbRL pre-trains, resets its critic, asks its first query
 # uniformly and uses RbRL's 3 × 256 nets; before, none of these.
 fix_off(

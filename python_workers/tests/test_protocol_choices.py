@@ -91,8 +91,8 @@ def test_a_choice_of_another_setting_is_left_alone():
     # paper and B-Pref start online SAC at 0.1, set in the files).
     cls = params_class("env_reward/online")
     given = {"protocol": "paper"}
-    assert resolve(params_module.parse(cls, given), given, "env_reward/online").init_temperature == 0.0
-    assert resolve(params_module.parse(cls, given), given, "env_reward/offline").init_temperature == 0.1
+    assert resolve(params_module.parse(cls, given), given, "env_reward/online").sac.init_temperature == 0.0
+    assert resolve(params_module.parse(cls, given), given, "env_reward/offline").sac.init_temperature == 0.1
 
 
 def test_the_docs_table_lists_every_choice():

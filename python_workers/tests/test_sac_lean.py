@@ -453,7 +453,7 @@ def worker_run(tmp_path, seed: int, **params) -> list[dict]:
         "env": ENV,
         "method": "env_reward",
         "seed": seed,
-        "params": {"total_steps": 400, "learning_starts": 200, "buffer_size": 5000, "net_arch": [32, 32], "batch_size": 32, "backend": "lean", **params},
+        "params": {"sac": {"total_steps": 400, "learning_starts": 200, "buffer_size": 5000, "net_arch": [32, 32], "batch_size": 32, "backend": "lean", **params}},
         "threads": 1,
         "device": "cpu",
         "attempt": 1,
@@ -482,7 +482,7 @@ def lean_spec(name: str, run_dir, collect_artifacts) -> dict:
     schedule is the pinned one) with `backend: lean` in its SAC settings."""
     spec = job_spec(name, run_dir, collect_artifacts)
     params = spec["params"]
-    (params["sac"] if "sac" in params else params)["backend"] = "lean"
+    params["sac"]["backend"] = "lean"
     return spec
 
 

@@ -373,12 +373,12 @@ fn integrity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
 
 /// Within each stage and environment, every method's runs must have had the
 /// same budget: the SAC step budget and episode cap their specs set
-/// (`total_steps`, `total_episodes`, at the top of `params` or under
-/// `sac`), else the steps their `done` summary reports; and the same SAC
-/// backend and precision (`sac.backend`, `sac.precision`; the workers'
-/// defaults `sb3`, `fp32` where unset), since a comparison across SAC
-/// implementations measures the implementations too. The report's AUC
-/// axis and correction family are stated.
+/// (`sac.total_steps`, `sac.total_episodes`: every stage and method takes
+/// its SAC settings under `sac`), else the steps their `done` summary
+/// reports; and the same SAC backend and precision (`sac.backend`,
+/// `sac.precision`; the workers' defaults `sb3`, `fp32` where unset), since
+/// a comparison across SAC implementations measures the implementations
+/// too. The report's AUC axis and correction family are stated.
 fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
     let mut c = Check::new("protocol parity");
     let mut budgets: BTreeMap<(String, String), BTreeMap<String, BTreeSet<String>>> =
@@ -394,15 +394,8 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
         };
         let spec =
             read_json::<Json>(&store.run_dir(&job.id).join("job.json"))?.unwrap_or(Json::Null);
-        let params = &spec["spec"]["params"];
-        let setting = |key: &str| {
-            let v = &params[key];
-            if v.is_null() {
-                params["sac"][key].clone()
-            } else {
-                v.clone()
-            }
-        };
+        let sac = &spec["spec"]["params"]["sac"];
+        let setting = |key: &str| sac[key].clone();
         let steps = match setting("total_steps") {
             Json::Null => summary["steps"].clone(),
             v => v,

@@ -411,7 +411,7 @@ fn apply_set(root: &mut Node, set: &str, index: usize) -> Result<(), ConfigError
     let Some((key, value)) = set.split_once('=') else {
         return Err(error(
             "expected KEY=VALUE".into(),
-            Some("for example --set params.total_steps=1000".into()),
+            Some("for example --set params.sac.total_steps=1000".into()),
         ));
     };
     let pos = Pos { line: 0, col: 0 };

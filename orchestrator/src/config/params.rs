@@ -90,8 +90,11 @@ fn check_map(
             None => out.push(Problem {
                 path: path.clone(),
                 message: "unknown parameter".into(),
-                hint: did_you_mean(key, fields.keys().map(String::as_str))
-                    .map(|s| format!("did you mean `{s}`?"))
+                hint: nested_home(key, fields)
+                    .or_else(|| {
+                        did_you_mean(key, fields.keys().map(String::as_str))
+                            .map(|s| format!("did you mean `{s}`?"))
+                    })
                     .or_else(|| {
                         Some(format!(
                             "the worker knows: {}",
@@ -103,6 +106,24 @@ fn check_map(
         }
         path.pop();
     }
+}
+
+/// Where `key` lives one level down, if a nested mapping here has a field
+/// of exactly that name: a setting written at the wrong depth, such as a
+/// SAC setting at the top of `params` in a file from before every stage
+/// took them under `sac:`. An exact name one level down says more than a
+/// near name at this level, so it is the hint when there is one.
+fn nested_home(key: &str, fields: &BTreeMap<String, Field>) -> Option<String> {
+    let homes: Vec<String> = fields
+        .iter()
+        .filter(|(_, f)| {
+            f.fields
+                .as_ref()
+                .is_some_and(|inner| inner.contains_key(key))
+        })
+        .map(|(name, _)| format!("`{name}.{key}`"))
+        .collect();
+    (!homes.is_empty()).then(|| format!("did you mean {}?", homes.join(" or ")))
 }
 
 fn check_value(value: &Json, field: &Field, path: &mut Vec<String>, out: &mut Vec<Problem>) {
@@ -356,6 +377,25 @@ mod tests {
     #[test]
     fn good_params_pass_and_an_int_is_a_float() {
         assert!(problems(serde_json::json!({"total_steps": 5, "sac": {"learning_rate": 1, "net_arch": [8]}, "kind": "dynamic", "normalize": false})).is_empty());
+    }
+
+    #[test]
+    fn a_key_of_a_nested_mapping_at_the_top_is_sent_there() {
+        // `learning_rate` is a field of `sac`, not of the top level: the
+        // hint names its place rather than a near name or the list.
+        assert_eq!(
+            problems(serde_json::json!({"learning_rate": 1e-3})),
+            vec![(
+                "learning_rate".into(),
+                "unknown parameter".into(),
+                Some("did you mean `sac.learning_rate`?".into())
+            )]
+        );
+        // Only an exact name: `learning_rat` at the top is no field below.
+        assert_eq!(
+            problems(serde_json::json!({"learning_rat": 1e-3}))[0].2,
+            Some("the worker knows: kind, normalize, sac, total_steps".into())
+        );
     }
 
     #[test]

@@ -9,7 +9,7 @@ job's seed plus `eval_seed_offset`, as R4's and RbRL's SAC runs
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from ..checkpoint import run_sac
 from ..envs import make_env
@@ -21,7 +21,11 @@ from ..sac_backend import EpisodeLog, make_backend
 
 
 @dataclass
-class EnvRewardParams(SacParams):
+class EnvRewardParams:
+    """SAC's settings under `sac:`, as every method's are (so one `--set
+    params.sac.…` reaches every job), plus where its seed comes from."""
+
+    sac: SacParams = field(default_factory=SacParams)
     eval_seed_offset: int = 1000
     """Where the job needs a `collect` job (the offline setting), SAC runs on
     env/agent seed `seed + eval_seed_offset`, the seed R4 and RbRL train
@@ -39,10 +43,10 @@ def run(job: Job, events: Events) -> dict:
     seed = job.seed + params.eval_seed_offset if offline else job.seed
 
     def build() -> dict:
-        sac = make_backend(make_env(job.env), params, seed=seed, device=job.device)
-        return {"sac": sac, "loop": EpisodeLog(events, params.total_steps, params.total_episodes)}
+        sac = make_backend(make_env(job.env), params.sac, seed=seed, device=job.device)
+        return {"sac": sac, "loop": EpisodeLog(events, params.sac.total_steps, params.sac.total_episodes)}
 
-    state = run_sac(job, events, build, params.total_steps, params.checkpoint_seconds)
+    state = run_sac(job, events, build, params.sac.total_steps, params.sac.checkpoint_seconds)
     sac, logger, seconds = state["sac"], state["loop"], state["seconds"]
     last = logger.returns[-10:]
     return {
@@ -54,5 +58,5 @@ def run(job: Job, events: Events) -> dict:
         "steps_per_second": sac.steps / seconds if seconds > 0 else None,
         "mean_return_last_10": sum(last) / len(last) if last else None,
         "seed": seed,
-        "sac": describe(params),
+        "sac": describe(params.sac),
     }

@@ -7,7 +7,7 @@ to good (late) behaviour. The same seed gives the same dataset.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -23,9 +23,12 @@ from ..wrappers import TrajectoryRecorder
 
 
 @dataclass
-class CollectParams(SacParams):
-    """SAC settings of the data-collecting agent, plus the dataset's discount."""
+class CollectParams:
+    """The data-collecting agent's SAC settings, under `sac:` as every
+    method's are (so one `--set params.sac.…` reaches every job), plus the
+    dataset's discount."""
 
+    sac: SacParams = field(default_factory=SacParams)
     gamma_returns: float = 0.99
     """Discount of the recorded discounted returns."""
     protocol: ProtocolName = ""
@@ -36,19 +39,18 @@ class CollectParams(SacParams):
 
 def run(job: Job, events: Events) -> dict:
     params = resolve(parse(CollectParams, job.params), job.params, "collect")
-    sac_params = SacParams(**{f.name: getattr(params, f.name) for f in fields(SacParams)})
 
     def build() -> dict:
         recorder = TrajectoryRecorder(make_env(job.env), gamma=params.gamma_returns)
-        sac = make_backend(monitored(recorder), sac_params, seed=job.seed, device=job.device)
-        logger = EpisodeLog(events, params.total_steps, params.total_episodes)
+        sac = make_backend(monitored(recorder), params.sac, seed=job.seed, device=job.device)
+        logger = EpisodeLog(events, params.sac.total_steps, params.sac.total_episodes)
         return {"sac": sac, "loop": logger, "recorder": recorder}
 
-    state = run_sac(job, events, build, params.total_steps, params.checkpoint_seconds)
+    state = run_sac(job, events, build, params.sac.total_steps, params.sac.checkpoint_seconds)
     sac, recorder = state["sac"], state["recorder"]
     if not recorder.episodes:
-        raise RuntimeError("no episode finished; raise total_steps")
-    info = datasets.save(job.artifacts, recorder.episodes, {"env": job.env, "seed": job.seed, "sac": describe(sac_params)})
+        raise RuntimeError("no episode finished; raise sac.total_steps")
+    info = datasets.save(job.artifacts, recorder.episodes, {"env": job.env, "seed": job.seed, "sac": describe(params.sac)})
     returns = np.array([e["return"] for e in recorder.episodes])
     return {
         "episodes": info["episodes"],
