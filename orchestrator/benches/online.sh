@@ -8,15 +8,32 @@
 #   bash orchestrator/benches/online.sh                 # runs experiments/online-mini.yaml,
 #                                                       # walker_stand seed 0 (6 jobs, ~15 min)
 #   STORE=results/online-mini bash orchestrator/benches/online.sh   # summarize a store instead
+#   INFERENCE=1 bash orchestrator/benches/online.sh     # the per-step reward inference's share
 #
 # Jobs run one at a time (-j 1), so no job's time includes another's
 # contention; times come from each run's own `done` summary.
+#
+# INFERENCE=1: the share of an online step spent in the reward ensemble's
+# per-step inference (target: <= 5%), for METHODS (default r4_online and
+# pebble) on ENV (walker_walk), seed 0, at online-mini's settings cut to
+# STEPS env steps (4000: 3000 after learning_starts, two queries), one job
+# at a time in one pinned thread (python_workers/benches/reward_inference.py).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/sweep/target}"
 cargo build --release --locked -q -p sweep
 sweep="$CARGO_TARGET_DIR/release/sweep"
 python="$("$sweep" setup)"
+
+if [ -n "${INFERENCE:-}" ]; then
+  scratch="$(mktemp -d)"
+  trap 'rm -rf "$scratch"' EXIT
+  "$sweep" plan experiments/online-mini.yaml --json --store "$scratch/store" \
+    --only "method=${METHODS:-r4_online,pebble}" --only "env=${ENV:-walker_walk}" --only seed=0 \
+    --set "params.sac.total_steps=${STEPS:-4000}" \
+    | OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 PYTHONPATH=python_workers "$python" python_workers/benches/reward_inference.py
+  exit 0
+fi
 
 store="${STORE:-}"
 if [ -z "$store" ]; then
