@@ -2,7 +2,7 @@
 inference, measured inside real runs, one job at a time.
 
     sweep plan experiments/online-mini.yaml --json --only method=pebble ... \
-      | PYTHONPATH=python_workers "$(sweep setup)" python_workers/benches/reward_inference.py
+      | OMP_NUM_THREADS=1 PYTHONPATH=python_workers "$(sweep setup)" python_workers/benches/reward_inference.py
 
 reads `sweep plan --json` on stdin and runs each planned job in this
 process (the worker's own `run`, one thread), with two clocks added:

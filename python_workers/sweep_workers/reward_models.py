@@ -1,4 +1,13 @@
-"""Reward models r̂(s, a): the paper's MLPs and ensembles of them."""
+"""Reward models r̂(s, a): the paper's MLPs and ensembles of them.
+
+Each `forward` calls its submodules' `forward` directly rather than
+through `nn.Module.__call__`. With no hooks registered (sweep registers
+none) the two compute the same thing, op for op, so values and gradients
+are unchanged; but the online loop rewards every env step with one
+forward pass on one input, where `__call__`'s bookkeeping around some 30
+modules was about a third of the pass (measured with
+`benches/reward_inference.py`; PyTorch's `Module._call_impl`).
+"""
 
 from __future__ import annotations
 
@@ -27,7 +36,10 @@ class RewardMLP(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, obs_act: torch.Tensor) -> torch.Tensor:
-        return self.net(obs_act).squeeze(-1)
+        x = obs_act
+        for layer in self.net:  # `nn.Sequential.forward`, without `__call__` per layer
+            x = layer.forward(x)
+        return x.squeeze(-1)
 
 
 class Ensemble(nn.Module):
@@ -38,7 +50,7 @@ class Ensemble(nn.Module):
         self.members = nn.ModuleList(members)
 
     def forward(self, obs_act: torch.Tensor) -> torch.Tensor:
-        return torch.stack([m(obs_act) for m in self.members]).mean(0)
+        return torch.stack([m.forward(obs_act) for m in self.members]).mean(0)
 
 
 class Scaled(nn.Module):
@@ -53,7 +65,7 @@ class Scaled(nn.Module):
         self.register_buffer("scale", torch.tensor(float(scale)))
 
     def forward(self, obs_act: torch.Tensor) -> torch.Tensor:
-        return self.model(obs_act) * self.scale
+        return self.model.forward(obs_act) * self.scale
 
 
 def make_reward_model(

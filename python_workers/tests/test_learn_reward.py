@@ -82,3 +82,28 @@ def test_scaling_keeps_every_ranking():
     assert np.allclose(b, 7.5 * a, rtol=1e-5)
     assert offline.tac(a, b) == pytest.approx(1.0)
     assert "scale" in scaled.state_dict()
+
+
+@pytest.mark.parametrize("size,hidden", [("large", []), ("bpref", [16, 16, 16])])
+def test_forward_without_module_call_is_pytorchs_own_composition_bit_for_bit(size, hidden):
+    # The reward models call their submodules' `forward` directly (the
+    # online loop runs one forward per env step); the reference is the
+    # same modules composed by PyTorch's own `nn.Module.__call__` and
+    # `nn.Sequential`: one input as the loop gives it, and a batch with its
+    # gradients as training does.
+    from sweep_workers.reward_models import make_reward_model
+
+    torch.manual_seed(0)
+    model = Scaled(make_reward_model(7, size, 3, True, hidden=hidden, ensemble=True), 0.37)
+
+    def reference(x):
+        return torch.stack([member.net(x).squeeze(-1) for member in model.model.members]).mean(0) * model.scale
+
+    for x in (torch.randn(7), torch.randn(64, 7)):
+        assert torch.equal(model(x), reference(x))
+    x = torch.randn(64, 7)
+    model(x).sum().backward()
+    ours = [p.grad.clone() for p in model.parameters()]
+    model.zero_grad()
+    reference(x).sum().backward()
+    assert all(torch.equal(a, p.grad) for a, p in zip(ours, model.parameters()))
