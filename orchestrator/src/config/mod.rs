@@ -9,11 +9,11 @@
 //! seeds: [0, 1]                 # or {count: 5, start: 0}
 //! envs: [reacher, hopper]       # or a mapping name -> {params, resources}
 //! methods: [env_reward]         # same forms as envs
-//! params: {total_steps: 500}    # given to every job
+//! params: {sac: {total_steps: 500}}   # given to every job
 //! stages:                       # optional; default: one `train` stage
 //!   - {name: train, over: [env, method, seed]}
 //! overrides:
-//!   - {when: {env: hopper}, params: {total_steps: 800}}
+//!   - {when: {env: hopper}, params: {sac: {total_steps: 800}}}
 //! resources: {threads: 1, memory: 4G, time_limit: 30m, gpus: 0}
 //! retry: {retries: 2, backoff: 5s}
 //! worker: {command: [python3, ./my_worker.py]}   # optional
