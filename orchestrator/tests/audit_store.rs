@@ -199,8 +199,10 @@ fn reruns_are_compared_bit_for_bit_and_a_noisy_worker_fails_determinism() {
 #[test]
 fn methods_with_different_budgets_fail_protocol_parity() {
     let sb = Sandbox::new();
+    // m1's budget at the top of params, as collect's and env_reward's were
+    // in stores written before every SAC setting went under `sac:`.
     sb.experiment(
-        "name: t\nseeds: [0, 1]\nenvs: [a]\nmethods:\n  m1: {params: {sac: {total_steps: 300}}}\n  m2: {params: {sac: {total_steps: 400}}}\n{worker}\n",
+        "name: t\nseeds: [0, 1]\nenvs: [a]\nmethods:\n  m1: {params: {total_steps: 300}}\n  m2: {params: {sac: {total_steps: 400}}}\n{worker}\n",
     );
     assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
     let (code, checks) = audit(&sb);

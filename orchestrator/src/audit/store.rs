@@ -374,8 +374,9 @@ fn integrity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
 /// Within each stage and environment, every method's runs must have had the
 /// same budget: the SAC step budget and episode cap their specs set
 /// (`sac.total_steps`, `sac.total_episodes`: every stage and method takes
-/// its SAC settings under `sac`), else the steps their `done` summary
-/// reports; and the same SAC backend and precision (`sac.backend`,
+/// its SAC settings under `sac`; a store written before that change has
+/// `collect`'s and `env_reward`'s at the top of `params`, read there too),
+/// else the steps their `done` summary reports; and the same SAC backend and precision (`sac.backend`,
 /// `sac.precision`; the workers' defaults `sb3`, `fp32` where unset), since
 /// a comparison across SAC implementations measures the implementations
 /// too. The report's AUC axis and correction family are stated.
@@ -394,8 +395,11 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
         };
         let spec =
             read_json::<Json>(&store.run_dir(&job.id).join("job.json"))?.unwrap_or(Json::Null);
-        let sac = &spec["spec"]["params"]["sac"];
-        let setting = |key: &str| sac[key].clone();
+        let params = &spec["spec"]["params"];
+        let setting = |key: &str| match &params["sac"][key] {
+            Json::Null => params[key].clone(),
+            v => v.clone(),
+        };
         let steps = match setting("total_steps") {
             Json::Null => summary["steps"].clone(),
             v => v,
