@@ -607,11 +607,13 @@ mod tests {
                 status.state = State::Succeeded;
                 status.outputs.insert(
                     "metrics.parquet".into(),
-                    OutputFile {
-                        bytes: bytes.len() as u64,
-                        sha256: String::new(),
-                    },
+                    OutputFile::of(&run_dir.join("metrics.parquet"), &bytes),
                 );
+                // A finished run holds its records (the store counts it
+                // incomplete without them).
+                for name in ["job.json", "manifest.json"] {
+                    store::write_json(&run_dir.join(name), &json!({"id": job.id}), false).unwrap();
+                }
             }
             store::write_json(&run_dir.join("status.json"), &status, false).unwrap();
             entries.push(PlanEntry::of(&job));
