@@ -1093,61 +1093,6 @@ fn chaos_damaged_index_files() {
 
 // ----------------------------------------------------------- store faults
 
-/// A private tmpfs mounted for one trial, unmounted when dropped.
-struct Tmpfs {
-    dir: tempfile::TempDir,
-}
-
-impl Tmpfs {
-    fn mount(size: &str) -> Result<Tmpfs, String> {
-        let dir = tempfile::tempdir().unwrap();
-        let out = Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
-            .arg(dir.path())
-            .output()
-            .map_err(|e| format!("cannot run mount: {e}"))?;
-        if !out.status.success() {
-            return Err(String::from_utf8_lossy(&out.stderr).trim().to_string());
-        }
-        Ok(Tmpfs { dir })
-    }
-
-    fn path(&self) -> &Path {
-        self.dir.path()
-    }
-
-    /// Remounts with `how` (`ro`, `rw`). The files of a process killed a
-    /// moment ago are closed a little after it is gone (the kernel defers
-    /// the last close), and until then a read-only remount is refused as
-    /// busy: tried for up to 5 s.
-    fn remount(&self, how: &str) -> Result<(), String> {
-        let deadline = Instant::now() + Duration::from_secs(5);
-        loop {
-            let out = Command::new("mount")
-                .args(["-o", &format!("remount,{how}")])
-                .arg(self.path())
-                .output()
-                .map_err(|e| e.to_string())?;
-            if out.status.success() {
-                return Ok(());
-            }
-            if Instant::now() > deadline {
-                return Err(String::from_utf8_lossy(&out.stderr).trim().to_string());
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-}
-
-impl Drop for Tmpfs {
-    fn drop(&mut self) {
-        let _ = Command::new("umount")
-            .arg("-l")
-            .arg(self.dir.path())
-            .status();
-    }
-}
-
 /// What goes wrong with the store, and how it is put right.
 #[derive(Debug, Clone, Copy)]
 enum StoreFault {
@@ -1220,13 +1165,7 @@ fn run_store_fault(fault: StoreFault, at_ms: u64) -> Result<(), String> {
         .collect();
     let mut undo: Vec<PathBuf> = Vec::new();
     match fault {
-        StoreFault::Full => {
-            let _ = Command::new("dd")
-                .args(["if=/dev/zero", "bs=64k"])
-                .arg(format!("of={}", fs.path().join("filler").display()))
-                .stderr(Stdio::null())
-                .status();
-        }
+        StoreFault::Full => fs.fill(),
         StoreFault::ReadOnly => {
             // The kernel refuses a read-only remount while files are open
             // for writing (EBUSY): here a SIGKILL ends the sweep first, so
@@ -1280,7 +1219,7 @@ fn run_store_fault(fault: StoreFault, at_ms: u64) -> Result<(), String> {
         chattr("-i", p)?;
     }
     match fault {
-        StoreFault::Full => std::fs::remove_file(fs.path().join("filler")).unwrap(),
+        StoreFault::Full => fs.unfill(),
         StoreFault::ReadOnly => fs.remount("rw")?,
         StoreFault::Immutable(_) => {}
     }

@@ -68,52 +68,6 @@ fn run_dir_of(store: &Path, seed: u64) -> std::path::PathBuf {
         .unwrap_or_else(|| panic!("no run of seed {seed} in {}", runs.display()))
 }
 
-/// A private tmpfs mounted for one test, unmounted when dropped.
-struct Tmpfs {
-    dir: tempfile::TempDir,
-}
-
-impl Tmpfs {
-    fn mount(size: &str) -> Result<Tmpfs, String> {
-        let dir = tempfile::tempdir().unwrap();
-        let out = Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
-            .arg(dir.path())
-            .output()
-            .map_err(|e| format!("cannot run mount: {e}"))?;
-        if !out.status.success() {
-            return Err(String::from_utf8_lossy(&out.stderr).trim().to_string());
-        }
-        Ok(Tmpfs { dir })
-    }
-
-    fn path(&self) -> &Path {
-        self.dir.path()
-    }
-
-    /// Writes a file until the file system refuses: no byte left.
-    fn fill(&self) {
-        let _ = Command::new("dd")
-            .args(["if=/dev/zero", "bs=64k"])
-            .arg(format!("of={}", self.path().join("filler").display()))
-            .stderr(Stdio::null())
-            .status();
-    }
-
-    fn unfill(&self) {
-        std::fs::remove_file(self.path().join("filler")).unwrap();
-    }
-}
-
-impl Drop for Tmpfs {
-    fn drop(&mut self) {
-        let _ = Command::new("umount")
-            .arg("-l")
-            .arg(self.dir.path())
-            .status();
-    }
-}
-
 /// Seed 0 runs a minute on its first attempt only (so the rerun is quick);
 /// seed 1 ends after 2 s.
 const TWO_JOBS: &str = "name: t\nseeds: [0, 1]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 2}\noverrides:\n  - {when: {seed: 0}, params: {sleep: 0, sleep_first: 60}}\nretry: {retries: 0}\n{worker}\n";

@@ -1185,7 +1185,6 @@ impl<'s> Reader<'s> {
         };
         let stage_names: Vec<&str> = exp.stages.iter().map(|s| s.name.as_str()).collect();
         let method_names: Vec<&str> = exp.methods.iter().map(|m| m.name.as_str()).collect();
-        let env_names: Vec<&str> = exp.envs.iter().map(|m| m.name.as_str()).collect();
         let stages_pos = pos_of(&["stages"]);
         for (i, stage) in exp.stages.iter().enumerate() {
             for need in &stage.needs {
@@ -1235,25 +1234,33 @@ impl<'s> Reader<'s> {
         }
         let overrides_pos = pos_of(&["overrides"]);
         for (i, o) in exp.overrides.iter().enumerate() {
-            let key = format!("overrides[{i}].when");
-            for s in &o.when.stages {
-                self.unknown_name(s, &stage_names, "stage", overrides_pos, &key);
-            }
-            for e in &o.when.envs {
-                self.unknown_name(e, &env_names, "env", overrides_pos, &key);
-            }
-            for m in &o.when.methods {
-                self.unknown_name(m, &method_names, "method", overrides_pos, &key);
-            }
-            for s in &o.when.seeds {
-                if !exp.seeds.contains(s) {
-                    self.err(
-                        overrides_pos,
-                        &key,
-                        format!("seed {s} is not among the experiment's seeds"),
-                        None,
-                    );
-                }
+            self.check_matcher(&o.when, exp, overrides_pos, &format!("overrides[{i}].when"));
+        }
+    }
+
+    /// The stages, envs, methods and seeds a `when` or an `exclude` names
+    /// must be the experiment's.
+    fn check_matcher(&mut self, m: &Matcher, exp: &Experiment, pos: Pos, key: &str) {
+        let stage_names: Vec<&str> = exp.stages.iter().map(|s| s.name.as_str()).collect();
+        let env_names: Vec<&str> = exp.envs.iter().map(|e| e.name.as_str()).collect();
+        let method_names: Vec<&str> = exp.methods.iter().map(|e| e.name.as_str()).collect();
+        for s in &m.stages {
+            self.unknown_name(s, &stage_names, "stage", pos, key);
+        }
+        for e in &m.envs {
+            self.unknown_name(e, &env_names, "env", pos, key);
+        }
+        for name in &m.methods {
+            self.unknown_name(name, &method_names, "method", pos, key);
+        }
+        for seed in &m.seeds {
+            if !exp.seeds.contains(seed) {
+                self.err(
+                    pos,
+                    key,
+                    format!("seed {seed} is not among the experiment's seeds"),
+                    None,
+                );
             }
         }
     }
@@ -1262,9 +1269,6 @@ impl<'s> Reader<'s> {
     /// needs: an excluded upstream job would leave its dependents without
     /// their input.
     fn check_excludes(&mut self, exp: &Experiment, root: &Node) {
-        let stage_names: Vec<&str> = exp.stages.iter().map(|s| s.name.as_str()).collect();
-        let method_names: Vec<&str> = exp.methods.iter().map(|m| m.name.as_str()).collect();
-        let env_names: Vec<&str> = exp.envs.iter().map(|m| m.name.as_str()).collect();
         let items: Vec<&Node> = match root.get("exclude").map(|n| &n.value) {
             Some(Value::Seq(items)) => items.iter().collect(),
             _ => Vec::new(),
@@ -1272,25 +1276,7 @@ impl<'s> Reader<'s> {
         for (i, m) in exp.exclude.iter().enumerate() {
             let pos = items.get(i).map(|n| n.pos).unwrap_or(root.pos);
             let key = format!("exclude[{i}]");
-            for s in &m.stages {
-                self.unknown_name(s, &stage_names, "stage", pos, &key);
-            }
-            for e in &m.envs {
-                self.unknown_name(e, &env_names, "env", pos, &key);
-            }
-            for name in &m.methods {
-                self.unknown_name(name, &method_names, "method", pos, &key);
-            }
-            for seed in &m.seeds {
-                if !exp.seeds.contains(seed) {
-                    self.err(
-                        pos,
-                        &key,
-                        format!("seed {seed} is not among the experiment's seeds"),
-                        None,
-                    );
-                }
-            }
+            self.check_matcher(m, exp, pos, &key);
             for needed in exp
                 .stages
                 .iter()
