@@ -2,7 +2,7 @@
 # Scheduling overhead: N jobs (default 1000) of a shell one-liner worker that
 # writes its `done` event and exits, on 2 slots, through `sweep run`; beside
 # the same one-liner run N times through `xargs -P 2`. Prints wall times and
-# milliseconds per job. Target: sweep within 2x of xargs.
+# milliseconds per job. Target: sweep within 1.5x of xargs.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 N="${N:-1000}"
@@ -39,5 +39,5 @@ awk -v n="$N" -v a="$t0" -v b="$t1" -v c="$t2" 'BEGIN {
   printf "jobs: %d, slots: 2\n", n;
   printf "xargs -P 2:  %.2f s total, %.2f ms/job\n", x, 1000 * x / n;
   printf "sweep run:   %.2f s total, %.2f ms/job (%.2f ms/job over xargs)\n", s, 1000 * s / n, 1000 * (s - x) / n;
-  printf "ratio:       %.2fx xargs (target <= 2x)\n", s / x;
+  printf "ratio:       %.2fx xargs (target <= 1.5x)\n", s / x;
 }'

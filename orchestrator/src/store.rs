@@ -9,9 +9,11 @@
 //!
 //! Files that mark progress are replaced atomically (temp file in the same
 //! directory, then rename), so a reader never sees half a file and a killed
-//! `sweep` leaves every file either old or new. Only the transitions resume
-//! depends on (a run's final status and its metrics) are fsynced; the rest
-//! is recreated by the next run if a crash loses it.
+//! `sweep` leaves every file either old or new. Only the transition resume
+//! depends on (a run's final status, which records its outputs' hashes)
+//! is fsynced; the rest is recreated by the next run if a crash loses it:
+//! `metrics.parquet` from the run's events (fsynced by the worker at
+//! `done`) without running the worker again, anything else by rerunning.
 
 use std::collections::BTreeMap;
 use std::fs::{self, File};
@@ -100,6 +102,22 @@ pub fn atomic_write(path: &Path, bytes: &[u8], durable: bool) -> Result<(), Stor
         let _ = fs::remove_file(&tmp);
     }
     result.map_err(io_err(path))
+}
+
+/// Makes a file [`atomic_write`] wrote durable after the fact: its content,
+/// then its directory entry. After the rename, so a runner can hand back
+/// its slot between the two (see `runner::run_job`); on ext4 the file's
+/// fsync commits the rename with it and the directory's finds nothing
+/// left to write. A crash before it leaves the old file or the new one
+/// (or, on file systems that do not order data before the rename, an
+/// empty one, which the next sweep reads as damaged and reruns).
+pub fn commit(path: &Path) -> Result<(), StoreError> {
+    let sync = |p: &Path| File::open(p).and_then(|f| f.sync_all()).map_err(io_err(p));
+    sync(path)?;
+    match path.parent() {
+        Some(dir) => sync(dir),
+        None => Ok(()),
+    }
 }
 
 /// Whether `name` is an [`atomic_write`] temporary: `.NAME.tmp-PID`.

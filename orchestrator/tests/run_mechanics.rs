@@ -215,6 +215,64 @@ fn metrics_parquet_holds_one_row_per_episode_and_metric() {
 }
 
 #[test]
+fn a_lost_table_is_rebuilt_from_intact_events_without_rerunning_the_worker() {
+    // metrics.parquet is written without an fsync (see runner::ingest): a
+    // crash may cut it. Its events are the record of the run, so the next
+    // sweep rebuilds the same bytes from them; only when the events are
+    // damaged too does the worker run again.
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0, 1, 2]\nenvs: [a]\nmethods: [m]\nparams: {episodes: 3}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&["--jobs", "2"]).status.code(), Some(0));
+    let dirs = sb.run_dirs();
+    let read = |d: &std::path::Path, f: &str| std::fs::read(d.join(f)).unwrap();
+    let tables: Vec<Vec<u8>> = dirs.iter().map(|d| read(d, "metrics.parquet")).collect();
+    let statuses: Vec<Vec<u8>> = dirs.iter().map(|d| read(d, "status.json")).collect();
+    std::fs::remove_file(dirs[0].join("metrics.parquet")).unwrap();
+    std::fs::write(dirs[1].join("metrics.parquet"), &tables[1][..100]).unwrap();
+    // Run 2: the events are cut as well, so nothing can be rebuilt.
+    std::fs::write(dirs[2].join("metrics.parquet"), b"").unwrap();
+    let events = read(&dirs[2], "events.jsonl");
+    std::fs::write(dirs[2].join("events.jsonl"), &events[..events.len() / 2]).unwrap();
+
+    let out = sb.sweep_run(&["--jobs", "2"]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert_eq!(
+        err.matches("rebuilt it from the run's intact events")
+            .count(),
+        2,
+        "{err}"
+    );
+    for i in [0, 1] {
+        assert!(
+            read(&dirs[i], "metrics.parquet") == tables[i],
+            "run {i}'s table differs"
+        );
+        assert!(
+            read(&dirs[i], "status.json") == statuses[i],
+            "run {i} was run again"
+        );
+    }
+    let rerun = sb.status(&dirs[2]);
+    assert_eq!(rerun["attempts"].as_array().unwrap().len(), 2, "{rerun}");
+    assert_eq!(rerun["state"], "succeeded", "{rerun}");
+    assert_eq!(plan_json(&sb, "exp.yaml")["totals"]["done"], 3);
+    // The rebuilt table carries its recorded time again: the next start
+    // finds it intact by size and time, without hashing it.
+    let recorded = &sb.status(&dirs[0])["outputs"]["metrics.parquet"]["modified_ns"];
+    let now = std::fs::metadata(dirs[0].join("metrics.parquet"))
+        .unwrap()
+        .modified()
+        .unwrap()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
+    assert_eq!(recorded.as_u64(), Some(now));
+}
+
+#[test]
 fn failures_are_retried_with_every_attempt_recorded() {
     let sb = Sandbox::new();
     sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {fail_attempts: 1}\nretry: {retries: 2, backoff: 0}\n{worker}\n");

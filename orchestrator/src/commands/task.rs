@@ -99,7 +99,16 @@ pub fn task(args: TaskArgs) -> Result<i32, Error> {
             already_done: 0,
             slots: 1,
         });
-        let outcome = runner::run_job(ctx, job.clone(), needs, slot, cancel_rx, tx).await;
+        let outcome = runner::run_job(
+            ctx,
+            job.clone(),
+            needs,
+            slot,
+            runner::SlotLease::unshared(),
+            cancel_rx,
+            tx,
+        )
+        .await;
         let _ = reporter.await;
         (outcome, signals.warned())
     });

@@ -12,7 +12,7 @@ use std::sync::Arc;
 use tokio::sync::mpsc;
 use tokio::task::JoinSet;
 
-use super::runner::{Context, Outcome, Slot, run_job};
+use super::runner::{Context, Outcome, Slot, SlotLease, run_job};
 use super::signals::{self, Signals};
 use super::{Cancel, RunEvent};
 use crate::commands::EXIT_STORE;
@@ -104,7 +104,10 @@ impl LocalExecutor {
             .max()
             .unwrap_or(0);
         let mut free: Vec<usize> = (0..self.slots).rev().collect();
-        let mut running: JoinSet<(usize, String, Result<Outcome, StoreError>)> = JoinSet::new();
+        // Runners hand their slot back before their run's outcome is final
+        // (see `SlotLease`), so slots come back on their own channel.
+        let (slot_back, mut slots_back) = mpsc::unbounded_channel();
+        let mut running: JoinSet<(String, Result<Outcome, StoreError>)> = JoinSet::new();
         let mut fault: Option<StoreError> = None;
         let _ = events.send(RunEvent::Plan {
             total: plan.jobs.len(),
@@ -154,18 +157,26 @@ impl LocalExecutor {
                     };
                     let needs: Vec<Job> =
                         job.needs.iter().map(|n| jobs[n.as_str()].clone()).collect();
+                    let lease = SlotLease::new(slot_index, slot_back.clone());
                     let (ctx, job, rx, ev) =
                         (ctx.clone(), job.clone(), cancel_rx.clone(), events.clone());
                     running.spawn(async move {
                         let id = job.id.clone();
-                        (slot_index, id, run_job(ctx, job, needs, slot, rx, ev).await)
+                        (id, run_job(ctx, job, needs, slot, lease, rx, ev).await)
                     });
                 }
             }
-            let Some(joined) = running.join_next().await else {
+            let joined = tokio::select! {
+                Some(slot_index) = slots_back.recv() => {
+                    free.push(slot_index);
+                    continue;
+                }
+                joined = running.join_next() => joined,
+            };
+            let Some(joined) = joined else {
                 break;
             };
-            let (slot_index, id, result) = match joined {
+            let (id, result) = match joined {
                 Ok(done) => done,
                 Err(panic) => {
                     // The runner's worker group died with its task (see
@@ -180,7 +191,6 @@ impl LocalExecutor {
                     continue;
                 }
             };
-            free.push(slot_index);
             let outcome = match result {
                 Ok(outcome) => outcome,
                 Err(e) => {

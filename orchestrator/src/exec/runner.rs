@@ -75,11 +75,46 @@ pub struct Slot {
     pub gpus: Vec<String>,
 }
 
+/// A slot held by one runner, handed back to its executor when dropped:
+/// by [`run_job`] as soon as the worker is gone and the run's files are
+/// written, so the next job starts while the final status is made
+/// durable, or on any other way out (an error, a panic).
+pub struct SlotLease {
+    index: usize,
+    back: Option<mpsc::UnboundedSender<usize>>,
+}
+
+impl SlotLease {
+    pub fn new(index: usize, back: mpsc::UnboundedSender<usize>) -> SlotLease {
+        SlotLease {
+            index,
+            back: Some(back),
+        }
+    }
+
+    /// For a runner that owns its machine (a Slurm task): nobody waits.
+    pub fn unshared() -> SlotLease {
+        SlotLease {
+            index: 0,
+            back: None,
+        }
+    }
+}
+
+impl Drop for SlotLease {
+    fn drop(&mut self) {
+        if let Some(back) = self.back.take() {
+            let _ = back.send(self.index);
+        }
+    }
+}
+
 pub async fn run_job(
     ctx: Arc<Context>,
     job: Job,
     needs: Vec<Job>,
     slot: Slot,
+    lease: SlotLease,
     mut cancel: watch::Receiver<Cancel>,
     events: mpsc::UnboundedSender<RunEvent>,
 ) -> Result<Outcome, StoreError> {
@@ -109,6 +144,13 @@ pub async fn run_job(
     };
     let mut status = status.unwrap_or_else(|| Status::new(&job.id));
     fs::create_dir_all(run_dir.join("artifacts")).map_err(store::io_err(&run_dir))?;
+    if restore_table(&ctx.store, &job, &status)? {
+        eprintln!(
+            "sweep: {}: metrics.parquet was cut or lost; rebuilt it from the run's intact events (the worker did not run again)",
+            job.id
+        );
+        return Ok(Outcome::Succeeded);
+    }
     match ctx.store.state_of(&job, &status) {
         JobState::Done => return Ok(Outcome::Succeeded),
         // Only a duplicated task gets here: executors never hand over a
@@ -127,9 +169,22 @@ pub async fn run_job(
     let mut record = Record {
         status,
         open: false,
+        uncommitted: false,
     };
     let result = attempts(&ctx, &job, &needs, &slot, &mut record, &mut cancel, &events).await;
-    let Record { mut status, open } = record;
+    // The worker is gone and the run's files are written: the slot takes
+    // the next job while this run's last status is made durable. Its
+    // outcome (what dependents and the summary go by) waits for that.
+    drop(lease);
+    let Record {
+        mut status,
+        open,
+        uncommitted,
+    } = record;
+    let result = match result {
+        Ok(outcome) if uncommitted => commit(run_dir.join("status.json")).await.map(|()| outcome),
+        other => other,
+    };
     if let Err(e) = &result {
         // An attempt whose end could not be recorded ended for the store's
         // fault, whatever the worker did (it may have failed for the same
@@ -163,6 +218,17 @@ struct Record {
     status: Status,
     /// Whether the last attempt started but its end is not yet recorded.
     open: bool,
+    /// Whether `status.json` holds the last attempt's end but is not yet
+    /// durable (see [`store::commit`]).
+    uncommitted: bool,
+}
+
+/// Makes a written `status.json` durable, off the runtime's threads.
+async fn commit(path: PathBuf) -> Result<(), StoreError> {
+    match tokio::task::spawn_blocking(move || store::commit(&path)).await {
+        Ok(result) => result,
+        Err(e) => Err(StoreError::Runner(e.to_string())),
+    }
 }
 
 /// Attempts until one succeeds, the retry budget is spent, or the sweep
@@ -176,7 +242,11 @@ async fn attempts(
     cancel: &mut watch::Receiver<Cancel>,
     events: &mpsc::UnboundedSender<RunEvent>,
 ) -> Result<Outcome, StoreError> {
-    let Record { status, open } = record;
+    let Record {
+        status,
+        open,
+        uncommitted,
+    } = record;
     let run_dir = ctx.store.run_dir(&job.id);
     let retries = ctx.retries.unwrap_or(job.retry.retries) as usize;
     let needs: Vec<(&Job, String)> = needs.iter().map(|d| (d, format!("../{}", d.id))).collect();
@@ -224,8 +294,10 @@ async fn attempts(
             _ => State::Failed,
         };
         write_manifest(ctx, job, &run_dir, status, &tail, slot)?;
-        store::write_json(&run_dir.join("status.json"), &*status, true)?;
+        let path = run_dir.join("status.json");
+        store::write_json(&path, &*status, false)?;
         *open = false;
+        *uncommitted = true;
 
         let requeue = reason == EndReason::Preempted && preemptions(status) <= MAX_REQUEUES;
         let retrying = status.state == State::Failed
@@ -246,7 +318,10 @@ async fn attempts(
         match status.state {
             State::Succeeded => return Ok(Outcome::Succeeded),
             // A checkpointed worker (interrupted, resumable) goes on at once.
-            _ if retrying => {}
+            _ if retrying => {
+                commit(path).await?;
+                *uncommitted = false;
+            }
             State::Interrupted => return Ok(Outcome::Interrupted),
             _ => return Ok(Outcome::Failed),
         }
@@ -521,7 +596,12 @@ fn ingest(
         Err(e) => return Ok(Err(e.to_string())),
     };
     let parquet = run_dir.join("metrics.parquet");
-    store::atomic_write(&parquet, &bytes, true)?;
+    // Not fsynced: the table is derived from the events, which the worker
+    // fsyncs with its `done`, and the status written (and fsynced) after
+    // it records the table's hash. A table a crash cuts is rebuilt from
+    // the events by the next sweep ([`restore_table`]), so the fsync bought
+    // no durability and cost a third of the dispatch time per job.
+    store::atomic_write(&parquet, &bytes, false)?;
     status
         .outputs
         .insert("metrics.parquet".into(), OutputFile::of(&parquet, &bytes));
@@ -534,6 +614,42 @@ fn ingest(
         .outputs
         .insert("events.jsonl".into(), OutputFile::of(&events, &raw));
     Ok(Ok(()))
+}
+
+/// Rebuilds the `metrics.parquet` of a finished run from its events when
+/// the table is cut or gone but the events are as recorded: ingestion is
+/// deterministic, so the rebuilt file is the recorded one (same hash; its
+/// recorded modification time is restored too, so later checks stay
+/// cheap). True when that made the run complete again; false leaves the
+/// run to the usual rerun (e.g. a sweep whose ingestion writes other
+/// bytes than the one that ran it).
+fn restore_table(store: &Store, job: &Job, status: &Status) -> Result<bool, StoreError> {
+    let dir = store.run_dir(&job.id);
+    let (parquet, events) = (dir.join("metrics.parquet"), dir.join("events.jsonl"));
+    let (Some(table), Some(raw)) = (
+        status.outputs.get("metrics.parquet"),
+        status.outputs.get("events.jsonl"),
+    ) else {
+        return Ok(false);
+    };
+    if status.state != State::Succeeded || table.intact(&parquet) || !raw.intact(&events) {
+        return Ok(false);
+    }
+    let Ok(bytes) = crate::ingest::metrics_parquet(job, &events) else {
+        return Ok(false);
+    };
+    if provenance::sha256_hex(&bytes) != table.sha256 {
+        return Ok(false);
+    }
+    store::atomic_write(&parquet, &bytes, true)?;
+    if let Some(ns) = table.modified_ns {
+        let at = std::time::UNIX_EPOCH + Duration::from_nanos(ns);
+        let _ = fs::File::options()
+            .write(true)
+            .open(&parquet)
+            .and_then(|f| f.set_modified(at));
+    }
+    Ok(store.is_complete(&job.id, status))
 }
 
 /// The environment a worker starts with: `extra` (e.g. `PYTHONPATH`),
