@@ -153,106 +153,57 @@ fn arm_deadline(after: Duration, exit_code: i32) {
     });
 }
 
-/// Signals reach the dispatcher through a pipe read by a plain thread,
-/// not through tokio's signal streams: those are read by the runtime's
-/// I/O driver, which a worker thread blocked in a system call (an open of
-/// a hung network file) can hold, so a SIGTERM would never arm the
-/// deadline that exists for exactly that case.
+/// Signals reach the dispatcher through signal-hook's self-pipe, read by a
+/// plain thread, not through tokio's signal streams: those are read by the
+/// runtime's I/O driver, which a worker thread blocked in a system call
+/// (an open of a hung network file) can hold, so a SIGTERM would never arm
+/// the deadline that exists for exactly that case.
 #[cfg(unix)]
 mod listener {
     use std::sync::Arc;
-    use std::sync::atomic::{AtomicI32, Ordering};
 
-    use nix::libc;
-    use nix::sys::signal::{SaFlags, SigAction, SigHandler, SigSet, Signal, sigaction};
+    use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};
+    use signal_hook::iterator::{Handle, Signals};
 
     use super::Shared;
 
-    /// The pipe's write end while a dispatcher listens, else -1.
-    static PIPE: AtomicI32 = AtomicI32::new(-1);
-
-    /// Tells the thread to end (no signal is numbered 0).
-    const STOP: u8 = 0;
-
-    extern "C" fn on_signal(signal: libc::c_int) {
-        // Only async-signal-safe calls: an atomic load and write(2), with
-        // errno kept for the code the signal interrupted.
-        // SAFETY: errno is thread-local; the buffer is one valid byte.
-        unsafe {
-            let errno = *libc::__errno_location();
-            let fd = PIPE.load(Ordering::SeqCst);
-            if fd >= 0 {
-                let byte = signal as u8;
-                libc::write(fd, (&byte as *const u8).cast(), 1);
-            }
-            *libc::__errno_location() = errno;
-        }
-    }
-
     pub struct Listener {
-        write: libc::c_int,
+        handle: Option<Handle>,
     }
 
     impl Listener {
         pub fn start(shared: Arc<Shared>, usr1: bool) -> Listener {
-            let mut fds = [0 as libc::c_int; 2];
-            // SAFETY: pipe2 fills the two descriptors on success.
-            if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC) } != 0 {
-                eprintln!(
-                    "sweep: cannot listen for signals ({}); Ctrl-C will end sweep at once",
-                    std::io::Error::last_os_error()
-                );
-                return Listener { write: -1 };
-            }
-            let [read, write] = fds;
-            // A handler must never block on a full pipe.
-            // SAFETY: fcntl on a descriptor just made.
-            unsafe { libc::fcntl(write, libc::F_SETFL, libc::O_NONBLOCK) };
-            PIPE.store(write, Ordering::SeqCst);
-            let action = SigAction::new(
-                SigHandler::Handler(on_signal),
-                SaFlags::SA_RESTART,
-                SigSet::empty(),
-            );
-            let mut signals = vec![Signal::SIGINT, Signal::SIGTERM];
+            let mut wanted = vec![SIGINT, SIGTERM];
             if usr1 {
-                signals.push(Signal::SIGUSR1);
+                wanted.push(SIGUSR1);
             }
-            for signal in signals {
-                // SAFETY: the handler makes only async-signal-safe calls.
-                let _ = unsafe { sigaction(signal, &action) };
-            }
-            std::thread::spawn(move || {
-                let mut byte = 0u8;
-                loop {
-                    // SAFETY: reads one byte into a valid buffer.
-                    let n = unsafe { libc::read(read, (&mut byte as *mut u8).cast(), 1) };
-                    if n == 1 && byte == STOP {
-                        break;
-                    } else if n == 1 {
-                        shared.on_signal(i32::from(byte) == libc::SIGUSR1);
-                    } else if n == 0
-                        || std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted
-                    {
-                        break;
-                    }
+            let mut signals = match Signals::new(&wanted) {
+                Ok(signals) => signals,
+                Err(e) => {
+                    eprintln!(
+                        "sweep: cannot listen for signals ({e}); Ctrl-C will end sweep at once"
+                    );
+                    return Listener { handle: None };
                 }
-                // SAFETY: the read end is this thread's alone.
-                unsafe { libc::close(read) };
+            };
+            let handle = signals.handle();
+            std::thread::spawn(move || {
+                for signal in signals.forever() {
+                    shared.on_signal(signal == SIGUSR1);
+                }
             });
-            Listener { write }
+            Listener {
+                handle: Some(handle),
+            }
         }
 
-        /// Later signals are swallowed (the handler stays, writing
-        /// nowhere). The write end stays open for good: a handler that
-        /// loaded it just before must not write into a file that reused
-        /// its number.
+        /// Ends the thread and unregisters the handlers' actions. Later
+        /// signals are swallowed: signal-hook leaves its handler installed
+        /// with nothing to do, rather than restoring the default action
+        /// (termination), so a late Ctrl-C cannot cut the last writes.
         pub fn stop(&mut self) {
-            if self.write >= 0 {
-                PIPE.store(-1, Ordering::SeqCst);
-                // SAFETY: one valid byte to our own pipe.
-                unsafe { libc::write(self.write, (&STOP as *const u8).cast(), 1) };
-                self.write = -1;
+            if let Some(handle) = self.handle.take() {
+                handle.close();
             }
         }
     }
