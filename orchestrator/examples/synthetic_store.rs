@@ -31,6 +31,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(store.runs_dir())?;
     let mut rng = stats::Rng::new(7);
     let mut uniform = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+    let provenance = sweep::provenance::SweepProvenance::gather(None, None, &[]);
     let mut entries = Vec::new();
     for seed in 0..seeds as u64 {
         for (e, env) in ENVS.iter().enumerate() {
@@ -102,17 +103,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     "metrics.parquet".into(),
                     OutputFile::of(&run_dir.join("metrics.parquet"), &bytes),
                 );
-                // A finished run holds a manifest (the store counts it
-                // incomplete without one).
-                store::write_json(
-                    &run_dir.join("manifest.json"),
-                    &json!({"id": id, "synthetic": true}),
-                    false,
-                )?;
+                // A finished run holds its records (the store counts it
+                // incomplete without them).
+                let manifest = store::Manifest {
+                    schema: store::STORE_SCHEMA,
+                    id: id.clone(),
+                    experiment: "synthetic".into(),
+                    attempt: Some(1),
+                    started: None,
+                    ended: None,
+                    sweep: provenance.clone(),
+                    worker_argv: vec![],
+                    worker: None,
+                    threads: 1,
+                    device: "cpu".into(),
+                    gpus: vec![],
+                    seed,
+                    executor: store::Executor::Local { slot: 0 },
+                };
+                store::write_json(&run_dir.join("manifest.json"), &manifest, false)?;
                 store::write_json(&run_dir.join("status.json"), &status, false)?;
                 store::write_json(
                     &run_dir.join("job.json"),
-                    &json!({"id": id, "stage": "train", "env": env, "method": method, "seed": seed, "params": {}}),
+                    &sweep::worker::job_file(&job, "synthetic", 1, &[]),
                     false,
                 )?;
                 entries.push(PlanEntry::of(&job));
@@ -120,6 +133,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let plan = PlanFile {
+        schema: store::STORE_SCHEMA,
         experiment: "synthetic".into(),
         protocol: 1,
         sets: vec![],

@@ -50,6 +50,11 @@ pub enum StoreError {
     /// alone is treated as incomplete, never the whole store.
     #[error("{path} is damaged ({problem})")]
     Damaged { path: PathBuf, problem: String },
+    /// A file of a later store layout: only a newer sweep reads it right.
+    #[error(
+        "{path} was written by a newer sweep (store schema {schema}; this sweep reads up to {STORE_SCHEMA})\n  hint: use that sweep's version, or pass another --store"
+    )]
+    Newer { path: PathBuf, schema: u32 },
     /// A job's runner panicked: a bug in sweep, not in the store, but it
     /// ends the sweep the same way.
     #[error("internal error: a job runner failed ({0}); please report it")]
@@ -134,14 +139,43 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T, durable: bool) -> Result
     atomic_write(path, &bytes, durable)
 }
 
+/// The layout of the store's own files (`status.json`, `manifest.json`,
+/// `plan.json`), written into each as `schema`; files from before the field
+/// are 1. Raise it when a change would make an older sweep misread a file:
+/// that sweep then stops with [`StoreError::Newer`] instead of calling the
+/// file damaged and rerunning the run.
+pub const STORE_SCHEMA: u32 = 1;
+
+fn first_schema() -> u32 {
+    1
+}
+
+/// Just the schema of a file, whatever else it holds.
+#[derive(Deserialize)]
+struct SchemaOf {
+    #[serde(default = "first_schema")]
+    schema: u32,
+}
+
 pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<Option<T>, StoreError> {
     match fs::read(path) {
-        Ok(bytes) => serde_json::from_slice(&bytes)
-            .map(Some)
-            .map_err(|source| StoreError::Json {
-                path: path.to_path_buf(),
-                source,
-            }),
+        Ok(bytes) => {
+            // Checked before the type, which a newer layout may not match.
+            if let Ok(SchemaOf { schema }) = serde_json::from_slice(&bytes)
+                && schema > STORE_SCHEMA
+            {
+                return Err(StoreError::Newer {
+                    path: path.to_path_buf(),
+                    schema,
+                });
+            }
+            serde_json::from_slice(&bytes)
+                .map(Some)
+                .map_err(|source| StoreError::Json {
+                    path: path.to_path_buf(),
+                    source,
+                })
+        }
         Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
         Err(e) => Err(io_err(path)(e)),
     }
@@ -291,6 +325,9 @@ fn modified_ns(meta: &fs::Metadata) -> Option<u64> {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Status {
+    /// [`STORE_SCHEMA`] of the sweep that wrote it.
+    #[serde(default = "first_schema")]
+    pub schema: u32,
     pub id: String,
     pub state: State,
     pub attempts: Vec<Attempt>,
@@ -306,6 +343,7 @@ pub struct Status {
 impl Status {
     pub fn new(id: &str) -> Status {
         Status {
+            schema: STORE_SCHEMA,
             id: id.to_string(),
             state: State::Pending,
             attempts: Vec::new(),
@@ -379,12 +417,260 @@ impl JobState {
     }
 }
 
-/// The JSON files every finished run holds besides `status.json`.
-const RECORDS: [&str; 2] = ["job.json", "manifest.json"];
+/// `job.json`: what a worker is given (`python_workers/PROTOCOL.md`), and
+/// under `spec` the spec whose hash is the run's id. Paths are relative
+/// to the run directory, so a store can be moved or shared.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct JobFile {
+    pub protocol: u32,
+    pub id: String,
+    pub experiment: String,
+    pub stage: String,
+    /// The worker's environment and method (a variant's `use:`).
+    pub env: Option<String>,
+    pub method: Option<String>,
+    /// The names the experiment file gave them (absent in the first stores).
+    #[serde(default)]
+    pub names: JobNames,
+    pub seed: u64,
+    pub params: crate::config::Params,
+    pub threads: u32,
+    pub device: String,
+    pub gpus: u32,
+    pub memory_mb: Option<u64>,
+    pub time_limit_s: Option<f64>,
+    pub attempt: u32,
+    /// Finished runs this one reads, by their stage.
+    pub needs: BTreeMap<String, Vec<JobNeed>>,
+    pub paths: JobPaths,
+    /// Hashed as it is: kept as JSON, never rebuilt from the fields above.
+    pub spec: Json,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct JobNames {
+    pub env: Option<String>,
+    pub method: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct JobNeed {
+    pub id: String,
+    pub env: Option<String>,
+    pub method: Option<String>,
+    pub seed: u64,
+    pub dir: String,
+    pub artifacts: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct JobPaths {
+    pub events: String,
+    pub artifacts: String,
+}
+
+impl JobFile {
+    /// A run's `job.json`: `Ok(None)` when it has none.
+    pub fn read(store: &Store, id: &str) -> Result<Option<JobFile>, StoreError> {
+        read_json(&store.run_dir(id).join("job.json"))
+    }
+
+    /// A coordinate of the hashed spec (`stage`, `env`, `method`): the
+    /// experiment's own names, which the fields above give as the worker's.
+    pub fn spec_text(&self, key: &str) -> Option<String> {
+        self.spec
+            .get(key)
+            .and_then(Json::as_str)
+            .map(str::to_string)
+    }
+}
+
+/// `manifest.json`: where, how and from what a run's last attempt ran.
+/// The runner writes it at each attempt's end; the report's provenance
+/// table and the audit read it. Fields added after the first stores are
+/// optional, so an older store reads the same.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Manifest {
+    /// [`STORE_SCHEMA`] of the sweep that wrote it.
+    #[serde(default = "first_schema")]
+    pub schema: u32,
+    pub id: String,
+    pub experiment: String,
+    pub attempt: Option<u32>,
+    pub started: Option<String>,
+    pub ended: Option<String>,
+    /// The sweep that ran it: version, command line, git, lock hash, host.
+    pub sweep: crate::provenance::SweepProvenance,
+    pub worker_argv: Vec<String>,
+    /// The worker's `start` event as it sent it (None: it sent none).
+    pub worker: Option<WorkerStart>,
+    pub threads: u32,
+    pub device: String,
+    #[serde(default)]
+    pub gpus: Vec<String>,
+    pub seed: u64,
+    pub executor: Executor,
+}
+
+/// A worker's `start` event: what the audit compares across runs, and the
+/// rest as the worker wrote it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorkerStart {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub python: Option<String>,
+    /// Package name to version, of the worker's environment.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub packages: Option<BTreeMap<String, Json>>,
+    /// The worker program's own description (`source_sha256`: the hash
+    /// it takes of its own files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worker: Option<WorkerSource>,
+    #[serde(flatten)]
+    pub rest: serde_json::Map<String, Json>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorkerSource {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source_sha256: Option<String>,
+    #[serde(flatten)]
+    pub rest: serde_json::Map<String, Json>,
+}
+
+/// Where an attempt ran.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Executor {
+    Local {
+        slot: usize,
+    },
+    Slurm {
+        job_id: String,
+        array_job_id: Option<String>,
+        array_task_id: Option<String>,
+        node: Option<String>,
+        #[serde(default)]
+        restart_count: u32,
+    },
+}
+
+impl Manifest {
+    /// A run's manifest: `Ok(None)` when it has none, `Err` when it does
+    /// not parse or does not match this type (the field and position).
+    pub fn read(store: &Store, id: &str) -> Result<Option<Manifest>, StoreError> {
+        read_json(&store.run_dir(id).join("manifest.json"))
+    }
+}
+
+/// `report/summary.json` as `sweep audit` reads it back: the report's
+/// version and the options it was made with, to recompute it by them.
+#[derive(Debug, Clone, Deserialize)]
+pub struct ReportSummary {
+    /// Absent before version 2 (see `report::analysis::REPORT_VERSION`).
+    #[serde(default = "first_report_version")]
+    pub report_version: u32,
+    pub stage: Option<String>,
+    pub options: ReportOptions,
+    #[serde(default)]
+    pub envs: Vec<ReportEnv>,
+}
+
+fn first_report_version() -> u32 {
+    1
+}
+
+#[derive(Debug, Clone, Deserialize)]
+pub struct ReportEnv {
+    pub env: String,
+    /// The AUC axis this environment's numbers used.
+    pub auc_axis: String,
+}
+
+/// The options a report was made with, in the words of `sweep report`'s
+/// flags (`welch`, `holm`, `final`). Reports before version 3 wrote
+/// `test` and `correction` as display text (`Welch's`, `Holm`) and did
+/// not record `auc_axis`; they read the same, by those words.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReportOptions {
+    pub baseline: String,
+    pub oracle: String,
+    pub oracle_in_family: bool,
+    /// `final`, `auc`, or both.
+    pub metrics: Vec<String>,
+    pub alpha: f64,
+    /// `holm`, `bonferroni` or `none`.
+    #[serde(deserialize_with = "flag_word")]
+    pub correction: String,
+    /// `welch` or `student`.
+    #[serde(deserialize_with = "flag_word")]
+    pub test: String,
+    /// Episodes of the final return.
+    pub last: usize,
+    /// As asked (`auto`, `episode`, `step`); None in reports before
+    /// version 3, whose environments' `auc_axis` say what was used.
+    #[serde(default)]
+    pub auc_axis: Option<String>,
+    /// How SDs are computed (display text: nothing reads it back).
+    pub sd: String,
+    pub bootstrap_resamples: usize,
+    pub seed: u64,
+    /// `final_model` or `episodes`; None before version 2 (`episodes`).
+    #[serde(default)]
+    pub tac: Option<String>,
+    /// `--per KEY`.
+    #[serde(default)]
+    pub per: Option<String>,
+}
+
+/// A flag's word from itself or from the display text older reports
+/// wrote: `Welch's` is `welch`, `Holm` is `holm`.
+fn flag_word<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+    let text = String::deserialize(d)?;
+    let word = text
+        .split(|c: char| !c.is_ascii_alphanumeric())
+        .next()
+        .unwrap_or_default()
+        .to_ascii_lowercase();
+    match word.as_str() {
+        "welch" | "student" | "holm" | "bonferroni" | "none" => Ok(word),
+        _ => Err(serde::de::Error::custom(format!(
+            "`{text}` is not a test (welch, student) or a correction (holm, bonferroni, none)"
+        ))),
+    }
+}
+
+impl ReportOptions {
+    /// The test in a sentence's words.
+    pub fn test_name(&self) -> &'static str {
+        match self.test.as_str() {
+            "student" => "Student's",
+            _ => "Welch's",
+        }
+    }
+
+    /// The correction in a sentence's words.
+    pub fn correction_name(&self) -> &'static str {
+        match self.correction.as_str() {
+            "holm" => "Holm",
+            "bonferroni" => "Bonferroni",
+            _ => "no",
+        }
+    }
+}
+
+impl ReportSummary {
+    /// The store's `report/summary.json`, if it has one.
+    pub fn read(store: &Store) -> Result<Option<ReportSummary>, StoreError> {
+        read_json(&store.root.join("report/summary.json"))
+    }
+}
 
 /// What `plan.json` holds: enough to read the store without the YAML.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PlanFile {
+    /// [`STORE_SCHEMA`] of the sweep that wrote it.
+    #[serde(default = "first_schema")]
+    pub schema: u32,
     pub experiment: String,
     pub protocol: u32,
     pub sets: Vec<String>,
@@ -463,23 +749,20 @@ impl Store {
             .run_ids()?
             .into_iter()
             .map(|id| {
-                let spec = read_json::<Json>(&self.run_dir(&id).join("job.json"))
-                    .ok()
-                    .flatten()
-                    .and_then(|j| j.get("spec").cloned())
-                    .unwrap_or(Json::Null);
-                let text = |k: &str| spec.get(k).and_then(Json::as_str).map(String::from);
+                let job = JobFile::read(self, &id).ok().flatten();
+                let text = |k: &str| job.as_ref().and_then(|j| j.spec_text(k));
                 PlanEntry {
                     stage: text("stage").unwrap_or_default(),
                     env: text("env"),
                     method: text("method"),
-                    seed: spec.get("seed").and_then(Json::as_u64).unwrap_or(0),
+                    seed: job.as_ref().map_or(0, |j| j.seed),
                     needs: Vec::new(),
                     id,
                 }
             })
             .collect();
         Ok(PlanFile {
+            schema: STORE_SCHEMA,
             experiment: self
                 .root
                 .file_name()
@@ -640,11 +923,11 @@ impl Store {
                 .iter()
                 .all(|(name, out)| out.intact(&dir.join(name)))
             // The run's own records, small and read by the report and the
-            // audit: one that is gone or does not parse makes the run
-            // incomplete, rerun with the damaged one kept under attempts/.
-            && RECORDS
-                .iter()
-                .all(|name| read_json::<Json>(&dir.join(name)).is_ok_and(|v| v.is_some()))
+            // audit: one that is gone or does not match its type makes the
+            // run incomplete, rerun with the damaged one kept under
+            // attempts/.
+            && JobFile::read(self, id).is_ok_and(|j| j.is_some())
+            && Manifest::read(self, id).is_ok_and(|m| m.is_some())
     }
 
     /// One word for where a run stands: done, running, interrupted, failed,
@@ -672,24 +955,13 @@ impl Store {
             if plan_ids.contains(id.as_str()) {
                 continue;
             }
-            let spec: Option<Json> = read_json::<Json>(&self.run_dir(&id).join("job.json"))
-                .ok()
-                .flatten()
-                .and_then(|j| j.get("spec").cloned());
-            let field = |k: &str| {
-                spec.as_ref()
-                    .and_then(|s| s.get(k))
-                    .and_then(|v| v.as_str())
-                    .map(str::to_string)
-            };
+            let job = JobFile::read(self, &id).ok().flatten();
+            let field = |k: &str| job.as_ref().and_then(|j| j.spec_text(k));
             out.push(Superseded {
                 stage: field("stage"),
                 env: field("env"),
                 method: field("method"),
-                seed: spec
-                    .as_ref()
-                    .and_then(|s| s.get("seed"))
-                    .and_then(Json::as_u64),
+                seed: job.as_ref().map(|j| j.seed),
                 state: self.read_status(&id).ok().flatten().map(|s| s.state),
                 id,
             });
@@ -774,10 +1046,8 @@ impl Store {
                 .and_then(|m| m.modified())
                 .ok()
         })?;
-        let old: Json = read_json(&self.run_dir(&newest.id).join("job.json"))
-            .ok()
-            .flatten()?;
-        Some(spec_diff(old.get("spec")?, &job.spec))
+        let old = JobFile::read(self, &newest.id).ok().flatten()?;
+        Some(spec_diff(&old.spec, &job.spec))
     }
 
     /// The `summary` of a run's `done` event, if it has one.

@@ -5,13 +5,15 @@
 //! `events.jsonl` and exits with one of the codes in [`exit`]. Unknown events
 //! are kept and ignored here, so workers can grow without breaking sweep.
 
+use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
-use serde_json::{Value as Json, json};
+use serde_json::Value as Json;
 
 use crate::plan::{Job, PROTOCOL};
+use crate::store;
 
 /// Exit codes with a meaning; anything else is a failed attempt.
 pub mod exit {
@@ -24,43 +26,54 @@ pub mod exit {
     pub const REQUEUE: i32 = 85;
 }
 
-/// The content of `job.json`. Paths are relative to the run directory so a
-/// store can be moved or shared.
-pub fn job_file(job: &Job, experiment: &str, attempt: u32, needs: &[(&Job, String)]) -> Json {
-    let mut by_stage = serde_json::Map::new();
+/// The content of `job.json` for `attempt` of `job`; `needs` pairs each
+/// finished run it reads with that run's directory, relative to its own.
+pub fn job_file(
+    job: &Job,
+    experiment: &str,
+    attempt: u32,
+    needs: &[(&Job, String)],
+) -> store::JobFile {
+    let mut by_stage: BTreeMap<String, Vec<store::JobNeed>> = BTreeMap::new();
     for (dep, dir) in needs {
-        let list = by_stage
+        by_stage
             .entry(dep.stage.clone())
-            .or_insert_with(|| json!([]));
-        list.as_array_mut().expect("array").push(json!({
-            "id": dep.id,
-            "env": dep.worker_env,
-            "method": dep.worker_method,
-            "seed": dep.seed,
-            "dir": dir,
-            "artifacts": format!("{dir}/artifacts"),
-        }));
+            .or_default()
+            .push(store::JobNeed {
+                id: dep.id.clone(),
+                env: dep.worker_env.clone(),
+                method: dep.worker_method.clone(),
+                seed: dep.seed,
+                dir: dir.clone(),
+                artifacts: format!("{dir}/artifacts"),
+            });
     }
-    json!({
-        "protocol": PROTOCOL,
-        "id": job.id,
-        "experiment": experiment,
-        "stage": job.stage,
-        "env": job.worker_env,
-        "method": job.worker_method,
-        "names": {"env": job.env, "method": job.method},
-        "seed": job.seed,
-        "params": job.params,
-        "threads": job.resources.threads,
-        "device": job.device(),
-        "gpus": job.resources.gpus,
-        "memory_mb": job.resources.memory_mb,
-        "time_limit_s": job.resources.time_limit.map(|d| d.as_secs_f64()),
-        "attempt": attempt,
-        "needs": by_stage,
-        "paths": {"events": "events.jsonl", "artifacts": "artifacts"},
-        "spec": job.spec,
-    })
+    store::JobFile {
+        protocol: PROTOCOL,
+        id: job.id.clone(),
+        experiment: experiment.to_string(),
+        stage: job.stage.clone(),
+        env: job.worker_env.clone(),
+        method: job.worker_method.clone(),
+        names: store::JobNames {
+            env: job.env.clone(),
+            method: job.method.clone(),
+        },
+        seed: job.seed,
+        params: job.params.clone(),
+        threads: job.resources.threads,
+        device: job.device().into(),
+        gpus: job.resources.gpus,
+        memory_mb: job.resources.memory_mb,
+        time_limit_s: job.resources.time_limit.map(|d| d.as_secs_f64()),
+        attempt,
+        needs: by_stage,
+        paths: store::JobPaths {
+            events: "events.jsonl".into(),
+            artifacts: "artifacts".into(),
+        },
+        spec: job.spec.clone(),
+    }
 }
 
 /// What sweep acts on while a worker runs.

@@ -290,6 +290,42 @@ fn commits_that_differ_while_the_worker_source_is_the_same_are_flagged_not_faile
     );
 }
 
+#[test]
+fn provenance_no_run_recorded_is_a_warning_and_a_manifest_off_its_schema_fails() {
+    // Every run without a lock hash agrees with every other: that used to
+    // pass as one value, "(none)".
+    let sb = fresh_store();
+    for run in sb.run_dirs() {
+        edit_json(&run.join("manifest.json"), |m| {
+            m["sweep"]["lock_file_sha256"] = Value::Null;
+        });
+    }
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(0), "{checks:#}");
+    let c = check(&checks, "provenance");
+    assert_eq!(c["level"], "warn", "{c:#}");
+    assert!(
+        evidence(c).contains("4 run(s) record no lock-file sha256"),
+        "{c:#}"
+    );
+
+    let run = sb.run_dirs().remove(2);
+    edit_json(&run.join("manifest.json"), |m| {
+        m["threads"] = Value::from("two");
+    });
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(1));
+    let c = check(&checks, "provenance");
+    assert_eq!(c["level"], "fail", "{c:#}");
+    let name = run.file_name().unwrap().to_str().unwrap();
+    let text = evidence(c);
+    assert!(
+        text.lines()
+            .any(|l| l.contains(name) && l.contains("manifest.json") && l.contains("line")),
+        "{c:#}"
+    );
+}
+
 /// A report made before TAC meant the final model's (report version 1, no
 /// `report_version` field) recomputes by its own definition: over the
 /// episodes' logged learned returns (issue 13).

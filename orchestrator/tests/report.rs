@@ -87,7 +87,8 @@ fn a_complete_store_gives_the_scipy_numbers_tables_and_figures() {
     // TAC is the final model's, as the worker logged it (issue 13), not
     // the per-episode learned returns' τ-b.
     close(&r4["tac"]["mean"], (0.5 + 0.25 - 0.125) / 3.0);
-    assert_eq!(s["report_version"], 2);
+    assert_eq!(s["report_version"], 3);
+    assert_eq!(s["options"]["test"], "welch");
     assert_eq!(s["options"]["tac"], "final_model");
     let md = std::fs::read_to_string(sb.store().join("report/report.md")).unwrap();
     assert!(md.contains("under a run's final reward model"), "{md}");

@@ -209,6 +209,35 @@ fn a_damaged_status_is_moved_aside_and_only_that_run_reruns() {
     }
 }
 
+/// A status a later sweep wrote, in a layout this one does not know, is
+/// that sweep's to read: not damage to move aside and rerun.
+#[test]
+fn a_status_from_a_newer_sweep_stops_the_run_and_is_kept() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0, 1]\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    assert_eq!(sb.sweep_run(&["--jobs", "2"]).status.code(), Some(0));
+    let dir = &sb.run_dirs()[0];
+    let mut status = sb.status(dir);
+    status["schema"] = 999.into();
+    let newer = serde_json::to_vec(&status).unwrap();
+    std::fs::write(dir.join("status.json"), &newer).unwrap();
+
+    let out = sb.sweep_run(&["--jobs", "2"]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    assert!(
+        err.contains("written by a newer sweep (store schema 999"),
+        "{err}"
+    );
+    assert!(err.contains("status.json"), "{err}");
+    assert_eq!(std::fs::read(dir.join("status.json")).unwrap(), newer);
+    assert!(!dir.join("attempts").exists(), "moved aside as damaged");
+
+    let st = sb.run(&["status", sb.store().to_str().unwrap()]);
+    assert_eq!(st.status.code(), Some(3), "{}", stdout(&st));
+    assert!(stderr(&st).contains("newer sweep"), "{}", stderr(&st));
+}
+
 #[test]
 fn a_garbled_plan_json_is_rewritten_by_the_next_run() {
     let sb = Sandbox::new();

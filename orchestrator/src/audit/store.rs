@@ -22,7 +22,7 @@ use serde_json::Value as Json;
 use crate::ingest::metrics_parquet_of;
 use crate::plan::short_hash;
 use crate::provenance::sha256_hex;
-use crate::store::{PlanEntry, PlanFile, State, Store, StoreError, read_json};
+use crate::store::{PlanEntry, PlanFile, State, Store, StoreError};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -182,8 +182,16 @@ fn identity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
     let mut c = Check::new("identity");
     let mut checked = 0;
     for job in &plan.jobs {
-        let path = store.run_dir(&job.id).join("job.json");
-        let Some(spec) = read_json::<Json>(&path)?.and_then(|j| j.get("spec").cloned()) else {
+        let file = match crate::store::JobFile::read(store, &job.id) {
+            Ok(file) => file,
+            // Off its type: named here, and by `sweep status` as damaged.
+            Err(e @ crate::store::StoreError::Json { .. }) => {
+                c.note(Level::Fail, format!("{}: {e}", job.id));
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        let Some(spec) = file.map(|f| f.spec) else {
             if store
                 .read_status(&job.id)
                 .or_else(crate::store::no_damage)?
@@ -210,18 +218,23 @@ fn identity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
     Ok(c)
 }
 
-/// The values of one provenance field across the runs of a stage.
+/// The values of one provenance field across the runs of a stage (None:
+/// the run's manifest does not record it).
 #[derive(Default)]
-struct Seen(BTreeMap<String, Vec<String>>);
+struct Seen(BTreeMap<Option<String>, Vec<String>>);
 
 impl Seen {
-    fn add(&mut self, value: String, run: &str) {
+    fn add(&mut self, value: Option<String>, run: &str) {
         self.0.entry(value).or_default().push(run.to_string());
     }
 
+    /// Fails (or warns, per `level`) where runs differ; warns wherever a
+    /// run does not record the field at all, even if no run does: a
+    /// provenance nobody recorded cannot pass as one that agrees.
     fn report(&self, c: &mut Check, stage: &str, what: &str, level: Level) {
         if self.0.len() > 1 {
             for (value, runs) in &self.0 {
+                let value = value.as_deref().unwrap_or("not recorded");
                 c.note(
                     level,
                     format!(
@@ -231,6 +244,16 @@ impl Seen {
                     ),
                 );
             }
+        }
+        if let Some(runs) = self.0.get(&None) {
+            c.note(
+                Level::Warn,
+                format!(
+                    "stage {stage}: {} run(s) record no {what}, e.g. {}: theirs cannot be compared",
+                    runs.len(),
+                    runs[0]
+                ),
+            );
         }
     }
 }
@@ -252,38 +275,55 @@ fn provenance(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
         );
         let mut dirty = Seen::default();
         for job in jobs {
-            let Some(m) = read_json::<Json>(&store.run_dir(&job.id).join("manifest.json"))? else {
-                if store
-                    .read_status(&job.id)
-                    .or_else(crate::store::no_damage)?
-                    .is_some()
-                {
-                    c.note(Level::Fail, format!("{}: no manifest.json", job.id));
+            let m = match crate::store::Manifest::read(store, &job.id) {
+                Ok(Some(m)) => m,
+                Ok(None) => {
+                    if store
+                        .read_status(&job.id)
+                        .or_else(crate::store::no_damage)?
+                        .is_some()
+                    {
+                        c.note(Level::Fail, format!("{}: no manifest.json", job.id));
+                    }
+                    continue;
                 }
-                continue;
+                Err(e) => {
+                    c.note(Level::Fail, format!("{}: {e}", job.id));
+                    continue;
+                }
             };
-            let text = |v: &Json| match v {
-                Json::Null => "(none)".to_string(),
-                Json::String(s) => s.clone(),
-                other => other.to_string(),
-            };
-            let git = &m["sweep"]["git"];
-            let commit = text(&git["commit"]);
-            if git["dirty"] == true {
-                let diff = text(&git["diff_sha256"]);
-                let tree = format!("{commit} with uncommitted changes (diff sha256 {diff})");
-                dirty.add(tree.clone(), &job.id);
-                commits.add(tree, &job.id);
-            } else {
-                commits.add(commit.clone(), &job.id);
+            let commit = m.sweep.git.as_ref().map(|g| g.commit.clone());
+            match &m.sweep.git {
+                Some(git) if git.dirty => {
+                    let diff = git.diff_sha256.as_deref().unwrap_or("not recorded");
+                    let tree = format!(
+                        "{} with uncommitted changes (diff sha256 {diff})",
+                        git.commit
+                    );
+                    dirty.add(Some(tree.clone()), &job.id);
+                    commits.add(Some(tree), &job.id);
+                }
+                _ => commits.add(commit.clone(), &job.id),
             }
-            commits_seen.insert(commit);
-            locks.add(text(&m["sweep"]["lock_file_sha256"]), &job.id);
-            packages.add(text(&m["worker"]["packages"]), &job.id);
-            sources.add(text(&m["worker"]["worker"]["source_sha256"]), &job.id);
-            threads.add(text(&m["threads"]), &job.id);
+            commits_seen.insert(commit.unwrap_or_else(|| "not recorded".into()));
+            locks.add(m.sweep.lock_file_sha256.clone(), &job.id);
+            let worker = m.worker.as_ref();
+            packages.add(
+                worker
+                    .and_then(|w| w.packages.as_ref())
+                    .map(|p| serde_json::to_string(p).expect("json")),
+                &job.id,
+            );
+            sources.add(
+                worker
+                    .and_then(|w| w.worker.as_ref())
+                    .and_then(|w| w.source_sha256.clone()),
+                &job.id,
+            );
+            threads.add(Some(m.threads.to_string()), &job.id);
         }
         for (tree, runs) in &dirty.0 {
+            let tree = tree.as_deref().unwrap_or_default();
             c.note(
                 Level::Warn,
                 format!(
@@ -295,7 +335,7 @@ fn provenance(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
         }
         // Runs of several commits whose workers loaded the same source (the
         // hash the worker takes of its own files) are flagged, not failed.
-        let same_source = sources.0.len() == 1 && !sources.0.contains_key("(none)");
+        let same_source = sources.0.len() == 1 && !sources.0.contains_key(&None);
         if commits.0.len() > 1 && same_source {
             c.note(
                 Level::Warn,
@@ -393,9 +433,13 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
         let Some(summary) = store.done_summary(&job.id) else {
             continue;
         };
-        let spec =
-            read_json::<Json>(&store.run_dir(&job.id).join("job.json"))?.unwrap_or(Json::Null);
-        let params = &spec["spec"]["params"];
+        // One that does not read fails the identity check above.
+        let spec = match crate::store::JobFile::read(store, &job.id) {
+            Ok(file) => file.map_or(Json::Null, |f| f.spec),
+            Err(crate::store::StoreError::Json { .. }) => Json::Null,
+            Err(e) => return Err(e),
+        };
+        let params = &spec["params"];
         let setting = |key: &str| match &params["sac"][key] {
             Json::Null => params[key].clone(),
             v => v.clone(),
@@ -458,22 +502,20 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
                 .push(format!("stage {stage}, {env}: every method {budget}"));
         }
     }
-    if let Some(report) = read_json::<Json>(&store.root.join("report/summary.json"))? {
-        let o = &report["options"];
+    // A report that does not read is the recompute check's to fail.
+    if let Ok(Some(report)) = crate::store::ReportSummary::read(store) {
+        let o = &report.options;
         c.evidence.push(format!(
             "report: {} test, {} correction over the comparisons with {}{}, final return over the last {} episodes",
-            o["test"].as_str().unwrap_or("?"),
-            o["correction"].as_str().unwrap_or("?"),
-            o["baseline"].as_str().unwrap_or("?"),
-            if o["oracle_in_family"] == true { " (the oracle's included)" } else { "" },
-            o["last"]
+            o.test_name(),
+            o.correction_name(),
+            o.baseline,
+            if o.oracle_in_family { " (the oracle's included)" } else { "" },
+            o.last
         ));
-        for env in report["envs"].as_array().into_iter().flatten() {
-            c.evidence.push(format!(
-                "report: {} AUC over {}s",
-                env["env"].as_str().unwrap_or("?"),
-                env["auc_axis"].as_str().unwrap_or("?")
-            ));
+        for env in &report.envs {
+            c.evidence
+                .push(format!("report: {} AUC over {}s", env.env, env.auc_axis));
         }
     }
     Ok(c)

@@ -116,61 +116,68 @@ fn recompute(st: &store::Store, out: &Path) -> Result<store_audit::Check, Error>
             .push("no report in the store (STORE/report/summary.json) to recompute".into());
         return Ok(c);
     };
-    let o = &stored["options"];
-    let text = |v: &Value| v.as_str().unwrap_or_default().to_string();
-    let metrics: Vec<String> = o["metrics"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .map(text)
-        .collect();
-    let axes: std::collections::BTreeSet<String> = stored["envs"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .map(|e| text(&e["auc_axis"]))
-        .collect();
+    let summary: store::ReportSummary = match serde_json::from_value(stored.clone()) {
+        Ok(summary) => summary,
+        Err(e) => {
+            c.note(
+                store_audit::Level::Fail,
+                format!(
+                    "{}: its options cannot be read back ({e}), so it cannot be recomputed",
+                    path.display()
+                ),
+            );
+            return Ok(c);
+        }
+    };
+    let o = &summary.options;
+    let axes: std::collections::BTreeSet<&str> =
+        summary.envs.iter().map(|e| e.auc_axis.as_str()).collect();
     let scratch = out.join("recompute");
     let args = crate::cli::ReportArgs {
         store_pos: Some(st.root.clone()),
         store: None,
-        baseline: text(&o["baseline"]),
-        oracle: text(&o["oracle"]),
-        oracle_in_family: o["oracle_in_family"].as_bool().unwrap_or(false),
-        metric: match metrics.as_slice() {
+        baseline: o.baseline.clone(),
+        oracle: o.oracle.clone(),
+        oracle_in_family: o.oracle_in_family,
+        metric: match o.metrics.as_slice() {
             [m] => m.clone(),
             _ => "both".into(),
         },
-        alpha: o["alpha"].as_f64().unwrap_or(0.05),
-        correction: text(&o["correction"]).to_lowercase(),
-        test: if text(&o["test"]).starts_with("Student") {
-            "student"
-        } else {
-            "welch"
-        }
-        .into(),
-        last: o["last"].as_u64().unwrap_or(100) as usize,
-        auc_axis: if axes.len() == 1 {
-            axes.into_iter().next().unwrap()
-        } else {
-            "auto".into()
+        alpha: o.alpha,
+        correction: o.correction.clone(),
+        test: o.test.clone(),
+        last: o.last,
+        // Reports before version 3 did not record the axis asked for: the
+        // one every environment used, else `auto`, gives the same numbers.
+        auc_axis: match (&o.auc_axis, axes.len()) {
+            (Some(asked), _) => asked.clone(),
+            (None, 1) => axes.into_iter().next().unwrap_or("auto").to_string(),
+            (None, _) => "auto".into(),
         },
-        stage: stored["stage"].as_str().map(str::to_string),
+        stage: summary.stage.clone(),
         out: Some(scratch.clone()),
         format: "json".into(),
         no_figures: true,
         no_band: false,
         smooth: 10,
-        bootstrap: o["bootstrap_resamples"].as_u64().unwrap_or(10_000) as usize,
-        seed: o["seed"].as_u64().unwrap_or(0),
-        per: o["per"].as_str().map(str::to_string),
+        bootstrap: o.bootstrap_resamples,
+        seed: o.seed,
+        per: o.per.clone(),
         quiet: true,
         // A store's report is recomputed by the definitions it was made with.
-        tac: match crate::report::analysis::TacDefinition::of_version(
-            stored["report_version"].as_u64().unwrap_or(1) as u32,
-        ) {
-            crate::report::analysis::TacDefinition::FinalModel => crate::cli::TacArg::FinalModel,
-            crate::report::analysis::TacDefinition::Episodes => crate::cli::TacArg::Episodes,
+        tac: match o.tac.as_deref() {
+            Some("episodes") => crate::cli::TacArg::Episodes,
+            Some(_) => crate::cli::TacArg::FinalModel,
+            None => {
+                match crate::report::analysis::TacDefinition::of_version(summary.report_version) {
+                    crate::report::analysis::TacDefinition::FinalModel => {
+                        crate::cli::TacArg::FinalModel
+                    }
+                    crate::report::analysis::TacDefinition::Episodes => {
+                        crate::cli::TacArg::Episodes
+                    }
+                }
+            }
         },
     };
     super::report(args)?;
@@ -195,7 +202,12 @@ fn compare(at: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec
     match (a, b) {
         (Value::Object(x), Value::Object(y)) => {
             for (k, va) in x {
-                if k == "sweep_active" {
+                // What was computed, not how it was asked for: the options
+                // were read back above (an older report words them
+                // otherwise), and the version is this sweep's.
+                if at.is_empty()
+                    && ["sweep_active", "options", "report_version"].contains(&k.as_str())
+                {
                     continue;
                 }
                 compare(

@@ -80,6 +80,7 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
         false,
     )?;
     let plan_file = PlanFile {
+        schema: crate::store::STORE_SCHEMA,
         experiment: exp.name.clone(),
         protocol: PROTOCOL,
         sets: exp.sets.clone(),

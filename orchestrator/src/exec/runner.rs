@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use serde_json::json;
 use tokio::sync::{mpsc, watch};
 
 use super::process::{self, Exit};
@@ -729,30 +728,35 @@ fn write_manifest(
     slot: &Slot,
 ) -> Result<(), StoreError> {
     let attempt = status.attempts.last();
-    let manifest = json!({
-        "id": job.id,
-        "experiment": ctx.experiment,
-        "attempt": attempt.map(|a| a.number),
-        "started": attempt.map(|a| a.started.clone()),
-        "ended": attempt.and_then(|a| a.ended.clone()),
-        "sweep": &ctx.provenance,
-        "worker_argv": ctx.argv,
-        "worker": tail.start.clone(),
-        "threads": job.resources.threads,
-        "device": job.device(),
-        "gpus": slot.gpus,
-        "seed": job.seed,
-        "executor": match &ctx.placement {
-            Placement::Local => json!({"kind": "local", "slot": slot.index}),
-            Placement::Slurm(task) => json!({
-                "kind": "slurm",
-                "job_id": task.job_id,
-                "array_job_id": task.array_job_id,
-                "array_task_id": task.array_task_id,
-                "node": task.node,
-                "restart_count": task.restart_count,
-            }),
+    let manifest = store::Manifest {
+        schema: crate::store::STORE_SCHEMA,
+        id: job.id.clone(),
+        experiment: ctx.experiment.clone(),
+        attempt: attempt.map(|a| a.number),
+        started: attempt.map(|a| a.started.clone()),
+        ended: attempt.and_then(|a| a.ended.clone()),
+        sweep: ctx.provenance.clone(),
+        worker_argv: ctx.argv.clone(),
+        // A start event that is not an object (a worker's mistake) is
+        // recorded as none rather than failing the run over provenance.
+        worker: tail
+            .start
+            .clone()
+            .and_then(|start| serde_json::from_value(start).ok()),
+        threads: job.resources.threads,
+        device: job.device().into(),
+        gpus: slot.gpus.clone(),
+        seed: job.seed,
+        executor: match &ctx.placement {
+            Placement::Local => store::Executor::Local { slot: slot.index },
+            Placement::Slurm(task) => store::Executor::Slurm {
+                job_id: task.job_id.clone(),
+                array_job_id: task.array_job_id.clone(),
+                array_task_id: task.array_task_id.clone(),
+                node: task.node.clone(),
+                restart_count: task.restart_count,
+            },
         },
-    });
+    };
     store::write_json(&run_dir.join("manifest.json"), &manifest, false)
 }

@@ -53,7 +53,9 @@ pub enum TacDefinition {
 /// The version of what `summary.json` means; `sweep audit` recomputes an
 /// older store's report by that store's definitions.
 /// 1: TAC over the episodes' logged learned returns. 2: the final model's.
-pub const REPORT_VERSION: u32 = 2;
+/// 3: the options are recorded in the flags' words (`welch`, not
+/// `Welch's`), with the AUC axis asked for.
+pub const REPORT_VERSION: u32 = 3;
 
 impl TacDefinition {
     /// The definition a report of `version` used.

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use polars::prelude::*;
 use serde_json::Value as Json;
 
-use crate::store::{PlanEntry, Store, StoreError, Superseded, read_json};
+use crate::store::{PlanEntry, Store, StoreError, Superseded};
 
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
@@ -136,12 +136,16 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
                     (m, None) => m.clone().unwrap_or_default(),
                 }
             });
-        let dir = store.run_dir(&job.id);
-        let spec: Option<Json> = read_json(&dir.join("job.json")).ok().flatten();
-        if condition == "done"
-            && let Some(m) = read_json::<Json>(&dir.join("manifest.json")).ok().flatten()
-        {
-            provenance.add(&m);
+        let spec = crate::store::JobFile::read(store, &job.id).ok().flatten();
+        if condition == "done" {
+            // A manifest that does not match its type counts as unknown
+            // provenance here; `sweep audit` names it.
+            provenance.add(
+                crate::store::Manifest::read(store, &job.id)
+                    .ok()
+                    .flatten()
+                    .as_ref(),
+            );
         }
         runs.push(Run {
             id: job.id.clone(),
@@ -152,16 +156,8 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
             failure,
             episodes: Vec::new(),
             final_tac: None,
-            worker_method: spec
-                .as_ref()
-                .and_then(|s| s.get("method"))
-                .and_then(Json::as_str)
-                .map(str::to_string),
-            params: spec
-                .as_ref()
-                .and_then(|s| s.get("params"))
-                .cloned()
-                .unwrap_or(Json::Null),
+            worker_method: spec.as_ref().and_then(|s| s.method.clone()),
+            params: spec.map_or(Json::Null, |s| Json::Object(s.params)),
         });
     }
     read_curves(store, &mut runs)?;
@@ -315,45 +311,44 @@ fn add_rows(
 }
 
 impl Provenance {
-    fn add(&mut self, m: &Json) {
-        let s = |v: Option<&Json>| v.and_then(Json::as_str).map(str::to_string);
-        let sweep = m.get("sweep");
-        let git = sweep.and_then(|s| s.get("git"));
-        let commit = s(git.and_then(|g| g.get("commit"))).unwrap_or_else(|| "unknown".into());
-        let dirty = git.and_then(|g| g.get("dirty")).and_then(Json::as_bool) == Some(true);
-        let short: String = commit.chars().take(12).collect();
+    fn add(&mut self, m: Option<&crate::store::Manifest>) {
+        let unknown = || "unknown".to_string();
+        let git = m.and_then(|m| m.sweep.git.as_ref());
+        let commit: String = git
+            .map(|g| g.commit.chars().take(12).collect())
+            .unwrap_or_else(unknown);
+        let dirty = git.is_some_and(|g| g.dirty);
         *self
             .commits
             .entry(if dirty {
-                format!("{short}-dirty")
+                format!("{commit}-dirty")
             } else {
-                short
+                commit
             })
             .or_default() += 1;
-        let lock =
-            s(sweep.and_then(|s| s.get("lock_file_sha256"))).unwrap_or_else(|| "unknown".into());
+        let lock = m
+            .and_then(|m| m.sweep.lock_file_sha256.as_ref())
+            .map(|h| h.chars().take(12).collect())
+            .unwrap_or_else(unknown);
+        *self.lock_hashes.entry(lock).or_default() += 1;
+        let Some(m) = m else {
+            return;
+        };
         *self
-            .lock_hashes
-            .entry(lock.chars().take(12).collect())
+            .sweep_versions
+            .entry(m.sweep.sweep_version.clone())
             .or_default() += 1;
-        if let Some(v) = s(sweep.and_then(|s| s.get("sweep_version"))) {
-            *self.sweep_versions.entry(v).or_default() += 1;
-        }
-        if let Some(h) = s(sweep.and_then(|s| s.get("host"))) {
-            *self.hosts.entry(h).or_default() += 1;
-        }
-        if let Some(t) = m.get("threads").and_then(Json::as_u64) {
-            *self.threads.entry(t.to_string()).or_default() += 1;
-        }
-        let worker = m.get("worker");
-        if let Some(py) = s(worker.and_then(|w| w.get("python"))) {
+        *self.hosts.entry(m.sweep.host.clone()).or_default() += 1;
+        *self.threads.entry(m.threads.to_string()).or_default() += 1;
+        let Some(worker) = &m.worker else {
+            return;
+        };
+        if let Some(py) = &worker.python {
             *self.packages.entry(format!("python {py}")).or_default() += 1;
         }
-        if let Some(Json::Object(pkgs)) = worker.and_then(|w| w.get("packages")) {
-            for (name, version) in pkgs {
-                if let Some(v) = version.as_str() {
-                    *self.packages.entry(format!("{name} {v}")).or_default() += 1;
-                }
+        for (name, version) in worker.packages.iter().flatten() {
+            if let Some(v) = version.as_str() {
+                *self.packages.entry(format!("{name} {v}")).or_default() += 1;
             }
         }
     }
@@ -611,14 +606,31 @@ mod tests {
                 );
                 // A finished run holds its records (the store counts it
                 // incomplete without them).
-                for name in ["job.json", "manifest.json"] {
-                    store::write_json(&run_dir.join(name), &json!({"id": job.id}), false).unwrap();
-                }
+                let job_file = crate::worker::job_file(&job, "batches", 1, &[]);
+                store::write_json(&run_dir.join("job.json"), &job_file, false).unwrap();
+                let manifest = store::Manifest {
+                    schema: crate::store::STORE_SCHEMA,
+                    id: job.id.clone(),
+                    experiment: "batches".into(),
+                    attempt: Some(1),
+                    started: None,
+                    ended: None,
+                    sweep: crate::provenance::SweepProvenance::gather(None, None, &[]),
+                    worker_argv: vec![],
+                    worker: None,
+                    threads: 1,
+                    device: "cpu".into(),
+                    gpus: vec![],
+                    seed: job.seed,
+                    executor: store::Executor::Local { slot: 0 },
+                };
+                store::write_json(&run_dir.join("manifest.json"), &manifest, false).unwrap();
             }
             store::write_json(&run_dir.join("status.json"), &status, false).unwrap();
             entries.push(PlanEntry::of(&job));
         }
         let plan = PlanFile {
+            schema: crate::store::STORE_SCHEMA,
             experiment: "batches".into(),
             protocol: 1,
             sets: vec![],

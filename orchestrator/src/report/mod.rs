@@ -121,21 +121,7 @@ fn summary_json(loaded: &Loaded, analysis: &Analysis, opts: &Options) -> serde_j
         "experiment": loaded.experiment,
         "stage": loaded.stage,
         "sweep_active": loaded.sweep_active,
-        "options": {
-            "baseline": opts.baseline,
-            "oracle": opts.oracle,
-            "oracle_in_family": opts.oracle_in_family,
-            "metrics": opts.metrics,
-            "alpha": opts.alpha,
-            "correction": opts.correction.name(),
-            "test": tables::test_name(opts),
-            "last": opts.last,
-            "sd": "sample (ddof = 1)",
-            "bootstrap_resamples": opts.bootstrap_resamples,
-            "seed": opts.seed,
-            "tac": opts.tac,
-            "per": opts.per,
-        },
+        "options": options_record(opts),
         "envs": analysis.envs,
         "ablations": analysis.ablations,
         "failed": analysis.failed,
@@ -149,6 +135,56 @@ fn summary_json(loaded: &Loaded, analysis: &Analysis, opts: &Options) -> serde_j
             "threads": loaded.provenance.threads,
         },
     })
+}
+
+/// The options as `summary.json` records them: the words of the flags
+/// that made the report, which `sweep audit` recomputes it with.
+fn options_record(opts: &Options) -> crate::store::ReportOptions {
+    crate::store::ReportOptions {
+        baseline: opts.baseline.clone(),
+        oracle: opts.oracle.clone(),
+        oracle_in_family: opts.oracle_in_family,
+        metrics: opts
+            .metrics
+            .iter()
+            .map(|m| match m {
+                Metric::Final => "final".into(),
+                Metric::Auc => "auc".into(),
+            })
+            .collect(),
+        alpha: opts.alpha,
+        correction: match opts.correction {
+            stats::Correction::Holm => "holm",
+            stats::Correction::Bonferroni => "bonferroni",
+            stats::Correction::None => "none",
+        }
+        .into(),
+        test: match opts.test {
+            stats::Variance::Unequal => "welch",
+            stats::Variance::Pooled => "student",
+        }
+        .into(),
+        last: opts.last,
+        auc_axis: Some(
+            match opts.auc_axis {
+                AucAxis::Auto => "auto",
+                AucAxis::Episode => "episode",
+                AucAxis::Step => "step",
+            }
+            .into(),
+        ),
+        sd: "sample (ddof = 1)".into(),
+        bootstrap_resamples: opts.bootstrap_resamples,
+        seed: opts.seed,
+        tac: Some(
+            match opts.tac {
+                analysis::TacDefinition::FinalModel => "final_model",
+                analysis::TacDefinition::Episodes => "episodes",
+            }
+            .into(),
+        ),
+        per: opts.per.clone(),
+    }
 }
 
 fn methods_paragraph(analysis: &Analysis, opts: &Options) -> String {
