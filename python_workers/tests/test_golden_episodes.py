@@ -8,8 +8,16 @@ run's per-episode true and learned returns, feedback counts, queries,
 reward updates and final parameter hash must equal the values recorded
 in `golden_episodes.json`.
 
-The values were recorded at commit 43004e4 (before the baselines fixes),
-SB3 backend, with
+The same seed and thread count give the same run on one kind of CPU, not
+across kinds: torch's matrix multiplies and vector kernels are chosen by
+the CPU (AVX-512 or AVX2, Intel's or AMD's), and a last-bit difference in
+one update grows into another run. So the values are kept per CPU kind
+(`cpu_kind()`: vendor and torch's CPU capability), and a machine of a kind
+with no values skips these tests, naming its kind. The values of the first
+kind (the Xeon VM) were recorded at commit 43004e4 (before the baselines
+fixes), SB3 backend, and carry the fixes' history below; a later kind's
+were recorded once, at the commit its `recorded_at` names, with the fixes
+undone as below, with
 
     cd python_workers && OMP_NUM_THREADS=1 PYTHONPATH=. python tests/test_golden_episodes.py --record
 
@@ -180,9 +188,43 @@ def run_all(root: Path, names: list[str], fixes_off: bool = True) -> dict:
     return results
 
 
+# The kind whose values carry the history of the fixes (FIXES_OFF, REPINNED).
+FIRST_KIND = "GenuineIntel AVX512"
+
+
+def cpuinfo(key: str) -> str:
+    """The first `key` line of /proc/cpuinfo ("unknown" where there is none)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.split(":", 1)[0].strip() == key:
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown"
+
+
+def cpu_kind() -> str:
+    """What decides this machine's float results: the CPU vendor and the
+    vector instructions torch's kernels use here."""
+    import torch
+
+    return f"{cpuinfo('vendor_id')} {torch.backends.cpu.get_cpu_capability()}"
+
+
+def golden_runs_for_shape() -> dict:
+    """The golden runs of this CPU's kind, else of the first: for what does
+    not depend on the CPU (the episodes' steps and lengths, the queries)."""
+    kinds = json.loads(GOLDEN.read_text())["cpus"]
+    return kinds.get(cpu_kind(), kinds[FIRST_KIND])["runs"]
+
+
 @pytest.fixture(scope="module")
 def golden() -> dict:
-    return json.loads(GOLDEN.read_text())
+    kinds = json.loads(GOLDEN.read_text())["cpus"]
+    kind = cpu_kind()
+    if kind not in kinds:
+        pytest.skip(f"no golden runs recorded on a `{kind}` CPU (recorded: {', '.join(kinds)}); record them with --record")
+    return kinds[kind]
 
 
 @pytest.fixture(scope="module")
@@ -193,10 +235,16 @@ def collect_dir(tmp_path_factory) -> Path:
     return run_dir
 
 
-def test_only_the_named_runs_were_pinned_again(golden):
-    again = {name for name, run in golden["runs"].items() if run["recorded_at"] != "43004e4"}
+def test_only_the_named_runs_were_pinned_again():
+    kinds = json.loads(GOLDEN.read_text())["cpus"]
+    first = kinds[FIRST_KIND]["runs"]
+    again = {name for name, run in first.items() if run["recorded_at"] != "43004e4"}
     assert again == set(REPINNED)
-    assert set(golden["runs"]) == set(JOBS)
+    for kind, values in kinds.items():
+        assert set(values["runs"]) == set(JOBS), kind
+        if kind != FIRST_KIND:
+            # Recorded in one go, after every fix: one commit for all.
+            assert len({run["recorded_at"] for run in values["runs"].values()}) == 1, kind
 
 
 @pytest.mark.parametrize("name", list(JOBS))
@@ -223,13 +271,15 @@ def record(names: list[str]) -> None:
     changed = sp.run(["git", "status", "--porcelain", "--", "../sweep_workers"], capture_output=True, text=True, cwd=HERE).stdout
     if changed.strip():
         commit += " + uncommitted changes (the fix commit after it)"
-    data = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {"runs": {}}
+    data = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {"cpus": {}}
+    kind = cpu_kind()
+    mine = data["cpus"].setdefault(kind, {"machine": cpuinfo("model name"), "runs": {}})
     with tempfile.TemporaryDirectory() as root:
         results = run_all(Path(root), names)
     for name, values in results.items():
         if name in names:
-            data["runs"][name] = {"recorded_at": commit, "params": JOBS[name][3], "observed": values}
-    data["runs"] = {k: data["runs"][k] for k in JOBS if k in data["runs"]}
+            mine["runs"][name] = {"recorded_at": commit, "params": JOBS[name][3], "observed": values}
+    mine["runs"] = {k: mine["runs"][k] for k in JOBS if k in mine["runs"]}
     GOLDEN.write_text(json.dumps(data, indent=1) + "\n")
 
 

@@ -24,7 +24,7 @@ from sweep_workers.replay import OnlineReplayBuffer, StateEntropy
 from sweep_workers.sac import SacParams, make_sac
 from sweep_workers.sac_backend import parameters_sha256, wrap
 from sweep_workers.sac_lean import LeanNets, LeanSAC, Stack
-from test_golden_episodes import GOLDEN, JOBS as GOLDEN_JOBS, job_spec, observed, run_worker
+from test_golden_episodes import JOBS as GOLDEN_JOBS, golden_runs_for_shape, job_spec, observed, run_worker
 
 TINY = {"learning_starts": 30, "batch_size": 8, "buffer_size": 200, "net_arch": [8, 8], "backend": "lean"}
 ENV = "inverted_double_pendulum"  # 9-dim observations, 1-dim actions
@@ -506,7 +506,7 @@ def lean_collect(tmp_path_factory):
 @pytest.mark.parametrize("name", list(GOLDEN_JOBS))
 def test_every_method_runs_on_the_lean_backend(name, lean_collect, tmp_path):
     collect_dir, collect_events = lean_collect
-    pinned = json.loads(GOLDEN.read_text())["runs"][name]["observed"]
+    pinned = golden_runs_for_shape()[name]["observed"]
     if name == "collect":
         events = collect_events
     else:
