@@ -77,9 +77,14 @@ class SacParams:
     """Wall seconds between checkpoints (0: only when asked to stop); see `checkpoint.py`."""
 
     def gradient_updates(self) -> int:
-        """How many gradient updates a run of `total_steps` makes."""
-        rounds = max(0, self.total_steps - self.learning_starts) // self.train_freq
-        return rounds * self.gradient_steps
+        """How many gradient updates a run of `total_steps` makes, as SB3's
+        `learn` counts them (stable_baselines3/common/off_policy_algorithm.py):
+        rounds of `train_freq` steps, the last one finished past
+        `total_steps`, and an update after each round that ends past
+        `learning_starts`; `gradient_steps: -1` is a round's steps."""
+        rounds = -(-self.total_steps // self.train_freq)  # ceiling
+        updating = max(0, rounds - self.learning_starts // self.train_freq)
+        return updating * (self.gradient_steps if self.gradient_steps > 0 else self.train_freq)
 
 
 class _SAC(SAC):

@@ -16,6 +16,12 @@ def test_defaults_and_coercion():
 def test_gradient_updates_counts_rounds():
     p = parse(SacParams, {"total_steps": 600, "learning_starts": 300, "gradient_steps": 2, "train_freq": 2})
     assert p.gradient_updates() == 300
+    # Rounds end at steps 4, 8, 12 (the last past total_steps): all three
+    # past learning_starts, so three updates (by hand from SB3's loop).
+    p = parse(SacParams, {"total_steps": 10, "learning_starts": 3, "train_freq": 4})
+    assert p.gradient_updates() == 3
+    p = parse(SacParams, {"total_steps": 10, "learning_starts": 3, "train_freq": 4, "gradient_steps": -1})
+    assert p.gradient_updates() == 12
 
 
 def test_unknown_key_names_the_known_ones():

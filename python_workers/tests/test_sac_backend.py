@@ -16,10 +16,10 @@ from sweep_workers.sac import SacParams, make_sac
 from sweep_workers.sac_backend import Transition, parameters_sha256, train, wrap
 
 
-def params(backend: str, train_freq: int = 1, gradient_steps: int = 1, total: int = 260) -> SacParams:
+def params(backend: str, train_freq: int = 1, gradient_steps: int = 1, total: int = 260, learning_starts: int = 60) -> SacParams:
     return SacParams(
         total_steps=total,
-        learning_starts=60,
+        learning_starts=learning_starts,
         batch_size=16,
         buffer_size=1000,
         net_arch=[16, 16],
@@ -74,15 +74,16 @@ def same_run(a, b) -> None:
 
 
 @pytest.mark.parametrize("backend", ["sb3", "lean"])
-@pytest.mark.parametrize("train_freq, gradient_steps", [(1, 1), (4, 1), (3, 2), (2, -1)])
+# (8, 1) and (7, -1): neither learning_starts (60) nor total_steps (260) is
+# a multiple of train_freq, where counting rounds goes wrong most easily.
+@pytest.mark.parametrize("train_freq, gradient_steps", [(1, 1), (4, 1), (3, 2), (2, -1), (8, 1), (7, -1)])
 def test_train_is_sb3s_learn(backend, train_freq, gradient_steps):
     p = params(backend, train_freq, gradient_steps)
     (learned, learned_ends), (trained, trained_ends) = by_learn(p), by_train(p)
     same_run(learned, trained)
     assert learned_ends == trained_ends and len(trained_ends) >= 2  # InvertedDoublePendulum falls often early on
-    # SB3 updates after every round past learning_starts: rounds of train_freq steps.
-    rounds = (p.total_steps - p.learning_starts + train_freq - 1) // train_freq
-    assert trained._n_updates == rounds * (gradient_steps if gradient_steps > 0 else train_freq)
+    # SB3's own count (learn, above) is what SacParams predicts.
+    assert learned._n_updates == p.gradient_updates()
 
 
 @pytest.mark.parametrize("backend", ["sb3", "lean"])
