@@ -17,6 +17,7 @@ pub mod catalog;
 pub mod cli;
 pub mod commands;
 pub mod config;
+pub mod engine;
 pub mod exec;
 pub mod explain;
 pub mod ingest;

@@ -86,7 +86,7 @@ fn determinism(
         );
         return Ok(c);
     }
-    let worker = super::run::worker_command(&loaded, true)?;
+    let worker = crate::engine::worker_command(&loaded, true)?;
     let jobs = determinism::sample(st, &loaded.plan, k)?;
     let scratch = out.join("rerun");
     if scratch.exists() {

@@ -80,7 +80,7 @@ impl Error {
 }
 
 /// An experiment file read and planned, with its store and selection.
-pub(crate) struct Loaded {
+pub struct Loaded {
     pub exp: Experiment,
     pub project: Option<Project>,
     pub plan: Plan,

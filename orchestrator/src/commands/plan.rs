@@ -38,7 +38,7 @@ pub fn plan(args: PlanArgs) -> Result<i32, Error> {
         let arrays = scripts::arrays(
             &loaded.exp.name,
             &to_run,
-            &super::run::this_binary()?,
+            &crate::engine::this_binary()?,
             &root,
             &super::run::slurm_options(&args.executor),
         )
