@@ -875,3 +875,18 @@ fn explain_shows_what_the_protocol_picks_and_what_beats_it() {
     assert_eq!(line("train.batch")["layer"], "params");
     assert_eq!(line("sac.batch_size")["layer"], "worker default");
 }
+
+/// A flag that cannot apply is bad input: refused before the store exists.
+#[test]
+fn detach_without_slurm_is_refused_before_anything_is_written() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    let out = sb.sweep_run(&["--detach"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("--detach is for --executor slurm"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!sb.store().exists(), "the store was written");
+}
