@@ -390,6 +390,42 @@ pub enum JobState {
     Failed(String),
 }
 
+/// Where a run stands, as `sweep status` and `sweep report` count it:
+/// derived from its [`State`] (what `status.json` records), its files and
+/// whether a sweep is live; [`JobState`] is what the next sweep does of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Condition {
+    Done,
+    /// A live sweep (or a Slurm task holding its claim) runs it now.
+    Running,
+    /// Started, and stopped before its end; runs again.
+    Interrupted,
+    Failed,
+    Pending,
+    /// Succeeded, but its outputs or records are not as recorded.
+    Incomplete,
+    /// Its `status.json` does not parse.
+    Damaged,
+    /// Waiting in Slurm's queue (`sweep status` asks Slurm).
+    Queued,
+}
+
+impl Condition {
+    pub fn word(self) -> &'static str {
+        match self {
+            Condition::Done => "done",
+            Condition::Running => "running",
+            Condition::Interrupted => "interrupted",
+            Condition::Failed => "failed",
+            Condition::Pending => "pending",
+            Condition::Incomplete => "incomplete",
+            Condition::Damaged => "damaged",
+            Condition::Queued => "queued on Slurm",
+        }
+    }
+}
+
 impl JobState {
     pub fn word(&self) -> &'static str {
         match self {
@@ -930,19 +966,18 @@ impl Store {
             && Manifest::read(self, id).is_ok_and(|m| m.is_some())
     }
 
-    /// One word for where a run stands: done, running, interrupted, failed,
-    /// pending, or incomplete (succeeded, but its outputs are not as
-    /// recorded). `live`: a sweep holds the store's lock.
-    pub fn condition(&self, id: &str, status: Option<&Status>, live: bool) -> &'static str {
+    /// Where a run stands, from its status (read already) and its files.
+    /// `live`: a sweep holds the store's lock.
+    pub fn condition(&self, id: &str, status: Option<&Status>, live: bool) -> Condition {
         match status {
-            None => "pending",
-            Some(s) if self.is_complete(id, s) => "done",
+            None => Condition::Pending,
+            Some(s) if self.is_complete(id, s) => Condition::Done,
             Some(s) => match s.state {
-                State::Running if live => "running",
-                State::Running | State::Interrupted => "interrupted",
-                State::Failed => "failed",
-                State::Pending => "pending",
-                State::Succeeded => "incomplete",
+                State::Running if live => Condition::Running,
+                State::Running | State::Interrupted => Condition::Interrupted,
+                State::Failed => Condition::Failed,
+                State::Pending => Condition::Pending,
+                State::Succeeded => Condition::Incomplete,
             },
         }
     }

@@ -8,7 +8,7 @@ use serde_json::json;
 use super::{EXIT_OK, Error, existing_store};
 use crate::cli::StatusArgs;
 use crate::exec::slurm::{client, records};
-use crate::store::{Store, StoreError};
+use crate::store::{Condition, Store, StoreError};
 
 pub fn status(args: StatusArgs) -> Result<i32, Error> {
     let plan_of = |store: &Store| match store.read_plan() {
@@ -71,7 +71,7 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
     for job in &plan.jobs {
         let status = match store.read_status(&job.id) {
             Err(StoreError::Damaged { path, problem }) => {
-                *counts.entry("damaged").or_default() += 1;
+                *counts.entry(Condition::Damaged.word()).or_default() += 1;
                 damaged.push(json!({"id": job.id, "file": path, "problem": problem}));
                 continue;
             }
@@ -80,21 +80,21 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
         // A run a detached Slurm task works on holds its claim.
         let live = active || store.run_is_claimed(&job.id);
         let mut word = store.condition(&job.id, status.as_ref(), live);
-        if matches!(word, "pending" | "interrupted") {
+        if matches!(word, Condition::Pending | Condition::Interrupted) {
             let waiting = submitted.task_of(&job.id).is_some_and(|(array, index)| {
                 queued
                     .iter()
                     .any(|q| q.array_job_id == array.job_id && q.index == Some(index))
             });
             if waiting {
-                word = "queued on Slurm";
+                word = Condition::Queued;
             }
         }
-        *counts.entry(word).or_default() += 1;
-        if word == "running" {
+        *counts.entry(word.word()).or_default() += 1;
+        if word == Condition::Running {
             running.push(job.id.clone());
         }
-        if word == "failed" {
+        if word == Condition::Failed {
             let s = status.as_ref().expect("failed has a status");
             let last = s.attempts.last();
             failed.push(json!({

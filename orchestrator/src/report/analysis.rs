@@ -217,7 +217,7 @@ pub fn analyze(loaded: &Loaded, opts: &Options) -> Analysis {
     let failed = loaded
         .runs
         .iter()
-        .filter(|r| r.condition == "failed")
+        .filter(|r| r.condition == crate::store::Condition::Failed)
         .map(|r| (r.id.clone(), r.failure.clone().unwrap_or_default()))
         .collect();
     Analysis {
@@ -285,10 +285,11 @@ fn analyze_env(env: &str, runs: &[&Run], opts: &Options) -> EnvReport {
                 ..Counts::default()
             };
             for r in &cell {
+                use crate::store::Condition;
                 match r.condition {
-                    "done" => counts.done += 1,
-                    "failed" => counts.failed += 1,
-                    "running" => counts.running += 1,
+                    Condition::Done => counts.done += 1,
+                    Condition::Failed => counts.failed += 1,
+                    Condition::Running => counts.running += 1,
                     _ => counts.missing += 1,
                 }
             }

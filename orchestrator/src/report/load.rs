@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use polars::prelude::*;
 use serde_json::Value as Json;
 
-use crate::store::{PlanEntry, Store, StoreError, Superseded};
+use crate::store::{Condition, PlanEntry, Store, StoreError, Superseded};
 
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
@@ -40,8 +40,7 @@ pub struct Run {
     pub env: String,
     pub method: String,
     pub seed: u64,
-    /// done, running, interrupted, failed, pending or incomplete.
-    pub condition: &'static str,
+    pub condition: Condition,
     /// Why the last attempt of a failed run ended.
     pub failure: Option<String>,
     /// In episode order; empty unless the run is done.
@@ -56,7 +55,7 @@ pub struct Run {
 
 impl Run {
     pub fn is_done(&self) -> bool {
-        self.condition == "done"
+        self.condition == Condition::Done
     }
 }
 
@@ -118,14 +117,14 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
         };
         // One damaged run is one incomplete run, never a failed report.
         let (status, condition) = match store.read_status(&job.id) {
-            Err(crate::store::StoreError::Damaged { .. }) => (None, "incomplete"),
+            Err(crate::store::StoreError::Damaged { .. }) => (None, Condition::Incomplete),
             other => {
                 let status = other?;
                 let condition = store.condition(&job.id, status.as_ref(), live);
                 (status, condition)
             }
         };
-        let failure = (condition == "failed")
+        let failure = (condition == Condition::Failed)
             .then(|| status.as_ref().and_then(|s| s.last_attempt()))
             .flatten()
             .map(|a| {
@@ -137,7 +136,7 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
                 }
             });
         let spec = crate::store::JobFile::read(store, &job.id).ok().flatten();
-        if condition == "done" {
+        if condition == Condition::Done {
             // A manifest that does not match its type counts as unknown
             // provenance here; `sweep audit` names it.
             provenance.add(
@@ -467,7 +466,7 @@ pub fn per_unit(loaded: Loaded, key: &str) -> Result<Loaded, String> {
             let failures: Vec<String> = u
                 .members
                 .iter()
-                .filter(|r| r.condition == "failed")
+                .filter(|r| r.condition == Condition::Failed)
                 .map(|r| {
                     format!(
                         "seed {} (`{}`): {}",
@@ -508,7 +507,7 @@ pub fn per_unit(loaded: Loaded, key: &str) -> Result<Loaded, String> {
                 env: u.env,
                 method: u.name,
                 seed: i as u64,
-                condition: pending.map_or("done", |r| r.condition),
+                condition: pending.map_or(Condition::Done, |r| r.condition),
                 failure: (!failures.is_empty()).then(|| failures.join("; ")),
                 episodes,
                 final_tac,
@@ -643,7 +642,7 @@ mod tests {
         for (i, run) in loaded.runs.iter().enumerate() {
             assert_eq!(run.id, job(i).id);
             if i == failed {
-                assert_eq!(run.condition, "failed");
+                assert_eq!(run.condition, Condition::Failed);
                 assert!(run.episodes.is_empty() && run.final_tac.is_none());
                 continue;
             }
