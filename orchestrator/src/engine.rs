@@ -190,6 +190,7 @@ impl Executor for SlurmExecutor {
             work.plan,
             &arrays,
             work.already_done,
+            ctx.retries,
             events,
             stop_rx,
         )
@@ -268,7 +269,7 @@ pub fn run(loaded: &Loaded, opts: RunOptions) -> Result<i32, Error> {
     store.check_experiment(&exp.name)?;
     let _lock = StoreLock::acquire(store)?;
     reap_leftovers(store)?;
-    let mut states = store.job_states(plan, false)?;
+    let mut states = store.job_states(plan, false, opts.retries)?;
     if opts.retry_failed {
         for (job, state) in plan.jobs.iter().zip(states.iter_mut()) {
             if let JobState::Failed(why) = state

@@ -372,6 +372,32 @@ impl Status {
     pub fn last_attempt(&self) -> Option<&Attempt> {
         self.attempts.last()
     }
+
+    /// The one retry rule, which the runner (after an attempt), the
+    /// planner (before a sweep) and the Slurm follower (reporting a task)
+    /// all apply, with `retries` from `--retries` else the job's
+    /// `retry.retries`: a failed run is attempted again unless its last
+    /// failure cannot be mended by trying again, or its failed attempts
+    /// since the budget was last reset are more than `retries`.
+    pub fn retry(&self, retries: u32) -> Retry {
+        if let Some(reason) = self.last_deterministic_failure() {
+            return Retry::Never(reason);
+        }
+        match self.failures() {
+            n if n > retries as usize => Retry::Spent(n),
+            _ => Retry::Again,
+        }
+    }
+}
+
+/// What [`Status::retry`] decides of a failed run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Retry {
+    Again,
+    /// A bad spec or a protocol error: the same again, whatever the budget.
+    Never(EndReason),
+    /// This many failed attempts spent the budget.
+    Spent(usize),
 }
 
 /// What a job of the plan needs next, given the store.
@@ -1007,14 +1033,20 @@ impl Store {
     /// The state of every job of `plan`, in plan order. `live` says whether
     /// another sweep drives the store now, so that an unfinished attempt is
     /// running rather than left behind by a sweep that died.
-    pub fn job_states(&self, plan: &Plan, live: bool) -> Result<Vec<JobState>, StoreError> {
+    /// `retries`: `--retries`, where given, for every job.
+    pub fn job_states(
+        &self,
+        plan: &Plan,
+        live: bool,
+        retries: Option<u32>,
+    ) -> Result<Vec<JobState>, StoreError> {
         let ids: Vec<&str> = plan.jobs.iter().map(|j| j.id.as_str()).collect();
         let superseded = self.superseded(&ids)?;
         let mut states = Vec::with_capacity(plan.jobs.len());
         for job in &plan.jobs {
             states.push(match self.read_status(&job.id) {
                 Ok(Some(status)) if live && status.state == State::Running => JobState::Running,
-                Ok(Some(status)) => self.state_of(job, &status),
+                Ok(Some(status)) => self.state_of(job, &status, retries),
                 Ok(None) => match self.changed_fields(job, &superseded) {
                     Some(fields) => JobState::Changed(fields),
                     None => JobState::Pending,
@@ -1028,7 +1060,7 @@ impl Store {
         Ok(states)
     }
 
-    pub fn state_of(&self, job: &Job, status: &Status) -> JobState {
+    pub fn state_of(&self, job: &Job, status: &Status, retries: Option<u32>) -> JobState {
         if self.is_complete(&job.id, status) {
             return JobState::Done;
         }
@@ -1049,22 +1081,16 @@ impl Store {
         if status.state == State::Succeeded {
             return JobState::Rerun("outputs missing or changed since it succeeded".into());
         }
-        match status.last_deterministic_failure() {
-            Some(EndReason::BadSpec) => {
-                return JobState::Failed(format!("{why} (bad job spec: not retried)"));
+        match status.retry(retries.unwrap_or(job.retry.retries)) {
+            Retry::Never(EndReason::BadSpec) => {
+                JobState::Failed(format!("{why} (bad job spec: not retried)"))
             }
-            Some(_) => {
-                return JobState::Failed(format!("{why} (protocol error: not retried)"));
-            }
-            None => {}
-        }
-        let failures = status.failures();
-        if failures > job.retry.retries as usize {
-            return JobState::Failed(format!(
+            Retry::Never(_) => JobState::Failed(format!("{why} (protocol error: not retried)")),
+            Retry::Spent(failures) => JobState::Failed(format!(
                 "{why}; {failures} failed attempts spent the retry budget"
-            ));
+            )),
+            Retry::Again => JobState::Rerun(why),
         }
-        JobState::Rerun(why)
     }
 
     fn changed_fields(&self, job: &Job, superseded: &[Superseded]) -> Option<Vec<String>> {

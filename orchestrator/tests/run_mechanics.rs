@@ -890,3 +890,30 @@ fn detach_without_slurm_is_refused_before_anything_is_written() {
     );
     assert!(!sb.store().exists(), "the store was written");
 }
+
+/// `--retries` is the budget for every decision of a sweep, the planner's
+/// too: a run that spent the file's budget is attempted again while the
+/// flag's budget lasts, then reported spent by that budget.
+#[test]
+fn retries_flag_sets_the_budget_the_planner_reads() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {fail: [0]}\nretry: {retries: 0, backoff: 0}\n{worker}\n");
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(1));
+    let dir = &sb.run_dirs()[0];
+    assert_eq!(sb.status(dir)["attempts"].as_array().unwrap().len(), 1);
+
+    let out = sb.sweep_run(&["--retries", "2"]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(!err.contains("not rerunning"), "{err}");
+    // Failures 1, 2 and 3: the third is more than 2 retries.
+    assert_eq!(sb.status(dir)["attempts"].as_array().unwrap().len(), 3);
+
+    let out = sb.sweep_run(&["--retries", "2"]);
+    let err = stderr(&out);
+    assert!(
+        err.contains("3 failed attempts spent the retry budget"),
+        "{err}"
+    );
+    assert_eq!(sb.status(dir)["attempts"].as_array().unwrap().len(), 3);
+}

@@ -11,7 +11,7 @@ pub fn plan(args: PlanArgs) -> Result<i32, Error> {
     let loaded = load(&args.experiment)?;
     let (plan, store) = (&loaded.plan, &loaded.store);
     store.check_experiment(&loaded.exp.name)?;
-    let states = store.job_states(plan, store.is_locked())?;
+    let states = store.job_states(plan, store.is_locked(), None)?;
     // A set: a plan of 10⁵ jobs made `contains` on a list take minutes.
     let selected: std::collections::HashSet<&str> = plan
         .select(&loaded.only)

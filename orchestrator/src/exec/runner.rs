@@ -15,7 +15,7 @@ use super::{Cancel, RunEvent};
 use crate::plan::Job;
 use crate::provenance::{self, SweepProvenance};
 use crate::store::{
-    self, Attempt, EndReason, JobState, OutputFile, State, Status, Store, StoreError,
+    self, Attempt, EndReason, JobState, OutputFile, Retry, State, Status, Store, StoreError,
 };
 use crate::worker::{self, EventTail, exit};
 
@@ -150,11 +150,11 @@ pub async fn run_job(
         );
         return Ok(Outcome::Succeeded);
     }
-    match ctx.store.state_of(&job, &status) {
+    match ctx.store.state_of(&job, &status, ctx.retries) {
         JobState::Done => return Ok(Outcome::Succeeded),
         // Only a duplicated task gets here: executors never hand over a
-        // run whose retry budget is spent (`--retries` may grant more).
-        JobState::Failed(_) if ctx.retries.is_none() => return Ok(Outcome::Failed),
+        // run whose retry budget is spent.
+        JobState::Failed(_) => return Ok(Outcome::Failed),
         _ => {}
     }
     // A run left `running` belongs to a sweep that died: close its attempt.
@@ -247,7 +247,7 @@ async fn attempts(
         uncommitted,
     } = record;
     let run_dir = ctx.store.run_dir(&job.id);
-    let retries = ctx.retries.unwrap_or(job.retry.retries) as usize;
+    let retries = ctx.retries.unwrap_or(job.retry.retries);
     let needs: Vec<(&Job, String)> = needs.iter().map(|d| (d, format!("../{}", d.id))).collect();
 
     loop {
@@ -299,10 +299,8 @@ async fn attempts(
         *uncommitted = true;
 
         let requeue = reason == EndReason::Preempted && preemptions(status) <= MAX_REQUEUES;
-        let retrying = status.state == State::Failed
-            && !reason.is_deterministic()
-            && status.failures() <= retries
-            || requeue;
+        let retrying =
+            status.state == State::Failed && status.retry(retries) == Retry::Again || requeue;
         let _ = events.send(RunEvent::Finished {
             id: job.id.clone(),
             attempt: number,

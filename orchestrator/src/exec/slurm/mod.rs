@@ -22,7 +22,7 @@ use super::RunEvent;
 use super::local::Summary;
 use super::runner::Context;
 use crate::plan::{Job, Plan};
-use crate::store::{self, EndReason, State, Store, StoreError};
+use crate::store::{self, EndReason, Retry, State, Store, StoreError};
 use crate::worker::EventTail;
 use client::SlurmError;
 use records::{Submitted, SubmittedArray, TaskSpec};
@@ -139,6 +139,8 @@ pub async fn follow(
     plan: &Plan,
     arrays: &[SubmittedArray],
     already_done: usize,
+    // `--retries`, which the tasks apply: said here when they retry.
+    retries: Option<u32>,
     events: mpsc::UnboundedSender<RunEvent>,
     mut stop: tokio::sync::watch::Receiver<bool>,
 ) -> Result<Summary, Error> {
@@ -164,7 +166,7 @@ pub async fn follow(
             };
             let job = by_id[id.as_str()];
             let before = seen.entry(id.clone()).or_default();
-            report_changes(id, i, job, &status, before, &events);
+            report_changes(id, i, job, retries, &status, before, &events);
             if status.state == State::Running {
                 let tail = tails.entry(id.clone()).or_default();
                 if tail.poll(&store.run_dir(id).join("events.jsonl"))
@@ -208,7 +210,15 @@ pub async fn follow(
             store.read_status(&id).or_else(store::no_damage)?,
         ) {
             let before = seen.entry(id.clone()).or_default();
-            report_changes(&id, i, by_id[id.as_str()], &status, before, &events);
+            report_changes(
+                &id,
+                i,
+                by_id[id.as_str()],
+                retries,
+                &status,
+                before,
+                &events,
+            );
         }
     }
     let mut summary = Summary {
@@ -319,6 +329,7 @@ fn report_changes(
     id: &str,
     index: usize,
     job: &Job,
+    retries: Option<u32>,
     status: &store::Status,
     seen: &mut Seen,
     events: &mpsc::UnboundedSender<RunEvent>,
@@ -341,8 +352,7 @@ fn report_changes(
                 || status.state == State::Running
                 || status.state == State::Failed
                     && reason.counts_as_failure()
-                    && !reason.is_deterministic()
-                    && status.failures() <= job.retry.retries as usize;
+                    && status.retry(retries.unwrap_or(job.retry.retries)) == Retry::Again;
             let _ = events.send(RunEvent::Finished {
                 id: id.to_string(),
                 attempt: a.number,
