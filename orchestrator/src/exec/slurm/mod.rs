@@ -182,7 +182,7 @@ pub async fn follow(
         }
         // A busy controller can fail a query now and then; only a
         // minute of failures in a row ends the following (not the tasks).
-        match client::queued(&job_ids) {
+        match blocking(&job_ids, client::queued).await {
             Ok(queued) if queued.is_empty() => break,
             Ok(_) => squeue_failures = 0,
             Err(e) => {
@@ -203,7 +203,7 @@ pub async fn follow(
     }
     // Tasks write their status before they exit, so what the store holds
     // now is how each ended, except where Slurm ended the task itself.
-    let states = client::final_states(&job_ids);
+    let states = blocking(&job_ids, client::final_states).await;
     for id in settle_with_slurm(store, arrays, &states)? {
         if let (Some(i), Some(status)) = (
             ids.iter().position(|x| *x == id),
@@ -316,6 +316,15 @@ pub fn settle_with_slurm(
         }
     }
     Ok(settled)
+}
+
+/// A Slurm query (a child process sweep waits for) on the blocking pool,
+/// off the async threads the progress and signals run on.
+async fn blocking<T: Send + 'static>(job_ids: &[String], query: fn(&[String]) -> T) -> T {
+    let job_ids = job_ids.to_vec();
+    tokio::task::spawn_blocking(move || query(&job_ids))
+        .await
+        .expect("a Slurm query panicked")
 }
 
 /// What was last reported about one run.
