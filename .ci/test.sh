@@ -48,4 +48,6 @@ echo "== Rust tests"
 cargo test --release --locked --workspace
 
 echo "== Python tests"
-PYTHONPATH=python_workers "$python" -m pytest python_workers/tests -q -p no:cacheprovider
+# -rs: a skip prints its reason (the golden runs skip on a CPU kind with
+# no recorded values, and say which kind).
+PYTHONPATH=python_workers "$python" -m pytest python_workers/tests -q -rs -p no:cacheprovider

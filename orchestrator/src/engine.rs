@@ -60,6 +60,9 @@ pub struct Work<'a> {
     /// Jobs of the plan that failed in an earlier sweep: what needs them is
     /// skipped.
     pub failed_before: BTreeSet<String>,
+    /// Whether one of the jobs asked for (`--only`) is among them: then
+    /// the sweep cannot end well, even with nothing left to run.
+    pub asked_failed_before: bool,
     pub already_done: usize,
 }
 
@@ -73,8 +76,8 @@ pub enum Ended {
 }
 
 /// What runs a sweep's jobs. An executor only reports what happens, as
-/// [`RunEvent`]s on `events` (the progress display and the summary are
-/// their consumers), and stops on Ctrl-C/SIGTERM within the grace period.
+/// [`RunEvent`]s to the progress display it starts (with [`showing`]) once
+/// jobs run, and stops on Ctrl-C/SIGTERM within the grace period.
 // Executors run on the engine's own runtime, never spawned, so their
 // futures need no `Send` bound.
 #[allow(async_fn_in_trait)]
@@ -83,8 +86,22 @@ pub trait Executor {
         self,
         ctx: Arc<Context>,
         work: Work<'_>,
-        events: mpsc::UnboundedSender<RunEvent>,
+        progress: ProgressMode,
     ) -> Result<Ended, Error>;
+}
+
+/// Runs `body` with a progress display of `mode` fed by the sender it
+/// gets, and returns once the display has shown all it was sent.
+async fn showing<T>(
+    mode: ProgressMode,
+    body: impl AsyncFnOnce(mpsc::UnboundedSender<RunEvent>) -> T,
+) -> T {
+    let (tx, rx) = mpsc::unbounded_channel();
+    let display = tokio::spawn(progress::report(mode, rx));
+    // `body` owns the only sender: the display ends when it returns.
+    let out = body(tx).await;
+    let _ = display.await;
+    out
 }
 
 impl Executor for LocalExecutor {
@@ -92,10 +109,10 @@ impl Executor for LocalExecutor {
         self,
         ctx: Arc<Context>,
         work: Work<'_>,
-        events: mpsc::UnboundedSender<RunEvent>,
+        progress: ProgressMode,
     ) -> Result<Ended, Error> {
-        let summary = self
-            .run(
+        let summary = showing(progress, async |events| {
+            self.run(
                 ctx,
                 work.plan,
                 work.to_run,
@@ -103,7 +120,9 @@ impl Executor for LocalExecutor {
                 work.already_done,
                 events,
             )
-            .await?;
+            .await
+        })
+        .await?;
         Ok(Ended::Ran(summary))
     }
 }
@@ -121,10 +140,10 @@ impl Executor for SlurmExecutor {
         self,
         ctx: Arc<Context>,
         work: Work<'_>,
-        events: mpsc::UnboundedSender<RunEvent>,
+        progress: ProgressMode,
     ) -> Result<Ended, Error> {
         let store = ctx.store.clone();
-        let failed_earlier = !work.failed_before.is_empty();
+        let failed_earlier = work.asked_failed_before;
         // sbatch and squeue are blocking commands: off the async threads.
         let (submitted, to_run) = {
             let (ctx, plan, to_run) = (ctx.clone(), work.plan.clone(), work.to_run.clone());
@@ -185,15 +204,19 @@ impl Executor for SlurmExecutor {
                 std::process::exit(EXIT_INTERRUPTED);
             }
         });
-        let result = slurm::follow(
-            &store,
-            work.plan,
-            &arrays,
-            work.already_done,
-            ctx.retries,
-            events,
-            stop_rx,
-        )
+        // The display starts once the submission's own lines are out.
+        let result = showing(progress, async |events| {
+            slurm::follow(
+                &store,
+                work.plan,
+                &arrays,
+                work.already_done,
+                ctx.retries,
+                events,
+                stop_rx,
+            )
+            .await
+        })
         .await;
         canceller.abort();
         drop(signals);
@@ -269,6 +292,7 @@ pub fn run(loaded: &Loaded, opts: RunOptions) -> Result<i32, Error> {
     store.check_experiment(&exp.name)?;
     let _lock = StoreLock::acquire(store)?;
     reap_leftovers(store)?;
+    settle_detached(store)?;
     let mut states = store.job_states(plan, false, opts.retries)?;
     if opts.retry_failed {
         for (job, state) in plan.jobs.iter().zip(states.iter_mut()) {
@@ -363,6 +387,7 @@ pub fn run(loaded: &Loaded, opts: RunOptions) -> Result<i32, Error> {
         plan,
         to_run,
         failed_before,
+        asked_failed_before: !failed_earlier.is_empty(),
         already_done,
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -372,20 +397,18 @@ pub fn run(loaded: &Loaded, opts: RunOptions) -> Result<i32, Error> {
         .expect("tokio runtime");
     let started = Instant::now();
     let ended = runtime.block_on(async {
-        let (tx, rx) = mpsc::unbounded_channel();
-        let reporter = tokio::spawn(progress::report(opts.progress, rx));
-        let ended = match opts.on {
-            On::Local => LocalExecutor { slots, gpus }.execute(ctx, work, tx).await,
-            On::Slurm { options, detach } => {
-                SlurmExecutor { options, detach }
-                    .execute(ctx, work, tx)
+        match opts.on {
+            On::Local => {
+                LocalExecutor { slots, gpus }
+                    .execute(ctx, work, opts.progress)
                     .await
             }
-        };
-        // The executor dropped its sender: the reporter ends once it has
-        // shown everything.
-        let _ = reporter.await;
-        ended
+            On::Slurm { options, detach } => {
+                SlurmExecutor { options, detach }
+                    .execute(ctx, work, opts.progress)
+                    .await
+            }
+        }
     })?;
     let mut summary = match ended {
         Ended::Ran(summary) => summary,
@@ -453,6 +476,42 @@ fn reap_leftovers(store: &store::Store) -> Result<(), Error> {
                 );
             }
         }
+    }
+    Ok(())
+}
+
+/// Records how Slurm ended the tasks of earlier submissions that ended
+/// without recording it themselves (a time limit, an out-of-memory kill, a
+/// node failure), before the plan decides what to rerun: a `--detach`ed
+/// submission has no follower to do it. Tasks still running hold their
+/// run's claim and are left alone; without Slurm's commands nothing is
+/// known and nothing changes.
+fn settle_detached(store: &store::Store) -> Result<(), Error> {
+    let submitted = match records::Submitted::read(store) {
+        Ok(submitted) => submitted,
+        // A record of what was submitted is needed only for this, and a
+        // run it cannot settle is rerun like any other interrupted one.
+        Err(store::StoreError::Json { path, source }) => {
+            eprintln!(
+                "sweep: {} is damaged ({source}); runs Slurm ended on its own are not settled from it",
+                path.display()
+            );
+            return Ok(());
+        }
+        Err(e) => return Err(e.into()),
+    };
+    if submitted.arrays.is_empty() {
+        return Ok(());
+    }
+    let states = client::final_states(&submitted.job_ids());
+    for id in slurm::settle_with_slurm(store, &submitted.arrays, &states)? {
+        let how = store
+            .read_status(&id)
+            .ok()
+            .flatten()
+            .and_then(|s| s.last_attempt().and_then(|a| a.message.clone()))
+            .unwrap_or_default();
+        eprintln!("sweep: {id}: {how}");
     }
     Ok(())
 }

@@ -70,6 +70,16 @@ pub fn no_damage<T>(e: StoreError) -> Result<Option<T>, StoreError> {
     }
 }
 
+/// For readers that take a record off its type for a missing one (the
+/// audit names it): `JobFile::read(..).or_else(off_type_is_none)`. A
+/// later layout, or a file that cannot be read, is still an error.
+pub fn off_type_is_none<T>(e: StoreError) -> Result<Option<T>, StoreError> {
+    match e {
+        StoreError::Json { .. } => Ok(None),
+        other => Err(other),
+    }
+}
+
 /// What to do about a failed file operation, in the user's terms.
 fn io_hint(e: &io::Error) -> &'static str {
     match e.kind() {
@@ -157,25 +167,35 @@ struct SchemaOf {
     schema: u32,
 }
 
+/// [`StoreError::Newer`] where a file that parsed as its type says it is
+/// of a later layout (a later sweep may have added fields this one reads
+/// past).
+fn check_schema(path: &Path, schema: Option<u32>) -> Result<(), StoreError> {
+    match schema {
+        Some(schema) if schema > STORE_SCHEMA => Err(StoreError::Newer {
+            path: path.to_path_buf(),
+            schema,
+        }),
+        _ => Ok(()),
+    }
+}
+
 pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<Option<T>, StoreError> {
     match fs::read(path) {
-        Ok(bytes) => {
-            // Checked before the type, which a newer layout may not match.
-            if let Ok(SchemaOf { schema }) = serde_json::from_slice(&bytes)
-                && schema > STORE_SCHEMA
-            {
-                return Err(StoreError::Newer {
+        Ok(bytes) => serde_json::from_slice(&bytes).map(Some).map_err(|source| {
+            // A later layout the type does not match is not damage: one
+            // more parse, on this path only, tells them apart.
+            match serde_json::from_slice(&bytes) {
+                Ok(SchemaOf { schema }) if schema > STORE_SCHEMA => StoreError::Newer {
                     path: path.to_path_buf(),
                     schema,
-                });
-            }
-            serde_json::from_slice(&bytes)
-                .map(Some)
-                .map_err(|source| StoreError::Json {
+                },
+                _ => StoreError::Json {
                     path: path.to_path_buf(),
                     source,
-                })
-        }
+                },
+            }
+        }),
         Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
         Err(e) => Err(io_err(path)(e)),
     }
@@ -565,38 +585,15 @@ pub struct Manifest {
     pub sweep: crate::provenance::SweepProvenance,
     pub worker_argv: Vec<String>,
     /// The worker's `start` event as it sent it (None: it sent none).
-    pub worker: Option<WorkerStart>,
+    /// Kept whole: a worker may put anything in it (the protocol names a
+    /// few fields), so only the accessors below give it meaning.
+    pub worker: Option<Json>,
     pub threads: u32,
     pub device: String,
     #[serde(default)]
     pub gpus: Vec<String>,
     pub seed: u64,
     pub executor: Executor,
-}
-
-/// A worker's `start` event: what the audit compares across runs, and the
-/// rest as the worker wrote it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct WorkerStart {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub python: Option<String>,
-    /// Package name to version, of the worker's environment.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub packages: Option<BTreeMap<String, Json>>,
-    /// The worker program's own description (`source_sha256`: the hash
-    /// it takes of its own files).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub worker: Option<WorkerSource>,
-    #[serde(flatten)]
-    pub rest: serde_json::Map<String, Json>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct WorkerSource {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub source_sha256: Option<String>,
-    #[serde(flatten)]
-    pub rest: serde_json::Map<String, Json>,
 }
 
 /// Where an attempt ran.
@@ -620,7 +617,29 @@ impl Manifest {
     /// A run's manifest: `Ok(None)` when it has none, `Err` when it does
     /// not parse or does not match this type (the field and position).
     pub fn read(store: &Store, id: &str) -> Result<Option<Manifest>, StoreError> {
-        read_json(&store.run_dir(id).join("manifest.json"))
+        let path = store.run_dir(id).join("manifest.json");
+        let manifest: Option<Manifest> = read_json(&path)?;
+        check_schema(&path, manifest.as_ref().map(|m| m.schema))?;
+        Ok(manifest)
+    }
+
+    /// The worker's Python version, where its start event says one.
+    pub fn worker_python(&self) -> Option<&str> {
+        self.worker.as_ref()?.get("python")?.as_str()
+    }
+
+    /// Package name to version, of the worker's environment.
+    pub fn worker_packages(&self) -> Option<&serde_json::Map<String, Json>> {
+        self.worker.as_ref()?.get("packages")?.as_object()
+    }
+
+    /// The hash the worker program takes of its own files.
+    pub fn worker_source_sha256(&self) -> Option<&str> {
+        self.worker
+            .as_ref()?
+            .get("worker")?
+            .get("source_sha256")?
+            .as_str()
     }
 }
 
@@ -801,7 +820,10 @@ impl Store {
     }
 
     pub fn read_plan(&self) -> Result<Option<PlanFile>, StoreError> {
-        read_json(&self.root.join("plan.json"))
+        let path = self.root.join("plan.json");
+        let plan: Option<PlanFile> = read_json(&path)?;
+        check_schema(&path, plan.as_ref().map(|p| p.schema))?;
+        Ok(plan)
     }
 
     /// A stand-in for a damaged or missing `plan.json`: every run on disk,
@@ -839,11 +861,16 @@ impl Store {
     /// A run's status; [`StoreError::Damaged`] when the file is there but
     /// does not parse, which callers treat as "this run is incomplete".
     pub fn read_status(&self, id: &str) -> Result<Option<Status>, StoreError> {
-        match read_json(&self.run_dir(id).join("status.json")) {
+        let path = self.run_dir(id).join("status.json");
+        match read_json::<Status>(&path) {
             Err(StoreError::Json { path, source }) => Err(StoreError::Damaged {
                 path,
                 problem: source.to_string(),
             }),
+            Ok(status) => {
+                check_schema(&path, status.as_ref().map(|s| s.schema))?;
+                Ok(status)
+            }
             other => other,
         }
     }

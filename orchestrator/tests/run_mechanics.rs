@@ -917,3 +917,70 @@ fn retries_flag_sets_the_budget_the_planner_reads() {
     );
     assert_eq!(sb.status(dir)["attempts"].as_array().unwrap().len(), 3);
 }
+
+/// A detached Slurm submission has no follower: a task Slurm ended itself
+/// (here a time limit, in `sacct`'s words) recorded no end of its own. The
+/// next sweep records Slurm's reason before it decides, then reruns it.
+#[test]
+fn the_next_sweep_records_how_slurm_ended_a_detached_task() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let dir = sb.run_dirs()[0].clone();
+    let id = dir.file_name().unwrap().to_str().unwrap().to_string();
+    // As a task on another node leaves it when Slurm kills it: running,
+    // its attempt open.
+    let mut status = sb.status(&dir);
+    status["state"] = "running".into();
+    status["outputs"] = serde_json::json!({});
+    let attempt = &mut status["attempts"][0];
+    attempt["ended"] = Value::Null;
+    attempt["reason"] = Value::Null;
+    attempt["host"] = "node-7".into();
+    std::fs::write(
+        dir.join("status.json"),
+        serde_json::to_vec(&status).unwrap(),
+    )
+    .unwrap();
+    let slurm = sb.store().join("slurm");
+    std::fs::create_dir_all(&slurm).unwrap();
+    let submitted = serde_json::json!({"arrays": [{"name": "train", "stage": "train", "job_id": "4242",
+        "tasks": [id], "submitted": "2026-12-18T00:00:00Z", "after": []}]});
+    std::fs::write(slurm.join("submitted.json"), submitted.to_string()).unwrap();
+    let bin = sb.path().join("fake-slurm");
+    std::fs::create_dir_all(&bin).unwrap();
+    let sacct = bin.join("sacct");
+    std::fs::write(
+        &sacct,
+        "#!/bin/sh\necho '4242|TIMEOUT'\necho '4242_0|TIMEOUT'\n",
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&sacct, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap());
+
+    let store = sb.store();
+    let out = sb
+        .cmd(&[
+            "run",
+            "exp.yaml",
+            "--store",
+            store.to_str().unwrap(),
+            "--progress",
+            "plain",
+        ])
+        .env("PATH", path)
+        .output()
+        .unwrap();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("Slurm ended task 4242_0: TIMEOUT (the task recorded no end of its own)"),
+        "{err}"
+    );
+    let status = sb.status(&dir);
+    let attempts = status["attempts"].as_array().unwrap();
+    assert_eq!(attempts.len(), 2, "{status}");
+    assert_eq!(attempts[0]["reason"], "timeout");
+    assert_eq!(status["state"], "succeeded");
+}

@@ -238,6 +238,49 @@ fn a_status_from_a_newer_sweep_stops_the_run_and_is_kept() {
     assert!(stderr(&st).contains("newer sweep"), "{}", stderr(&st));
 }
 
+/// The same for the store's plan, which every sweep rewrites: a later
+/// layout stops the command, and is neither rewritten nor taken for damage.
+#[test]
+fn a_plan_from_a_newer_sweep_stops_the_command() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let plan = sb.store().join("plan.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&plan).unwrap()).unwrap();
+    v["schema"] = 999.into();
+    let newer = serde_json::to_vec(&v).unwrap();
+    std::fs::write(&plan, &newer).unwrap();
+    for out in [
+        sb.sweep_run(&[]),
+        sb.run(&["status", sb.store().to_str().unwrap()]),
+    ] {
+        assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+        assert!(
+            stderr(&out).contains("plan.json was written by a newer sweep"),
+            "{}",
+            stderr(&out)
+        );
+    }
+    assert_eq!(std::fs::read(&plan).unwrap(), newer);
+}
+
+/// A worker's start event is the worker's own: one that words a field the
+/// protocol names otherwise (`worker` as a string) keeps its run complete.
+#[test]
+fn a_custom_start_event_keeps_a_finished_run_complete() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let manifest = sb.run_dirs()[0].join("manifest.json");
+    let mut v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
+    v["worker"] = serde_json::json!({"event": "start", "worker": "mytool 1.0", "python": 3});
+    std::fs::write(&manifest, serde_json::to_vec(&v).unwrap()).unwrap();
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(stderr(&out).contains("1 already done"), "{}", stderr(&out));
+}
+
 #[test]
 fn a_garbled_plan_json_is_rewritten_by_the_next_run() {
     let sb = Sandbox::new();

@@ -287,10 +287,13 @@ fn provenance(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
                     }
                     continue;
                 }
-                Err(e) => {
+                // Off its type: this check's to fail; a later layout or
+                // an unreadable file stops the audit.
+                Err(e @ StoreError::Json { .. }) => {
                     c.note(Level::Fail, format!("{}: {e}", job.id));
                     continue;
                 }
+                Err(e) => return Err(e),
             };
             let commit = m.sweep.git.as_ref().map(|g| g.commit.clone());
             match &m.sweep.git {
@@ -307,19 +310,12 @@ fn provenance(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
             }
             commits_seen.insert(commit.unwrap_or_else(|| "not recorded".into()));
             locks.add(m.sweep.lock_file_sha256.clone(), &job.id);
-            let worker = m.worker.as_ref();
             packages.add(
-                worker
-                    .and_then(|w| w.packages.as_ref())
+                m.worker_packages()
                     .map(|p| serde_json::to_string(p).expect("json")),
                 &job.id,
             );
-            sources.add(
-                worker
-                    .and_then(|w| w.worker.as_ref())
-                    .and_then(|w| w.source_sha256.clone()),
-                &job.id,
-            );
+            sources.add(m.worker_source_sha256().map(str::to_string), &job.id);
             threads.add(Some(m.threads.to_string()), &job.id);
         }
         for (tree, runs) in &dirty.0 {

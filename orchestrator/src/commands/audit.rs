@@ -183,6 +183,15 @@ fn recompute(st: &store::Store, out: &Path) -> Result<store_audit::Check, Error>
     super::report(args)?;
     let fresh: Value = store::read_json(&scratch.join("summary.json"))?.unwrap_or(Value::Null);
     let mut differences = Vec::new();
+    // A report of this version records its options as the recompute was
+    // asked for them, so they must come back the same (a misread option
+    // shows here); an older report words them otherwise.
+    let mut stored = stored;
+    if summary.report_version < crate::report::analysis::REPORT_VERSION
+        && let Some(fields) = stored.as_object_mut()
+    {
+        fields.remove("options");
+    }
     compare("", &stored, &fresh, &mut differences);
     if differences.is_empty() {
         c.evidence.push(format!(
@@ -202,12 +211,9 @@ fn compare(at: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec
     match (a, b) {
         (Value::Object(x), Value::Object(y)) => {
             for (k, va) in x {
-                // What was computed, not how it was asked for: the options
-                // were read back above (an older report words them
-                // otherwise), and the version is this sweep's.
-                if at.is_empty()
-                    && ["sweep_active", "options", "report_version"].contains(&k.as_str())
-                {
+                // Whether a sweep ran then, and the version of the sweep
+                // recomputing: not numbers of the report.
+                if at.is_empty() && ["sweep_active", "report_version"].contains(&k.as_str()) {
                     continue;
                 }
                 compare(

@@ -735,12 +735,7 @@ fn write_manifest(
         ended: attempt.and_then(|a| a.ended.clone()),
         sweep: ctx.provenance.clone(),
         worker_argv: ctx.argv.clone(),
-        // A start event that is not an object (a worker's mistake) is
-        // recorded as none rather than failing the run over provenance.
-        worker: tail
-            .start
-            .clone()
-            .and_then(|start| serde_json::from_value(start).ok()),
+        worker: tail.start.clone(),
         threads: job.resources.threads,
         device: job.device().into(),
         gpus: slot.gpus.clone(),

@@ -135,14 +135,14 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
                     (m, None) => m.clone().unwrap_or_default(),
                 }
             });
-        let spec = crate::store::JobFile::read(store, &job.id).ok().flatten();
+        // A record off its type counts as unknown here (`sweep audit`
+        // names it); a later layout or an unreadable file stops the report.
+        use crate::store::off_type_is_none;
+        let spec = crate::store::JobFile::read(store, &job.id).or_else(off_type_is_none)?;
         if condition == Condition::Done {
-            // A manifest that does not match its type counts as unknown
-            // provenance here; `sweep audit` names it.
             provenance.add(
                 crate::store::Manifest::read(store, &job.id)
-                    .ok()
-                    .flatten()
+                    .or_else(off_type_is_none)?
                     .as_ref(),
             );
         }
@@ -339,13 +339,10 @@ impl Provenance {
             .or_default() += 1;
         *self.hosts.entry(m.sweep.host.clone()).or_default() += 1;
         *self.threads.entry(m.threads.to_string()).or_default() += 1;
-        let Some(worker) = &m.worker else {
-            return;
-        };
-        if let Some(py) = &worker.python {
+        if let Some(py) = m.worker_python() {
             *self.packages.entry(format!("python {py}")).or_default() += 1;
         }
-        for (name, version) in worker.packages.iter().flatten() {
+        for (name, version) in m.worker_packages().into_iter().flatten() {
             if let Some(v) = version.as_str() {
                 *self.packages.entry(format!("{name} {v}")).or_default() += 1;
             }
