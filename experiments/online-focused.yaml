@@ -7,9 +7,10 @@
 #   R4 furthest from the preference methods (final return 46 ± 7 against
 #   PEBBLE's 170 ± 23).
 # - Baseline: the baseline with the highest mean final return on
-#   walker_walk in online-mini measured with the current code; `pebble`
-#   until that measurement says otherwise (then this line changes before
-#   the run, never after).
+#   walker_walk in online-mini measured with the current code: SURF, at
+#   13420cf (141.5 against PEBBLE's 136.7, QPA's 125.0 and RbRL's 107.6;
+#   docs/results.md). The file named `pebble` until that measurement was
+#   in; this line changed before the run, and does not change after it.
 # - Test: Welch's t on final return (last 10 episodes) and AUC, two-sided,
 #   α = 0.05, one comparison per metric (no correction across the two: the
 #   final return is the primary outcome). With n = 5 per method its
@@ -23,11 +24,11 @@
 name: online-focused
 seeds: {count: 5}
 envs: [walker_walk]
-methods: [r4_online, pebble]
+methods: [r4_online, surf]
 stages:
   - name: train
 overrides:
-  - when: {method: [r4_online, pebble]}
+  - when: {method: [r4_online, surf]}
     params:
       sac:
         total_steps: 100000
@@ -51,11 +52,15 @@ overrides:
       teacher:
         start_edges: [0, 10, 20, 30, 40, 50, 60, 80, 100, 150, 200, 300, 400, 500, 600, 800, 1000]
         end_edges: [0, 30, 60, 100, 200, 300, 400, 500, 600, 800, 1000]
-  - when: {method: pebble}
+  # SURF as online-mini runs it (its header says why each setting).
+  - when: {method: surf}
     params:
       schedule: {kind: uniform, first: 2000, interval: 2600}
       unsupervised_steps: 1000
       reward_net: {hidden: [64, 64, 64]}
+      train: {epochs: 60}
+      unlabelled_ratio: 2
+      unlabelled_per_label: 10
 resources:
   threads: 1
   memory: 4G
