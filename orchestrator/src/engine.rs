@@ -144,13 +144,10 @@ impl Executor for SlurmExecutor {
     ) -> Result<Ended, Error> {
         let store = ctx.store.clone();
         let failed_earlier = work.asked_failed_before;
-        // sbatch and squeue are blocking commands: off the async threads.
-        let (submitted, to_run) = {
-            let (ctx, plan, to_run) = (ctx.clone(), work.plan.clone(), work.to_run.clone());
-            tokio::task::spawn_blocking(move || submit(&ctx, &plan, to_run, &self.options))
-                .await
-                .map_err(|e| Error::Store(store::StoreError::Runner(e.to_string())))??
-        };
+        // sbatch and squeue are blocking commands: this thread leaves the
+        // async pool while they run (nothing else runs yet to need it).
+        let (submitted, to_run) =
+            tokio::task::block_in_place(|| submit(&ctx, work.plan, work.to_run, &self.options))?;
         let Some(arrays) = submitted else {
             eprintln!(
                 "sweep: nothing to submit; {} job(s) already done",

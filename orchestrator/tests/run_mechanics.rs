@@ -959,19 +959,7 @@ fn the_next_sweep_records_how_slurm_ended_a_detached_task() {
     std::fs::set_permissions(&sacct, std::fs::Permissions::from_mode(0o755)).unwrap();
     let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap());
 
-    let store = sb.store();
-    let out = sb
-        .cmd(&[
-            "run",
-            "exp.yaml",
-            "--store",
-            store.to_str().unwrap(),
-            "--progress",
-            "plain",
-        ])
-        .env("PATH", path)
-        .output()
-        .unwrap();
+    let out = sb.sweep_run_cmd(&[]).env("PATH", path).output().unwrap();
     let err = stderr(&out);
     assert_eq!(out.status.code(), Some(0), "{err}");
     assert!(

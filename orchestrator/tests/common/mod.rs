@@ -64,6 +64,12 @@ impl Sandbox {
 
     /// `sweep run exp.yaml --store store --progress plain ARGS...`
     pub fn sweep_run(&self, extra: &[&str]) -> Output {
+        self.sweep_run_cmd(extra).output().expect("sweep runs")
+    }
+
+    /// The command [`Sandbox::sweep_run`] runs, to start it otherwise
+    /// (in the background, with another environment).
+    pub fn sweep_run_cmd(&self, extra: &[&str]) -> Command {
         let store = self.store();
         let mut args = vec![
             "run",
@@ -74,7 +80,7 @@ impl Sandbox {
             "plain",
         ];
         args.extend_from_slice(extra);
-        self.run(&args)
+        self.cmd(&args)
     }
 
     pub fn run_dirs(&self) -> Vec<PathBuf> {
