@@ -6,6 +6,8 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 use crate::progress::ProgressMode;
+use crate::report::analysis::{AucAxis, TacDefinition, Word};
+use stats::{Correction, Variance};
 
 /// Run seeds x methods x environments as worker processes, keep every run in
 /// a plain-file store, and resume where a sweep stopped.
@@ -236,18 +238,18 @@ pub struct ReportArgs {
     #[arg(long, default_value = "0.05")]
     pub alpha: f64,
     /// bonferroni, holm or none.
-    #[arg(long, default_value = "bonferroni")]
-    pub correction: String,
+    #[arg(long, default_value = "bonferroni", value_parser = Correction::from_word)]
+    pub correction: Correction,
     /// welch or student.
-    #[arg(long, default_value = "welch")]
-    pub test: String,
+    #[arg(long, default_value = "welch", value_parser = Variance::from_word)]
+    pub test: Variance,
     /// K: the final return is the mean of the last K episodes.
     #[arg(long, default_value = "100", value_name = "K")]
     pub last: usize,
     /// AUC over episodes, env steps, or auto (episodes when every run of an
     /// environment has as many, else steps).
-    #[arg(long, default_value = "auto")]
-    pub auc_axis: String,
+    #[arg(long, default_value = "auto", value_parser = AucAxis::from_word)]
+    pub auc_axis: AucAxis,
     /// The stage to report [default: train, else the last stage with methods].
     #[arg(long)]
     pub stage: Option<String>,
@@ -283,14 +285,8 @@ pub struct ReportArgs {
     /// What TAC is: the final reward model's (reports since version 2) or
     /// over the episodes' logged learned returns (version 1); for `sweep
     /// audit` recomputing an older report.
-    #[arg(long, value_enum, default_value = "final-model", hide = true)]
-    pub tac: TacArg,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum TacArg {
-    FinalModel,
-    Episodes,
+    #[arg(long, default_value = "final_model", value_parser = TacDefinition::from_word, hide = true)]
+    pub tac: TacDefinition,
 }
 
 #[derive(Debug, Args)]

@@ -24,6 +24,8 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value as Json;
 
 use crate::plan::{Job, Plan, spec_diff};
+use crate::report::analysis::{AucAxis, Metric, TacDefinition};
+use stats::{Correction, Variance};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -667,75 +669,64 @@ pub struct ReportEnv {
     pub auc_axis: String,
 }
 
-/// The options a report was made with, in the words of `sweep report`'s
-/// flags (`welch`, `holm`, `final`). Reports before version 3 wrote
-/// `test` and `correction` as display text (`Welch's`, `Holm`) and did
-/// not record `auc_axis`; they read the same, by those words.
+/// The options a report was made with, recorded in the words of `sweep
+/// report`'s flags (`welch`, `holm`, `final`; the one table is
+/// [`report::analysis::Word`]). Reports before version 3 wrote `test`
+/// and `correction` as display text (`Welch's`, `Holm`) and did not record
+/// `auc_axis`; they read the same, by those words.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReportOptions {
     pub baseline: String,
     pub oracle: String,
     pub oracle_in_family: bool,
-    /// `final`, `auc`, or both.
-    pub metrics: Vec<String>,
+    pub metrics: Vec<Metric>,
     pub alpha: f64,
-    /// `holm`, `bonferroni` or `none`.
-    #[serde(deserialize_with = "flag_word")]
-    pub correction: String,
-    /// `welch` or `student`.
-    #[serde(deserialize_with = "flag_word")]
-    pub test: String,
+    #[serde(with = "display_word")]
+    pub correction: Correction,
+    #[serde(with = "display_word")]
+    pub test: Variance,
     /// Episodes of the final return.
     pub last: usize,
-    /// As asked (`auto`, `episode`, `step`); None in reports before
-    /// version 3, whose environments' `auc_axis` say what was used.
+    /// As asked; None in reports before version 3, whose environments'
+    /// `auc_axis` say what was used.
     #[serde(default)]
-    pub auc_axis: Option<String>,
+    pub auc_axis: Option<AucAxis>,
     /// How SDs are computed (display text: nothing reads it back).
     pub sd: String,
     pub bootstrap_resamples: usize,
     pub seed: u64,
-    /// `final_model` or `episodes`; None before version 2 (`episodes`).
+    /// None before version 2 (`episodes`).
     #[serde(default)]
-    pub tac: Option<String>,
+    pub tac: Option<TacDefinition>,
     /// `--per KEY`.
     #[serde(default)]
     pub per: Option<String>,
 }
 
-/// A flag's word from itself or from the display text older reports
+/// An option's word, read also from the display text older reports
 /// wrote: `Welch's` is `welch`, `Holm` is `holm`.
-fn flag_word<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
-    let text = String::deserialize(d)?;
-    let word = text
-        .split(|c: char| !c.is_ascii_alphanumeric())
-        .next()
-        .unwrap_or_default()
-        .to_ascii_lowercase();
-    match word.as_str() {
-        "welch" | "student" | "holm" | "bonferroni" | "none" => Ok(word),
-        _ => Err(serde::de::Error::custom(format!(
-            "`{text}` is not a test (welch, student) or a correction (holm, bonferroni, none)"
-        ))),
-    }
-}
+mod display_word {
+    use crate::report::analysis::{Word, word};
 
-impl ReportOptions {
-    /// The test in a sentence's words.
-    pub fn test_name(&self) -> &'static str {
-        match self.test.as_str() {
-            "student" => "Student's",
-            _ => "Welch's",
-        }
-    }
+    pub use word::serialize;
 
-    /// The correction in a sentence's words.
-    pub fn correction_name(&self) -> &'static str {
-        match self.correction.as_str() {
-            "holm" => "Holm",
-            "bonferroni" => "Bonferroni",
-            _ => "no",
-        }
+    pub fn deserialize<'de, T: Word, D: serde::Deserializer<'de>>(d: D) -> Result<T, D::Error> {
+        let text = <String as serde::Deserialize>::deserialize(d)?;
+        let first = text
+            .split(|c: char| !c.is_ascii_alphanumeric())
+            .next()
+            .unwrap_or_default()
+            .to_ascii_lowercase();
+        T::from_word(&first).map_err(|_| {
+            serde::de::Error::custom(format!(
+                "`{text}` is not one of: {}",
+                T::WORDS
+                    .iter()
+                    .map(|(w, _)| *w)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ))
+        })
     }
 }
 
@@ -1004,35 +995,54 @@ impl Store {
 
     /// Whether a run is complete: its status says so and its outputs are
     /// there with the sizes recorded when they were written.
-    pub fn is_complete(&self, id: &str, status: &Status) -> bool {
+    ///
+    /// The run's own records (`job.json`, `manifest.json`), small and read
+    /// by the report and the audit, must be there and match their types:
+    /// one that is gone or damaged makes the run incomplete, rerun with the
+    /// damaged one kept under attempts/. A record of a later store layout
+    /// or one that cannot be read is an error, not "incomplete": rerunning
+    /// would overwrite what a newer sweep wrote.
+    pub fn is_complete(&self, id: &str, status: &Status) -> Result<bool, StoreError> {
         let dir = self.run_dir(id);
-        status.state == State::Succeeded
-            && status
+        if status.state != State::Succeeded
+            || !status
                 .outputs
                 .iter()
                 .all(|(name, out)| out.intact(&dir.join(name)))
-            // The run's own records, small and read by the report and the
-            // audit: one that is gone or does not match its type makes the
-            // run incomplete, rerun with the damaged one kept under
-            // attempts/.
-            && JobFile::read(self, id).is_ok_and(|j| j.is_some())
-            && Manifest::read(self, id).is_ok_and(|m| m.is_some())
+        {
+            return Ok(false);
+        }
+        fn there<T>(read: Result<Option<T>, StoreError>) -> Result<bool, StoreError> {
+            match read {
+                Ok(file) => Ok(file.is_some()),
+                Err(StoreError::Json { .. } | StoreError::Damaged { .. }) => Ok(false),
+                Err(other) => Err(other),
+            }
+        }
+        Ok(there(JobFile::read(self, id))? && there(Manifest::read(self, id))?)
     }
 
     /// Where a run stands, from its status (read already) and its files.
     /// `live`: a sweep holds the store's lock.
-    pub fn condition(&self, id: &str, status: Option<&Status>, live: bool) -> Condition {
-        match status {
-            None => Condition::Pending,
-            Some(s) if self.is_complete(id, s) => Condition::Done,
-            Some(s) => match s.state {
-                State::Running if live => Condition::Running,
-                State::Running | State::Interrupted => Condition::Interrupted,
-                State::Failed => Condition::Failed,
-                State::Pending => Condition::Pending,
-                State::Succeeded => Condition::Incomplete,
-            },
+    pub fn condition(
+        &self,
+        id: &str,
+        status: Option<&Status>,
+        live: bool,
+    ) -> Result<Condition, StoreError> {
+        let Some(s) = status else {
+            return Ok(Condition::Pending);
+        };
+        if self.is_complete(id, s)? {
+            return Ok(Condition::Done);
         }
+        Ok(match s.state {
+            State::Running if live => Condition::Running,
+            State::Running | State::Interrupted => Condition::Interrupted,
+            State::Failed => Condition::Failed,
+            State::Pending => Condition::Pending,
+            State::Succeeded => Condition::Incomplete,
+        })
     }
 
     /// Runs on disk that are not in `plan`, with their coordinates.
@@ -1073,7 +1083,7 @@ impl Store {
         for job in &plan.jobs {
             states.push(match self.read_status(&job.id) {
                 Ok(Some(status)) if live && status.state == State::Running => JobState::Running,
-                Ok(Some(status)) => self.state_of(job, &status, retries),
+                Ok(Some(status)) => self.state_of(job, &status, retries)?,
                 Ok(None) => match self.changed_fields(job, &superseded) {
                     Some(fields) => JobState::Changed(fields),
                     None => JobState::Pending,
@@ -1087,9 +1097,14 @@ impl Store {
         Ok(states)
     }
 
-    pub fn state_of(&self, job: &Job, status: &Status, retries: Option<u32>) -> JobState {
-        if self.is_complete(&job.id, status) {
-            return JobState::Done;
+    pub fn state_of(
+        &self,
+        job: &Job,
+        status: &Status,
+        retries: Option<u32>,
+    ) -> Result<JobState, StoreError> {
+        if self.is_complete(&job.id, status)? {
+            return Ok(JobState::Done);
         }
         let last = status.last_attempt();
         let why = last
@@ -1106,9 +1121,11 @@ impl Store {
             })
             .unwrap_or_else(|| "never attempted".into());
         if status.state == State::Succeeded {
-            return JobState::Rerun("outputs missing or changed since it succeeded".into());
+            return Ok(JobState::Rerun(
+                "outputs missing or changed since it succeeded".into(),
+            ));
         }
-        match status.retry(retries.unwrap_or(job.retry.retries)) {
+        Ok(match status.retry(retries.unwrap_or(job.retry.retries)) {
             Retry::Never(EndReason::BadSpec) => {
                 JobState::Failed(format!("{why} (bad job spec: not retried)"))
             }
@@ -1117,7 +1134,7 @@ impl Store {
                 "{why}; {failures} failed attempts spent the retry budget"
             )),
             Retry::Again => JobState::Rerun(why),
-        }
+        })
     }
 
     fn changed_fields(&self, job: &Job, superseded: &[Superseded]) -> Option<Vec<String>> {
@@ -1165,7 +1182,9 @@ impl Store {
             .find_map(|other| {
                 let store = Store { root: other };
                 let status = store.read_status(id).ok().flatten()?;
-                store.is_complete(id, &status).then(|| store.run_dir(id))
+                // Another store's trouble only means this run is not
+                // taken from there.
+                (store.is_complete(id, &status).ok()?).then(|| store.run_dir(id))
             })
     }
 
@@ -1288,6 +1307,69 @@ impl StoreLock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Report options as each report version wrote them read back to the
+    /// same values; words outside the tables are refused with the list.
+    #[test]
+    fn report_options_read_back_from_flag_words_and_older_display_text() {
+        let options = |test: &str, correction: &str, extra: &str| {
+            serde_json::from_str::<ReportOptions>(&format!(
+                r#"{{"baseline": "r4", "oracle": "env_reward", "oracle_in_family": false,
+                    "metrics": ["final", "auc"], "alpha": 0.05, "test": "{test}",
+                    "correction": "{correction}", "last": 10, "sd": "sample (ddof = 1)",
+                    "bootstrap_resamples": 100, "seed": 0{extra}}}"#
+            ))
+        };
+        // Version 2 (display text, no axis, TAC recorded).
+        let v2 = options("Welch's", "Holm", r#", "tac": "final_model""#).unwrap();
+        assert_eq!(
+            (v2.test, v2.correction),
+            (Variance::Unequal, Correction::Holm)
+        );
+        assert_eq!(v2.metrics, [Metric::Final, Metric::Auc]);
+        assert_eq!(
+            (v2.auc_axis, v2.tac),
+            (None, Some(TacDefinition::FinalModel))
+        );
+        // Version 3 (the flags' words), and back out the same words.
+        let v3 = options(
+            "student",
+            "none",
+            r#", "auc_axis": "step", "tac": "episodes""#,
+        )
+        .unwrap();
+        assert_eq!(
+            (v3.test, v3.correction),
+            (Variance::Pooled, Correction::None)
+        );
+        assert_eq!(
+            (v3.auc_axis, v3.tac),
+            (Some(AucAxis::Step), Some(TacDefinition::Episodes))
+        );
+        let back = serde_json::to_value(&v3).unwrap();
+        assert_eq!(
+            [
+                &back["test"],
+                &back["correction"],
+                &back["auc_axis"],
+                &back["tac"]
+            ],
+            ["student", "none", "step", "episodes"]
+        );
+        assert_eq!(back["metrics"], serde_json::json!(["final", "auc"]));
+        let err = options("welch", "sidak", "").unwrap_err().to_string();
+        assert!(
+            err.contains("`sidak` is not one of: bonferroni, holm, none"),
+            "{err}"
+        );
+        let err = options("welch", "holm", r#", "auc_axis": "time""#)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("`time` is not one of: auto, episode, step"),
+            "{err}"
+        );
+    }
 
     #[test]
     fn an_output_is_intact_until_its_size_or_its_content_changes() {

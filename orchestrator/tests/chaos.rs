@@ -264,9 +264,7 @@ fn results(sb: &Sandbox) -> BTreeMap<String, Vec<Value>> {
 }
 
 fn spawn_sweep(sb: &Sandbox, extra: &[&str]) -> std::process::Child {
-    let mut args = vec!["run", "exp.yaml", "--store", "store", "--progress", "plain"];
-    args.extend_from_slice(extra);
-    sb.cmd(&args)
+    sb.sweep_run_cmd(extra)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()

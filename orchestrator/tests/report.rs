@@ -228,7 +228,18 @@ fn bad_options_are_clear_errors_and_write_nothing() {
         (vec!["--baseline", "r5"], "--baseline r5: no such method"),
         (vec!["--alpha", "1.5"], "--alpha 1.5"),
         (vec!["--format", "md,pdf"], "--format pdf"),
-        (vec!["--correction", "sidak"], "--correction sidak"),
+        (
+            vec!["--correction", "sidak"],
+            "'sidak' for '--correction <CORRECTION>': `sidak` is not one of: bonferroni, holm, none",
+        ),
+        (
+            vec!["--test", "mann-whitney"],
+            "`mann-whitney` is not one of: welch, student",
+        ),
+        (
+            vec!["--metric", "mean"],
+            "--metric `mean` is not one of: final, auc, both",
+        ),
     ] {
         let (out, _) = report(&sb, &args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");

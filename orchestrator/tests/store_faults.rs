@@ -32,16 +32,7 @@ fn wait_with_limit(child: &mut std::process::Child, limit: Duration) -> Option<i
 /// `sweep run exp.yaml --store STORE --progress plain EXTRA…`, its output
 /// captured.
 fn sweep_in_background(sb: &Sandbox, store: &Path, extra: &[&str]) -> std::process::Child {
-    let mut args = vec![
-        "run",
-        "exp.yaml",
-        "--store",
-        store.to_str().unwrap(),
-        "--progress",
-        "plain",
-    ];
-    args.extend_from_slice(extra);
-    sb.cmd(&args)
+    sb.sweep_run_cmd_at(store, extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -236,6 +227,44 @@ fn a_status_from_a_newer_sweep_stops_the_run_and_is_kept() {
     let st = sb.run(&["status", sb.store().to_str().unwrap()]);
     assert_eq!(st.status.code(), Some(3), "{}", stdout(&st));
     assert!(stderr(&st).contains("newer sweep"), "{}", stderr(&st));
+}
+
+/// A run's manifest of a later layout is that sweep's too: the run is not
+/// taken for incomplete and rerun over it (which would replace the newer
+/// record), and the commands that read it stop and say why.
+#[test]
+fn a_manifest_from_a_newer_sweep_is_not_rerun_over() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0, 1]\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    assert_eq!(sb.sweep_run(&["--jobs", "2"]).status.code(), Some(0));
+    let dir = &sb.run_dirs()[0];
+    let status_before = std::fs::read(dir.join("status.json")).unwrap();
+    let path = dir.join("manifest.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    v["schema"] = 999.into();
+    let newer = serde_json::to_vec(&v).unwrap();
+    std::fs::write(&path, &newer).unwrap();
+
+    let store = sb.store();
+    let store = store.to_str().unwrap();
+    for out in [
+        sb.sweep_run(&["--jobs", "2"]),
+        sb.run(&["status", store]),
+        sb.run(&["audit", store]),
+    ] {
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(3), "{err}\n{}", stdout(&out));
+        assert!(
+            err.contains("manifest.json was written by a newer sweep (store schema 999"),
+            "{err}"
+        );
+    }
+    assert_eq!(std::fs::read(&path).unwrap(), newer);
+    assert_eq!(
+        std::fs::read(dir.join("status.json")).unwrap(),
+        status_before
+    );
+    assert!(!dir.join("attempts").exists(), "moved aside as damaged");
 }
 
 /// The same for the store's plan, which every sweep rewrites: a later

@@ -53,7 +53,7 @@ pub fn sample<'a>(store: &Store, plan: &'a Plan, k: usize) -> Result<Vec<&'a Job
         if let Some(s) = store
             .read_status(&job.id)
             .or_else(crate::store::no_damage)?
-            && store.is_complete(&job.id, &s)
+            && store.is_complete(&job.id, &s)?
         {
             complete.push(job);
         }

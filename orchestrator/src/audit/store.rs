@@ -88,9 +88,13 @@ fn completeness(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
             }
             other => other?,
         };
+        let done = match &status {
+            Some(s) => store.is_complete(&job.id, s)?,
+            None => false,
+        };
         match status {
             None => c.note(Level::Fail, format!("missing: {} (no run)", job.id)),
-            Some(s) if store.is_complete(&job.id, &s) => {
+            Some(s) if done => {
                 complete += 1;
                 for a in &s.attempts {
                     if a.ended.is_none() || a.reason.is_none() {
@@ -503,8 +507,8 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
         let o = &report.options;
         c.evidence.push(format!(
             "report: {} test, {} correction over the comparisons with {}{}, final return over the last {} episodes",
-            o.test_name(),
-            o.correction_name(),
+            crate::report::analysis::test_name(o.test),
+            o.correction.name(),
             o.baseline,
             if o.oracle_in_family { " (the oracle's included)" } else { "" },
             o.last

@@ -7,6 +7,7 @@ use crate::audit::determinism;
 use crate::audit::{claims, store as store_audit};
 use crate::cli::ExperimentArgs;
 use crate::cli::{AuditArgs, AuditCmd};
+use crate::report::analysis::{AucAxis, TacDefinition, Word};
 use crate::store;
 
 pub fn audit(args: AuditArgs) -> Result<i32, Error> {
@@ -140,19 +141,23 @@ fn recompute(st: &store::Store, out: &Path) -> Result<store_audit::Check, Error>
         oracle: o.oracle.clone(),
         oracle_in_family: o.oracle_in_family,
         metric: match o.metrics.as_slice() {
-            [m] => m.clone(),
+            [m] => m.word().into(),
             _ => "both".into(),
         },
         alpha: o.alpha,
-        correction: o.correction.clone(),
-        test: o.test.clone(),
+        correction: o.correction,
+        test: o.test,
         last: o.last,
         // Reports before version 3 did not record the axis asked for: the
         // one every environment used, else `auto`, gives the same numbers.
-        auc_axis: match (&o.auc_axis, axes.len()) {
-            (Some(asked), _) => asked.clone(),
-            (None, 1) => axes.into_iter().next().unwrap_or("auto").to_string(),
-            (None, _) => "auto".into(),
+        auc_axis: match (o.auc_axis, axes.len()) {
+            (Some(asked), _) => asked,
+            (None, 1) => axes
+                .into_iter()
+                .next()
+                .and_then(|a| AucAxis::from_word(a).ok())
+                .unwrap_or(AucAxis::Auto),
+            (None, _) => AucAxis::Auto,
         },
         stage: summary.stage.clone(),
         out: Some(scratch.clone()),
@@ -165,20 +170,9 @@ fn recompute(st: &store::Store, out: &Path) -> Result<store_audit::Check, Error>
         per: o.per.clone(),
         quiet: true,
         // A store's report is recomputed by the definitions it was made with.
-        tac: match o.tac.as_deref() {
-            Some("episodes") => crate::cli::TacArg::Episodes,
-            Some(_) => crate::cli::TacArg::FinalModel,
-            None => {
-                match crate::report::analysis::TacDefinition::of_version(summary.report_version) {
-                    crate::report::analysis::TacDefinition::FinalModel => {
-                        crate::cli::TacArg::FinalModel
-                    }
-                    crate::report::analysis::TacDefinition::Episodes => {
-                        crate::cli::TacArg::Episodes
-                    }
-                }
-            }
-        },
+        tac: o
+            .tac
+            .unwrap_or_else(|| TacDefinition::of_version(summary.report_version)),
     };
     super::report(args)?;
     let fresh: Value = store::read_json(&scratch.join("summary.json"))?.unwrap_or(Value::Null);

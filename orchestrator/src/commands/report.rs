@@ -2,7 +2,7 @@
 
 use super::{EXIT_OK, Error, existing_store};
 use crate::cli::ReportArgs;
-use crate::report::{self, AucAxis, Format, Metric, Options, analysis, load};
+use crate::report::{self, Format, Options, analysis, load};
 
 pub fn report(args: ReportArgs) -> Result<i32, Error> {
     let store = existing_store(args.store_pos.as_deref(), args.store.as_deref())?;
@@ -45,53 +45,16 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
         baseline: args.baseline.clone(),
         oracle: args.oracle.clone(),
         oracle_in_family: args.oracle_in_family,
-        metrics: match args.metric.as_str() {
-            "final" => vec![Metric::Final],
-            "auc" => vec![Metric::Auc],
-            "both" => vec![Metric::Final, Metric::Auc],
-            other => {
-                return Err(Error::Usage(format!(
-                    "--metric {other}: use final, auc or both"
-                )));
-            }
-        },
+        metrics: analysis::parse_metrics(&args.metric)
+            .map_err(|e| Error::Usage(format!("--metric {e}")))?,
         alpha: args.alpha,
-        correction: match args.correction.as_str() {
-            "bonferroni" => stats::Correction::Bonferroni,
-            "holm" => stats::Correction::Holm,
-            "none" => stats::Correction::None,
-            other => {
-                return Err(Error::Usage(format!(
-                    "--correction {other}: use bonferroni, holm or none"
-                )));
-            }
-        },
-        test: match args.test.as_str() {
-            "welch" => stats::Variance::Unequal,
-            "student" => stats::Variance::Pooled,
-            other => {
-                return Err(Error::Usage(format!(
-                    "--test {other}: use welch or student"
-                )));
-            }
-        },
+        correction: args.correction,
+        test: args.test,
         last: args.last,
-        auc_axis: match args.auc_axis.as_str() {
-            "auto" => AucAxis::Auto,
-            "episode" => AucAxis::Episode,
-            "step" => AucAxis::Step,
-            other => {
-                return Err(Error::Usage(format!(
-                    "--auc-axis {other}: use auto, episode or step"
-                )));
-            }
-        },
+        auc_axis: args.auc_axis,
         bootstrap_resamples: args.bootstrap,
         seed: args.seed,
-        tac: match args.tac {
-            crate::cli::TacArg::FinalModel => analysis::TacDefinition::FinalModel,
-            crate::cli::TacArg::Episodes => analysis::TacDefinition::Episodes,
-        },
+        tac: args.tac,
         per: args.per.clone(),
     };
     let analysis = analysis::analyze(&loaded, &opts);

@@ -79,7 +79,7 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
         };
         // A run a detached Slurm task works on holds its claim.
         let live = active || store.run_is_claimed(&job.id);
-        let mut word = store.condition(&job.id, status.as_ref(), live);
+        let mut word = store.condition(&job.id, status.as_ref(), live)?;
         if matches!(word, Condition::Pending | Condition::Interrupted) {
             let waiting = submitted.task_of(&job.id).is_some_and(|(array, index)| {
                 queued

@@ -20,7 +20,7 @@ use crate::exec::slurm::client::SlurmTask;
 use crate::exec::slurm::records::{self, TaskSpec};
 use crate::progress::{self, ProgressMode};
 use crate::provenance;
-use crate::store::{State, Store};
+use crate::store::Store;
 use crate::worker::exit::REQUEUE;
 
 pub fn task(args: TaskArgs) -> Result<i32, Error> {
@@ -35,10 +35,10 @@ pub fn task(args: TaskArgs) -> Result<i32, Error> {
     };
     let store = Store::new(&spec.store);
     for need in &job.needs {
-        let ok = store
-            .read_status(need)
-            .or_else(crate::store::no_damage)?
-            .is_some_and(|s| s.state == State::Succeeded && store.is_complete(need, &s));
+        let ok = match store.read_status(need).or_else(crate::store::no_damage)? {
+            Some(s) => store.is_complete(need, &s)?,
+            None => false,
+        };
         if !ok {
             eprintln!(
                 "sweep task: skipping {}: it needs {need}, which did not succeed",

@@ -150,7 +150,7 @@ pub async fn run_job(
         );
         return Ok(Outcome::Succeeded);
     }
-    match ctx.store.state_of(&job, &status, ctx.retries) {
+    match ctx.store.state_of(&job, &status, ctx.retries)? {
         JobState::Done => return Ok(Outcome::Succeeded),
         // Only a duplicated task gets here: executors never hand over a
         // run whose retry budget is spent.
@@ -646,7 +646,7 @@ fn restore_table(store: &Store, job: &Job, status: &Status) -> Result<bool, Stor
             .open(&parquet)
             .and_then(|f| f.set_modified(at));
     }
-    Ok(store.is_complete(&job.id, status))
+    store.is_complete(&job.id, status)
 }
 
 /// The environment a worker starts with: `extra` (e.g. `PYTHONPATH`),

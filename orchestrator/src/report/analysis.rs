@@ -37,8 +37,7 @@ pub struct Options {
 /// What a run's TAC is. Reports since version 2 ([`REPORT_VERSION`]) use
 /// the final model's; version 1 used the episodes' logged learned returns,
 /// which for online runs mixes the models of every moment of the run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TacDefinition {
     /// The worker's `tac` metric: Kendall's τ-b between true and learned
     /// returns under its final reward model (offline: over the episodes SAC
@@ -68,8 +67,7 @@ impl TacDefinition {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Metric {
     Final,
     Auc,
@@ -81,6 +79,118 @@ pub enum AucAxis {
     Auto,
     Episode,
     Step,
+}
+
+/// An option's words, the same on the command line and in `summary.json`:
+/// one table per option, by which `sweep report` parses its flags, the
+/// report records the options it was made with, and `sweep audit` reads
+/// them back to recompute it.
+pub trait Word: Sized + Copy + PartialEq + 'static {
+    const WORDS: &'static [(&'static str, Self)];
+
+    fn word(self) -> &'static str {
+        Self::WORDS
+            .iter()
+            .find(|(_, v)| *v == self)
+            .map(|(w, _)| *w)
+            .expect("every value has a word in its table")
+    }
+
+    /// The value `word` names, or a message listing the words there are.
+    fn from_word(word: &str) -> Result<Self, String> {
+        Self::WORDS
+            .iter()
+            .find(|(w, _)| *w == word)
+            .map(|(_, v)| *v)
+            .ok_or_else(|| {
+                let words: Vec<&str> = Self::WORDS.iter().map(|(w, _)| *w).collect();
+                format!("`{word}` is not one of: {}", words.join(", "))
+            })
+    }
+}
+
+impl Word for Metric {
+    const WORDS: &'static [(&'static str, Self)] =
+        &[("final", Metric::Final), ("auc", Metric::Auc)];
+}
+
+impl Word for AucAxis {
+    const WORDS: &'static [(&'static str, Self)] = &[
+        ("auto", AucAxis::Auto),
+        ("episode", AucAxis::Episode),
+        ("step", AucAxis::Step),
+    ];
+}
+
+impl Word for TacDefinition {
+    const WORDS: &'static [(&'static str, Self)] = &[
+        ("final_model", TacDefinition::FinalModel),
+        ("episodes", TacDefinition::Episodes),
+    ];
+}
+
+impl Word for Correction {
+    const WORDS: &'static [(&'static str, Self)] = &[
+        ("bonferroni", Correction::Bonferroni),
+        ("holm", Correction::Holm),
+        ("none", Correction::None),
+    ];
+}
+
+impl Word for Variance {
+    const WORDS: &'static [(&'static str, Self)] =
+        &[("welch", Variance::Unequal), ("student", Variance::Pooled)];
+}
+
+/// Serde by an option's word, for fields of the types above
+/// (`#[serde(with = "word")]`), whichever crate defines the type.
+pub mod word {
+    use super::Word;
+
+    pub fn serialize<T: Word, S: serde::Serializer>(v: &T, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(v.word())
+    }
+
+    pub fn deserialize<'de, T: Word, D: serde::Deserializer<'de>>(d: D) -> Result<T, D::Error> {
+        let text = <std::borrow::Cow<'de, str> as serde::Deserialize>::deserialize(d)?;
+        T::from_word(&text).map_err(serde::de::Error::custom)
+    }
+}
+
+// The local enums serialize by their words wherever they appear.
+macro_rules! serde_by_word {
+    ($($t:ty),*) => {$(
+        impl Serialize for $t {
+            fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                word::serialize(self, s)
+            }
+        }
+
+        impl<'de> serde::Deserialize<'de> for $t {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                word::deserialize(d)
+            }
+        }
+    )*};
+}
+serde_by_word!(Metric, AucAxis, TacDefinition);
+
+/// `--metric`: one metric's word, or `both`.
+pub fn parse_metrics(word: &str) -> Result<Vec<Metric>, String> {
+    match word {
+        "both" => Ok(vec![Metric::Final, Metric::Auc]),
+        one => Metric::from_word(one)
+            .map(|m| vec![m])
+            .map_err(|e| format!("{e}, both")),
+    }
+}
+
+/// The test in a sentence's words.
+pub fn test_name(test: Variance) -> &'static str {
+    match test {
+        Variance::Unequal => "Welch's",
+        Variance::Pooled => "Student's",
+    }
 }
 
 /// One run's numbers.

@@ -120,7 +120,7 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
             Err(crate::store::StoreError::Damaged { .. }) => (None, Condition::Incomplete),
             other => {
                 let status = other?;
-                let condition = store.condition(&job.id, status.as_ref(), live);
+                let condition = store.condition(&job.id, status.as_ref(), live)?;
                 (status, condition)
             }
         };

@@ -144,45 +144,16 @@ fn options_record(opts: &Options) -> crate::store::ReportOptions {
         baseline: opts.baseline.clone(),
         oracle: opts.oracle.clone(),
         oracle_in_family: opts.oracle_in_family,
-        metrics: opts
-            .metrics
-            .iter()
-            .map(|m| match m {
-                Metric::Final => "final".into(),
-                Metric::Auc => "auc".into(),
-            })
-            .collect(),
+        metrics: opts.metrics.clone(),
         alpha: opts.alpha,
-        correction: match opts.correction {
-            stats::Correction::Holm => "holm",
-            stats::Correction::Bonferroni => "bonferroni",
-            stats::Correction::None => "none",
-        }
-        .into(),
-        test: match opts.test {
-            stats::Variance::Unequal => "welch",
-            stats::Variance::Pooled => "student",
-        }
-        .into(),
+        correction: opts.correction,
+        test: opts.test,
         last: opts.last,
-        auc_axis: Some(
-            match opts.auc_axis {
-                AucAxis::Auto => "auto",
-                AucAxis::Episode => "episode",
-                AucAxis::Step => "step",
-            }
-            .into(),
-        ),
+        auc_axis: Some(opts.auc_axis),
         sd: "sample (ddof = 1)".into(),
         bootstrap_resamples: opts.bootstrap_resamples,
         seed: opts.seed,
-        tac: Some(
-            match opts.tac {
-                analysis::TacDefinition::FinalModel => "final_model",
-                analysis::TacDefinition::Episodes => "episodes",
-            }
-            .into(),
-        ),
+        tac: Some(opts.tac),
         per: opts.per.clone(),
     }
 }
@@ -228,7 +199,7 @@ fn methods_text(analysis: &Analysis, opts: &Options) -> String {
         axes = axes.join(", "),
         boot = opts.bootstrap_resamples,
         base = opts.baseline,
-        test = tables::test_name(opts),
+        test = analysis::test_name(opts.test),
         alpha = opts.alpha,
         corr = opts.correction.name(),
         oracle = if opts.oracle_in_family {

@@ -119,7 +119,7 @@ pub fn markdown_env(env: &EnvReport, opts: &Options) -> String {
             "\n**{} vs each method: {}.** {} t-test, two-sided, α = {}; {} correction over the m comparisons in the family.\n",
             opts.baseline,
             metric_label(metric, env, opts),
-            test_name(opts),
+            super::analysis::test_name(opts.test),
             opts.alpha,
             opts.correction.name(),
         );
@@ -155,13 +155,6 @@ pub fn markdown_env(env: &EnvReport, opts: &Options) -> String {
         }
     }
     s
-}
-
-pub fn test_name(opts: &Options) -> &'static str {
-    match opts.test {
-        stats::Variance::Unequal => "Welch's",
-        stats::Variance::Pooled => "Student's",
-    }
 }
 
 fn tex_escape(s: &str) -> String {
@@ -231,7 +224,7 @@ pub fn latex(analysis: &Analysis, opts: &Options) -> String {
             opts.last,
             env.auc_axis,
             tex_escape(&opts.baseline),
-            test_name(opts),
+            super::analysis::test_name(opts.test),
             opts.correction.name(),
             env.comparisons.iter().map(|c| c.family).max().unwrap_or(0),
             opts.alpha,

@@ -70,7 +70,11 @@ impl Sandbox {
     /// The command [`Sandbox::sweep_run`] runs, to start it otherwise
     /// (in the background, with another environment).
     pub fn sweep_run_cmd(&self, extra: &[&str]) -> Command {
-        let store = self.store();
+        self.sweep_run_cmd_at(&self.store(), extra)
+    }
+
+    /// The same with the store elsewhere (e.g. on a small tmpfs).
+    pub fn sweep_run_cmd_at(&self, store: &Path, extra: &[&str]) -> Command {
         let mut args = vec![
             "run",
             "exp.yaml",
