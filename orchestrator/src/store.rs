@@ -1255,6 +1255,13 @@ pub struct RunClaim {
 
 /// An exclusive lock on `path`, which then names `holder`; `Ok(Err(who))`
 /// names the current holder when it is taken.
+///
+/// A lock whose holder was killed a moment ago can stay taken a little
+/// longer: a worker it was starting, forked but not yet exec'd, shares the
+/// lock's open file description (close-on-exec closes it only at exec) until
+/// it exits on its parent-death check (`exec::process`). A holder that
+/// names a process of this host that is gone is waited out, up to
+/// [`DEAD_HOLDER_WAIT`].
 fn try_lock_file(path: &Path, holder: &str) -> Result<Result<File, String>, StoreError> {
     let mut file = fs::OpenOptions::new()
         .read(true)
@@ -1263,20 +1270,63 @@ fn try_lock_file(path: &Path, holder: &str) -> Result<Result<File, String>, Stor
         .truncate(false)
         .open(path)
         .map_err(io_err(path))?;
-    match file.try_lock() {
-        Ok(()) => {}
-        Err(fs::TryLockError::WouldBlock) => {
-            let who = fs::read_to_string(path)
-                .unwrap_or_default()
-                .trim()
-                .to_string();
-            return Ok(Err(who));
+    let deadline = std::time::Instant::now() + DEAD_HOLDER_WAIT;
+    loop {
+        match file.try_lock() {
+            Ok(()) => break,
+            Err(fs::TryLockError::WouldBlock) => {
+                let who = fs::read_to_string(path)
+                    .unwrap_or_default()
+                    .trim()
+                    .to_string();
+                if holder_is_gone(&who) && std::time::Instant::now() < deadline {
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                    continue;
+                }
+                return Ok(Err(who));
+            }
+            Err(fs::TryLockError::Error(e)) => return Err(io_err(path)(e)),
         }
-        Err(fs::TryLockError::Error(e)) => return Err(io_err(path)(e)),
     }
     file.set_len(0).map_err(io_err(path))?;
     file.write_all(holder.as_bytes()).map_err(io_err(path))?;
     Ok(Ok(file))
+}
+
+/// How long a lock held on behalf of a process that is gone is waited for
+/// (see [`try_lock_file`]); the child holding it exits within milliseconds.
+const DEAD_HOLDER_WAIT: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// The holder text of this process, as lock files record it: `pid N on
+/// HOST`, which [`holder_is_gone`] reads back.
+pub fn lock_holder(host: &str) -> String {
+    format!("pid {} on {host}", std::process::id())
+}
+
+/// Whether a lock's holder text (`… pid N on HOST …`) names a process of
+/// this host that no longer exists.
+fn holder_is_gone(holder: &str) -> bool {
+    #[cfg(unix)]
+    {
+        let Some((_, rest)) = holder.split_once("pid ") else {
+            return false;
+        };
+        let mut words = rest.split_whitespace();
+        let (Some(pid), Some("on"), Some(host)) = (words.next(), words.next(), words.next()) else {
+            return false;
+        };
+        let Ok(pid) = pid.parse::<i32>() else {
+            return false;
+        };
+        host.trim_end_matches(')') == crate::provenance::hostname()
+            && nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), None)
+                == Err(nix::errno::Errno::ESRCH)
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = holder;
+        false
+    }
 }
 
 /// An exclusive hold on a store, released when dropped (or when the process
@@ -1289,9 +1339,8 @@ impl StoreLock {
     pub fn acquire(store: &Store) -> Result<StoreLock, StoreError> {
         fs::create_dir_all(&store.root).map_err(io_err(&store.root))?;
         let holder = format!(
-            "pid {} on {} since {}",
-            std::process::id(),
-            crate::provenance::hostname(),
+            "{} since {}",
+            lock_holder(&crate::provenance::hostname()),
             crate::provenance::now()
         );
         match try_lock_file(&store.root.join("sweep.lock"), &holder)? {
@@ -1307,6 +1356,30 @@ impl StoreLock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The holder texts sweep writes, read back: a pid of this host that
+    /// is gone, in a local sweep's and a Slurm task's wording; a live one,
+    /// another host's and text without a pid are not "gone".
+    #[cfg(unix)]
+    #[test]
+    fn a_holder_is_gone_only_when_it_names_a_dead_process_of_this_host() {
+        let host = crate::provenance::hostname();
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        child.wait().unwrap();
+        let dead = child.id();
+        assert!(holder_is_gone(&format!(
+            "pid {dead} on {host} since 2026-12-19T01:14:30Z"
+        )));
+        assert!(holder_is_gone(&format!(
+            "Slurm task 7_3 (pid {dead} on {host})"
+        )));
+        assert!(!holder_is_gone(&lock_holder(&host)));
+        assert!(!holder_is_gone(&format!(
+            "pid {dead} on another-host-{host}"
+        )));
+        assert!(!holder_is_gone("the Slurm follower"));
+        assert!(!holder_is_gone(""));
+    }
 
     /// Report options as each report version wrote them read back to the
     /// same values; words outside the tables are refused with the list.

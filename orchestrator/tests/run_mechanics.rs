@@ -4,6 +4,7 @@
 mod common;
 use common::*;
 use serde_json::Value;
+use std::process::Command;
 
 const GRID: &str = "name: t\nseeds: [0, 1]\nenvs: [a, b]\nmethods: [m, n]\nretry: {retries: 1, backoff: 0}\n{worker}\n";
 
@@ -439,6 +440,70 @@ fn timeout_kills_the_whole_process_group() {
     let child = read_pid(&d.join("child.pid")).unwrap();
     assert!(!alive(worker), "worker {worker} survived");
     assert!(!alive(child), "grandchild {child} survived");
+}
+
+/// A sweep SIGKILLed while it starts a worker leaves its lock held a
+/// moment longer, by the child forked but not yet exec'd (found by the
+/// chaos suite: the resume right after the kill was refused). Here a
+/// process that is not the holder keeps the lock's file for 0.8 s while
+/// the file names a pid that is gone: the next sweep waits it out and
+/// runs; one that names a live process is still refused at once.
+#[test]
+fn a_lock_left_by_a_sweep_that_is_gone_is_waited_out() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    std::fs::create_dir_all(sb.store()).unwrap();
+    let lock = sb.store().join("sweep.lock");
+    let host = String::from_utf8(Command::new("hostname").output().unwrap().stdout).unwrap();
+    let gone = {
+        let mut child = Command::new("true").spawn().unwrap();
+        child.wait().unwrap();
+        child.id()
+    };
+    let hold = |holder: &str, seconds: &str| {
+        std::fs::write(&lock, holder).unwrap();
+        let child = Command::new("flock")
+            .args(["--exclusive", lock.to_str().unwrap(), "sleep", seconds])
+            .spawn()
+            .unwrap();
+        // flock(1) takes the lock before it runs `sleep`.
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        while Command::new("flock")
+            .args(["--nonblock", "--shared", lock.to_str().unwrap(), "true"])
+            .status()
+            .unwrap()
+            .success()
+        {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "flock never took the lock"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        child
+    };
+
+    let mut holder = hold(&format!("pid {gone} on {} since then", host.trim()), "0.8");
+    let started = std::time::Instant::now();
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(started.elapsed() >= std::time::Duration::from_millis(300));
+    holder.wait().unwrap();
+
+    let mut holder = hold(
+        &format!("pid {} on {} since then", std::process::id(), host.trim()),
+        "3",
+    );
+    let started = std::time::Instant::now();
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("is in use by another sweep"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(started.elapsed() < std::time::Duration::from_secs(2));
+    holder.wait().unwrap();
 }
 
 #[test]

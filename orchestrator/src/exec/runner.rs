@@ -122,8 +122,12 @@ pub async fn run_job(
     // requeued Slurm task, or a local sweep beside a detached one, finds
     // the claim held, or the run already finished, and leaves it alone.
     let holder = match &ctx.placement {
-        Placement::Local => format!("pid {} on {}", std::process::id(), ctx.provenance.host),
-        Placement::Slurm(t) => format!("Slurm task {} on {}", t.name(), ctx.provenance.host),
+        Placement::Local => store::lock_holder(&ctx.provenance.host),
+        Placement::Slurm(t) => format!(
+            "Slurm task {} ({})",
+            t.name(),
+            store::lock_holder(&ctx.provenance.host)
+        ),
     };
     let claim = match ctx.store.claim_run(&job.id, &holder)? {
         Ok(claim) => claim,
