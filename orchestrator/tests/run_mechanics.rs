@@ -4,6 +4,7 @@
 mod common;
 use common::*;
 use serde_json::Value;
+use std::path::Path;
 use std::process::Command;
 
 const GRID: &str = "name: t\nseeds: [0, 1]\nenvs: [a, b]\nmethods: [m, n]\nretry: {retries: 1, backoff: 0}\n{worker}\n";
@@ -440,6 +441,50 @@ fn timeout_kills_the_whole_process_group() {
     let child = read_pid(&d.join("child.pid")).unwrap();
     assert!(!alive(worker), "worker {worker} survived");
     assert!(!alive(child), "grandchild {child} survived");
+}
+
+/// Many jobs that end at once: the run loop used to stop when every
+/// runner had ended before it took back their slots, leaving the rest of
+/// the queue "not started" with exit 1 and no reason (6 sweeps in 10 of
+/// 1,000 one-liner jobs on tmpfs, where no fsync slows the runners). On
+/// tmpfs, if there is one, to keep the jobs as short as they get.
+#[test]
+fn a_sweep_of_many_instant_jobs_runs_them_all() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        r#"name: t
+seeds: {count: 400}
+envs: [a]
+methods: [m]
+retry: {retries: 0}
+worker:
+  command: [sh, -c, 'printf "{\"event\":\"done\",\"t\":0}\n" > events.jsonl']
+"#,
+    );
+    let shm = Path::new("/dev/shm");
+    let base = if shm.is_dir() { shm } else { sb.path() };
+    for round in 0..6 {
+        let dir = tempfile::tempdir_in(base).unwrap();
+        let store = dir.path().join("store");
+        // No progress lines: printing them slows the loop enough to hide it.
+        let store = store.to_str().unwrap();
+        let out = sb.run(&[
+            "run",
+            "exp.yaml",
+            "--store",
+            store,
+            "--jobs",
+            "2",
+            "--progress",
+            "none",
+        ]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(0), "round {round}: {err}");
+        assert!(
+            err.contains("sweep: 400 succeeded in"),
+            "round {round}: {err}"
+        );
+    }
 }
 
 /// A sweep SIGKILLed while it starts a worker leaves its lock held a

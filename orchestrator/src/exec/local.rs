@@ -174,6 +174,18 @@ impl LocalExecutor {
                 joined = running.join_next() => joined,
             };
             let Some(joined) = joined else {
+                // Every runner has ended, but slots they handed back may
+                // still wait in the channel: `select!` picks among ready
+                // branches at random, and an empty set is always ready.
+                // Ending here left the rest of the queue "not started"
+                // (seen with many short jobs on a fast disk).
+                let before = free.len();
+                while let Ok(slot_index) = slots_back.try_recv() {
+                    free.push(slot_index);
+                }
+                if free.len() > before && !queue.is_empty() {
+                    continue;
+                }
                 break;
             };
             let (id, result) = match joined {
