@@ -642,3 +642,52 @@ fn ablations(env: &str, runs: &[&Run], report: &EnvReport) -> Vec<Ablation> {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every value of every option has one word that reads back to it, and
+    /// the serialized form is that word.
+    #[test]
+    fn every_option_value_has_one_word() {
+        fn check<T: Word + std::fmt::Debug>(all: &[T]) {
+            assert_eq!(all.len(), T::WORDS.len(), "{all:?}");
+            for &v in all {
+                assert_eq!(T::from_word(v.word()), Ok(v));
+            }
+        }
+        // Exhaustive matches: a new variant stops this compiling until it
+        // is listed, and then fails until its table has it.
+        let _ = |v: Metric| match v {
+            Metric::Final | Metric::Auc => (),
+        };
+        let _ = |v: AucAxis| match v {
+            AucAxis::Auto | AucAxis::Episode | AucAxis::Step => (),
+        };
+        let _ = |v: TacDefinition| match v {
+            TacDefinition::FinalModel | TacDefinition::Episodes => (),
+        };
+        let _ = |v: Correction| match v {
+            Correction::None | Correction::Bonferroni | Correction::Holm => (),
+        };
+        let _ = |v: Variance| match v {
+            Variance::Unequal | Variance::Pooled => (),
+        };
+        check(&[Metric::Final, Metric::Auc]);
+        check(&[AucAxis::Auto, AucAxis::Episode, AucAxis::Step]);
+        check(&[TacDefinition::FinalModel, TacDefinition::Episodes]);
+        check(&[Correction::None, Correction::Bonferroni, Correction::Holm]);
+        check(&[Variance::Unequal, Variance::Pooled]);
+        assert_eq!(serde_json::to_value(Metric::Auc).unwrap(), "auc");
+        assert_eq!(
+            serde_json::to_value(TacDefinition::FinalModel).unwrap(),
+            "final_model"
+        );
+        assert_eq!(parse_metrics("both"), Ok(vec![Metric::Final, Metric::Auc]));
+        assert_eq!(
+            parse_metrics("mean"),
+            Err("`mean` is not one of: final, auc, both".to_string())
+        );
+    }
+}
