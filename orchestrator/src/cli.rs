@@ -274,6 +274,11 @@ pub struct ReportArgs {
     /// Seed of the bootstrap.
     #[arg(long, default_value = "0")]
     pub seed: u64,
+    /// Also test equivalence (two one-sided tests at --alpha each, with
+    /// --test's variance): the margin is K sample SDs of the baseline's
+    /// runs, per environment and metric.
+    #[arg(long, value_name = "K")]
+    pub equivalence: Option<f64>,
     /// Average each method's runs per value of this parameter first (a
     /// dotted params key, e.g. rater.participant: per participant, then
     /// across participants); n then counts values, not runs.

@@ -701,6 +701,10 @@ pub struct ReportOptions {
     /// `--per KEY`.
     #[serde(default)]
     pub per: Option<String>,
+    /// `--equivalence K`: the margin in SDs of the baseline's runs; absent
+    /// when no equivalence was tested.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub equivalence: Option<f64>,
 }
 
 /// An option's word, read also from the display text older reports

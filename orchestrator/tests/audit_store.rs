@@ -269,6 +269,39 @@ fn a_report_number_that_is_not_what_the_runs_give_fails_recompute() {
     );
 }
 
+/// A report made with `--equivalence` is recomputed with it: the option
+/// reads back, and an equivalence number that is not what the runs give
+/// fails.
+#[test]
+fn an_equivalence_report_is_recomputed_with_its_margin() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0, 1, 2]\nenvs: [a]\nmethods: [r4, env_reward]\nparams: {episodes: 5}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let store = sb.store();
+    let args = ["report", store.to_str().unwrap(), "--quiet", "--no-figures"];
+    let out = sb.run(&[&args[..], &["--equivalence", "1.5"]].concat());
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(0), "{checks:#}");
+    assert!(evidence(check(&checks, "recompute")).contains("recomputed to 1e-12"));
+
+    let path = store.join("report/summary.json");
+    let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let comparison = &mut v["envs"][0]["comparisons"][0];
+    assert_eq!(comparison["equivalence"]["margin_sd"], 1.5);
+    comparison["equivalence"]["p"] = Value::from(0.5);
+    std::fs::write(&path, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(1));
+    let c = check(&checks, "recompute");
+    assert!(
+        evidence(c).contains(".envs[0].comparisons[0].equivalence.p: reported"),
+        "{c:#}"
+    );
+}
+
 #[test]
 fn commits_that_differ_while_the_worker_source_is_the_same_are_flagged_not_failed() {
     let sb = fresh_store();

@@ -145,6 +145,62 @@ fn a_complete_store_gives_the_scipy_numbers_tables_and_figures() {
     }
 }
 
+/// `--equivalence 8`: the margin is 8 SDs of r4's final returns, 3, 4, 4
+/// (last 2 episodes); expected values from scipy 1.17, each one-sided test
+/// a `ttest_ind(..., equal_var=False, alternative=...)` of the shifted r4
+/// returns, the interval `confidence_interval(0.90)`.
+#[test]
+fn equivalence_is_tested_within_k_sds_of_the_baseline() {
+    let sb = store_with("");
+    let (out, s) = report(&sb, &["--equivalence", "8", "--metric", "final"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert_eq!(s["options"]["equivalence"], 8.0);
+    let rbrl = &comparison(&s, "final", "rbrl")["equivalence"];
+    close(&rbrl["margin"], 4.618802153517007);
+    close(&rbrl["p_lower"], 5.9472682996942595e-05);
+    close(&rbrl["p_upper"], 0.0027168691273714318);
+    close(&rbrl["p"], 0.0027168691273714318);
+    close(&rbrl["ci_low"], 1.221071215994765);
+    close(&rbrl["ci_high"], 3.112262117338567);
+    assert_eq!(rbrl["equivalent"], true);
+    let oracle = &comparison(&s, "final", "env_reward")["equivalence"];
+    close(&oracle["p"], 0.07546154106688051);
+    close(&oracle["ci_low"], -4.778928784005235);
+    assert_eq!(oracle["equivalent"], false);
+
+    let dir = sb.store().join("report");
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("margin ±8 SD of `r4`"), "{md}");
+    assert!(md.contains("| rbrl | 2.167 | [1.221, 3.112] |"), "{md}");
+    assert!(
+        md.contains("| 0.0027 | yes |") && md.contains("| 0.0755 | no |"),
+        "{md}"
+    );
+    let csv = std::fs::read_to_string(dir.join("results.csv")).unwrap();
+    let width = csv.lines().next().unwrap().split(',').count();
+    assert!(csv.lines().all(|l| l.split(',').count() == width), "{csv}");
+    assert!(csv.contains("equivalence,a,rbrl,final,"), "{csv}");
+
+    // Without the flag nothing of it is written; a margin that is no
+    // margin is refused before anything is.
+    let (_, plain) = report(&sb, &["--metric", "final"]);
+    assert!(plain["options"].get("equivalence").is_none());
+    assert!(
+        comparison(&plain, "final", "rbrl")
+            .get("equivalence")
+            .is_none()
+    );
+    for bad in ["0", "-1", "inf", "NaN"] {
+        let (out, _) = report(&sb, &[&format!("--equivalence={bad}")]);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {}", stderr(&out));
+        assert!(
+            stderr(&out).contains("must be a positive number"),
+            "{}",
+            stderr(&out)
+        );
+    }
+}
+
 #[test]
 fn holm_over_a_family_with_the_oracle() {
     let sb = store_with("");

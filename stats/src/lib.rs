@@ -25,4 +25,4 @@ pub use curves::{auc, auc_episodes, final_return};
 pub use describe::{Summary, iqm, mean, median, sample_sd, summarize, t_interval};
 pub use effect::{EffectSize, hedges_g, min_detectable_effect, probability_of_improvement};
 pub use kendall::tau_b;
-pub use ttest::{TTest, Variance, t_test, welch};
+pub use ttest::{TTest, Tost, Variance, t_test, tost, welch};

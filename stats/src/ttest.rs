@@ -1,4 +1,5 @@
-//! Two-sample t-tests: Welch's (the paper's) and Student's.
+//! Two-sample t-tests: Welch's (the paper's) and Student's, for a
+//! difference and, as two one-sided tests, for equivalence.
 
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
@@ -139,6 +140,100 @@ pub fn t_test(a: &[f64], b: &[f64], variance: Variance) -> TTest {
     }
 }
 
+/// An equivalence test of a against b within ±margin (difference = a − b).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tost {
+    /// x̄_a − x̄_b.
+    pub diff: f64,
+    /// The margin δ: equivalence means |μ_a − μ_b| < δ.
+    pub margin: f64,
+    /// Degrees of freedom of both one-sided tests.
+    pub df: f64,
+    /// p of H₀: μ_a − μ_b ≤ −δ against H₁: μ_a − μ_b > −δ.
+    pub p_lower: f64,
+    /// p of H₀: μ_a − μ_b ≥ δ against H₁: μ_a − μ_b < δ.
+    pub p_upper: f64,
+    /// The larger of the two: equivalence is shown at level α when p < α.
+    pub p: f64,
+    /// Lower end of the 1 − 2α interval of the difference.
+    pub ci_low: f64,
+    /// Upper end of the 1 − 2α interval of the difference.
+    pub ci_high: f64,
+}
+
+impl Tost {
+    /// Whether equivalence is shown at level `alpha` (the same α as the
+    /// call's, for which the interval lies inside ±δ exactly when p < α).
+    pub fn equivalent(&self, alpha: f64) -> bool {
+        self.p < alpha
+    }
+}
+
+/// Schuirmann's two one-sided tests (TOST) of equivalence of a and b
+/// within ±`margin`, each at level `alpha`, with the same se and ν as
+/// [`t_test`]: t_lower = (x̄_a − x̄_b + δ)/se against the upper tail,
+/// t_upper = (x̄_a − x̄_b − δ)/se against the lower tail, p = max of the two.
+/// p < α exactly when the 1 − 2α interval (90% at α = 0.05) lies inside
+/// (−δ, δ). Equivalence is the alternative, so an undefined input — fewer
+/// than two values, `NaN` or infinite values, a margin not positive and
+/// finite — gives p = `NaN`, which shows nothing. Both groups constant: the
+/// difference is exact, p = 0 when it lies strictly inside the margin,
+/// else 1.
+pub fn tost(a: &[f64], b: &[f64], margin: f64, variance: Variance, alpha: f64) -> Tost {
+    let test = t_test(a, b, variance);
+    let undefined = Tost {
+        diff: test.diff,
+        margin,
+        df: test.df,
+        p_lower: f64::NAN,
+        p_upper: f64::NAN,
+        p: f64::NAN,
+        ci_low: f64::NAN,
+        ci_high: f64::NAN,
+    };
+    if !(margin > 0.0 && margin.is_finite()) || test.diff.is_nan() || a.len() < 2 || b.len() < 2 {
+        return undefined;
+    }
+    let diff = test.diff;
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    let (va, vb) = (sample_sd(a).powi(2), sample_sd(b).powi(2));
+    let (se, df) = se_and_df(va, na, vb, nb, variance);
+    if se == 0.0 {
+        let (lower, upper) = (
+            if diff > -margin { 0.0 } else { 1.0 },
+            if diff < margin { 0.0 } else { 1.0 },
+        );
+        return Tost {
+            p_lower: lower,
+            p_upper: upper,
+            p: f64::max(lower, upper),
+            ci_low: diff,
+            ci_high: diff,
+            ..undefined
+        };
+    }
+    let Ok(dist) = StudentsT::new(0.0, 1.0, df) else {
+        return undefined;
+    };
+    if se.is_nan() {
+        return undefined;
+    }
+    let (lower, upper) = (
+        dist.sf((diff + margin) / se),
+        dist.cdf((diff - margin) / se),
+    );
+    let half = dist.inverse_cdf(1.0 - alpha) * se;
+    Tost {
+        df,
+        p_lower: lower,
+        p_upper: upper,
+        p: lower.max(upper),
+        ci_low: diff - half,
+        ci_high: diff + half,
+        ..undefined
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -162,6 +257,41 @@ mod tests {
         let same = t_test(&[2.0, 2.0], &[2.0, 2.0], Variance::Pooled);
         assert!(same.p.is_nan());
         assert_eq!(same.df, 2.0);
+    }
+
+    #[test]
+    fn tost_edge_cases_show_nothing_or_the_exact_answer() {
+        let a = [1.0, 2.0, 3.0];
+        for margin in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let r = tost(&a, &a, margin, Variance::Unequal, 0.05);
+            assert!(
+                r.p.is_nan() && !r.equivalent(0.05),
+                "margin {margin}: {r:?}"
+            );
+        }
+        assert!(tost(&[1.0], &a, 1.0, Variance::Unequal, 0.05).p.is_nan());
+        assert!(
+            tost(&[1.0, f64::INFINITY], &a, 1.0, Variance::Unequal, 0.05)
+                .p
+                .is_nan()
+        );
+        // Constant groups: the difference (0.5) is exact.
+        let exact = |m| tost(&[2.0, 2.0], &[1.5, 1.5], m, Variance::Unequal, 0.05);
+        assert_eq!((exact(0.6).p, exact(0.6).ci_low), (0.0, 0.5));
+        assert_eq!(exact(0.5).p, 1.0, "on the margin is not inside it");
+    }
+
+    #[test]
+    fn tost_p_is_below_alpha_exactly_when_the_interval_is_inside_the_margin() {
+        let a = [10.2, 9.1, 11.4, 10.0, 9.7, 10.9];
+        let b = [9.8, 10.5, 10.1, 9.0, 11.2, 10.4, 9.9];
+        for margin in [0.2, 0.5, 0.8, 0.9, 1.0, 1.1, 1.5, 3.0] {
+            for alpha in [0.01, 0.05, 0.1] {
+                let r = tost(&a, &b, margin, Variance::Unequal, alpha);
+                let inside = -margin < r.ci_low && r.ci_high < margin;
+                assert_eq!(r.equivalent(alpha), inside, "δ {margin}, α {alpha}: {r:?}");
+            }
+        }
     }
 
     #[test]

@@ -50,6 +50,31 @@ fn t_tests_match_scipy() {
 }
 
 #[test]
+fn tost_matches_scipy_one_sided_tests() {
+    let (mut shown, mut scipy_shown) = (0, 0);
+    for case in golden()["tost"].as_array().unwrap() {
+        let (a, b) = (floats(&case["a"]), floats(&case["b"]));
+        let variance = if case["welch"].as_bool().unwrap() {
+            Variance::Unequal
+        } else {
+            Variance::Pooled
+        };
+        let f = |k: &str| case[k].as_f64().unwrap();
+        let r = tost(&a, &b, f("margin"), variance, f("alpha"));
+        close("p_lower", r.p_lower, f("p_lower"), 1e-9);
+        close("p_upper", r.p_upper, f("p_upper"), 1e-9);
+        close("p", r.p, f("p_lower").max(f("p_upper")), 1e-9);
+        close("ci_low", r.ci_low, f("ci_low"), 1e-9);
+        close("ci_high", r.ci_high, f("ci_high"), 1e-9);
+        shown += usize::from(r.equivalent(f("alpha")));
+        scipy_shown += usize::from(f("p_lower").max(f("p_upper")) < f("alpha"));
+    }
+    assert_eq!(shown, scipy_shown);
+    // The margins were chosen so that the cases go both ways.
+    assert!((1..20).contains(&scipy_shown), "{scipy_shown} of 20");
+}
+
+#[test]
 fn descriptive_statistics_match_numpy() {
     for case in golden()["describe"].as_array().unwrap() {
         let s = summarize(&floats(&case["x"]));

@@ -168,6 +168,7 @@ fn recompute(st: &store::Store, out: &Path) -> Result<store_audit::Check, Error>
         bootstrap: o.bootstrap_resamples,
         seed: o.seed,
         per: o.per.clone(),
+        equivalence: o.equivalence,
         quiet: true,
         // A store's report is recomputed by the definitions it was made with.
         tac: o

@@ -12,6 +12,13 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
             args.alpha
         )));
     }
+    if let Some(k) = args.equivalence
+        && !(k > 0.0 && k.is_finite())
+    {
+        return Err(Error::Usage(format!(
+            "--equivalence {k}: the margin in SDs of the baseline must be a positive number"
+        )));
+    }
     if args.last == 0 {
         return Err(Error::Usage("--last 0: need at least one episode".into()));
     }
@@ -56,6 +63,7 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
         seed: args.seed,
         tac: args.tac,
         per: args.per.clone(),
+        equivalence: args.equivalence,
     };
     let analysis = analysis::analyze(&loaded, &opts);
     let out = args

@@ -32,6 +32,9 @@ pub struct Options {
     /// `--per KEY`: runs were averaged per value of this parameter before
     /// anything else ([`super::load::per_unit`]); n counts its values.
     pub per: Option<String>,
+    /// `--equivalence K`: also test equivalence within K SDs of the
+    /// baseline's runs.
+    pub equivalence: Option<f64>,
 }
 
 /// What a run's TAC is. Reports since version 2 ([`REPORT_VERSION`]) use
@@ -268,6 +271,30 @@ pub struct Comparison {
     pub p_improvement: f64,
     /// In pooled SDs, at this n, α/m and 80% power.
     pub min_detectable_effect: f64,
+    /// With `--equivalence`: whether the two are shown equivalent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub equivalence: Option<Equivalence>,
+}
+
+/// An equivalence test of the baseline against one method (difference =
+/// baseline − method, as in [`Comparison`]): Welch's (or Student's) two
+/// one-sided tests at α each, outside any correction family — a claim of
+/// equivalence needs each of its tests to pass, which is its own
+/// intersection–union guard.
+#[derive(Debug, Clone, Serialize)]
+pub struct Equivalence {
+    /// K of "within K SDs of the baseline".
+    pub margin_sd: f64,
+    /// δ = K × the baseline's sample SD on this metric.
+    pub margin: f64,
+    pub p_lower: f64,
+    pub p_upper: f64,
+    /// max(p_lower, p_upper).
+    pub p: f64,
+    /// The 1 − 2α interval of the difference (90% at α = 0.05).
+    pub ci_low: f64,
+    pub ci_high: f64,
+    pub equivalent: bool,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -540,6 +567,20 @@ fn compare(
                 g_high: g.ci_high,
                 p_improvement: stats::probability_of_improvement(&a, &b),
                 min_detectable_effect: min_detectable_effect(a.len(), b.len(), alpha_m),
+                equivalence: opts.equivalence.map(|k| {
+                    let margin = k * stats::sample_sd(&a);
+                    let e = stats::tost(&a, &b, margin, opts.test, opts.alpha);
+                    Equivalence {
+                        margin_sd: k,
+                        margin,
+                        p_lower: e.p_lower,
+                        p_upper: e.p_upper,
+                        p: e.p,
+                        ci_low: e.ci_low,
+                        ci_high: e.ci_high,
+                        equivalent: e.equivalent(opts.alpha),
+                    }
+                }),
             }
         })
         .collect()

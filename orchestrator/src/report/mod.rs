@@ -155,6 +155,7 @@ fn options_record(opts: &Options) -> crate::store::ReportOptions {
         seed: opts.seed,
         tac: Some(opts.tac),
         per: opts.per.clone(),
+        equivalence: opts.equivalence,
     }
 }
 
@@ -167,7 +168,20 @@ fn methods_paragraph(analysis: &Analysis, opts: &Options) -> String {
              values of `{key}`, not runs. A run without `{key}` (the true reward) is a unit of its own.\n\n"
         )
     });
-    per.unwrap_or_default() + &methods_text(analysis, opts)
+    let equivalence = opts.equivalence.map(|k| {
+        format!(
+            " Equivalence of `{base}` and each method is tested by two one-sided {test} t-tests (TOST), each at \
+             α = {alpha}, with the margin ±{k} sample SDs of `{base}`'s runs on that metric (so the margin is estimated \
+             from the data): equivalent when the {level}% interval of the difference lies inside it. These tests are \
+             outside the correction family; a claim over several of them needs each to pass.",
+            base = opts.baseline,
+            test = analysis::test_name(opts.test),
+            alpha = opts.alpha,
+            k = tables::plain(k),
+            level = tables::plain(100.0 * (1.0 - 2.0 * opts.alpha)),
+        )
+    });
+    per.unwrap_or_default() + &methods_text(analysis, opts) + &equivalence.unwrap_or_default()
 }
 
 fn methods_text(analysis: &Analysis, opts: &Options) -> String {

@@ -27,6 +27,11 @@ pub fn num(x: f64) -> String {
     format!("{x:.*}", decimals as usize)
 }
 
+/// A parameter as written: no trailing zeros (`8`, `0.5`, `90`).
+pub fn plain(x: f64) -> String {
+    format!("{}", (x * 1e6).round() / 1e6)
+}
+
 /// A p-value: at least 3 significant digits, `< 1e-16` below what a
 /// double can tell from 0.
 pub fn pval(p: f64) -> String {
@@ -153,8 +158,54 @@ pub fn markdown_env(env: &EnvReport, opts: &Options) -> String {
                 num(c.min_detectable_effect),
             );
         }
+        equivalence_table(&mut s, env, opts, metric);
     }
     s
+}
+
+/// With `--equivalence`: the baseline against each method, shown
+/// equivalent or not.
+fn equivalence_table(s: &mut String, env: &EnvReport, opts: &Options, metric: Metric) {
+    let rows: Vec<(&Comparison, &super::analysis::Equivalence)> = env
+        .comparisons
+        .iter()
+        .filter(|c| c.metric == metric)
+        .filter_map(|c| Some((c, c.equivalence.as_ref()?)))
+        .collect();
+    let Some((_, first)) = rows.first() else {
+        return;
+    };
+    let level = plain(100.0 * (1.0 - 2.0 * opts.alpha));
+    let _ = writeln!(
+        s,
+        "\n**{} equivalent to each method? {}.** Two one-sided {} t-tests, α = {} each (not corrected: \
+         equivalence needs both); margin ±{} SD of `{}` (δ = {}); equivalent when the {level}% interval lies inside ±δ.\n",
+        opts.baseline,
+        metric_label(metric, env, opts),
+        super::analysis::test_name(opts.test),
+        opts.alpha,
+        plain(first.margin_sd),
+        opts.baseline,
+        num(first.margin),
+    );
+    let _ = writeln!(
+        s,
+        "| method | difference | {level}% CI | p (lower) | p (upper) | p (TOST) | equivalent |"
+    );
+    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|:---:|");
+    for (c, e) in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            c.method,
+            num(c.diff),
+            interval(e.ci_low, e.ci_high),
+            pval(e.p_lower),
+            pval(e.p_upper),
+            pval(e.p),
+            if e.equivalent { "yes" } else { "no" },
+        );
+    }
 }
 
 fn tex_escape(s: &str) -> String {
@@ -242,10 +293,13 @@ fn csv_field(s: &str) -> String {
 }
 
 /// Long format, one row per (env, method, metric), then one per
-/// comparison; the AUC's metric names its axis (`auc_episode`, `auc_step`).
+/// comparison, then (with `--equivalence`) one per equivalence test, whose
+/// `ci_low`/`ci_high` are its 1 − 2α interval, `p` its TOST p and
+/// `significant` whether equivalence is shown; the AUC's metric names its
+/// axis (`auc_episode`, `auc_step`).
 pub fn csv(analysis: &Analysis) -> String {
     let mut s = String::from(
-        "kind,env,method,metric,n,mean,sd,se,median,iqm,ci_low,ci_high,boot_low,boot_high,baseline,diff,t,df,p,p_adjusted,family,significant,hedges_g,p_improvement,mde\n",
+        "kind,env,method,metric,n,mean,sd,se,median,iqm,ci_low,ci_high,boot_low,boot_high,baseline,diff,t,df,p,p_adjusted,family,significant,hedges_g,p_improvement,mde,margin\n",
     );
     let f = |x: f64| {
         if x.is_nan() {
@@ -270,7 +324,7 @@ pub fn csv(analysis: &Analysis) -> String {
                 let Some(x) = summary else { continue };
                 let _ = writeln!(
                     s,
-                    "summary,{},{},{},{},{},{},{},{},{},{},{},{},{},,,,,,,,,,,",
+                    "summary,{},{},{},{},{},{},{},{},{},{},{},{},{},,,,,,,,,,,,",
                     csv_field(&env.env),
                     csv_field(&m.method),
                     name,
@@ -290,7 +344,7 @@ pub fn csv(analysis: &Analysis) -> String {
         for c in &env.comparisons {
             let _ = writeln!(
                 s,
-                "comparison,{},{},{},,,,,,,{},{},,,{},{},{},{},{},{},{},{},{},{},{}",
+                "comparison,{},{},{},,,,,,,{},{},,,{},{},{},{},{},{},{},{},{},{},{},",
                 csv_field(&env.env),
                 csv_field(&c.method),
                 metric_name(c.metric),
@@ -307,6 +361,24 @@ pub fn csv(analysis: &Analysis) -> String {
                 f(c.hedges_g),
                 f(c.p_improvement),
                 f(c.min_detectable_effect)
+            );
+        }
+        for c in &env.comparisons {
+            let Some(e) = &c.equivalence else { continue };
+            let _ = writeln!(
+                s,
+                "equivalence,{},{},{},,,,,,,{},{},,,{},{},,{},{},,,{},,,,{}",
+                csv_field(&env.env),
+                csv_field(&c.method),
+                metric_name(c.metric),
+                f(e.ci_low),
+                f(e.ci_high),
+                csv_field(&c.baseline),
+                f(c.diff),
+                f(c.df),
+                f(e.p),
+                e.equivalent,
+                f(e.margin)
             );
         }
     }

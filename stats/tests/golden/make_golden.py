@@ -137,6 +137,30 @@ for n in [2, 7, 150]:
         }
     )
 
+# Equivalence: each one-sided test is scipy's t-test of a shifted sample
+# (shifting a changes its mean, not its variance), the interval scipy's
+# at 1 - 2 alpha.
+tost = []
+for (a, b), margins in zip(pairs, [(2.0, 8.0), (5.0, 40.0), (0.1, 1.0), (900.0, 1100.0), (1.0, 4.0)]):
+    for margin in margins:
+        for equal_var in (False, True):
+            lower = stats.ttest_ind(np.add(a, margin), b, equal_var=equal_var, alternative="greater").pvalue
+            upper = stats.ttest_ind(np.subtract(a, margin), b, equal_var=equal_var, alternative="less").pvalue
+            ci = stats.ttest_ind(a, b, equal_var=equal_var).confidence_interval(0.90)
+            tost.append(
+                {
+                    "a": a,
+                    "b": b,
+                    "margin": margin,
+                    "welch": not equal_var,
+                    "alpha": 0.05,
+                    "p_lower": float(lower),
+                    "p_upper": float(upper),
+                    "ci_low": float(ci.low),
+                    "ci_high": float(ci.high),
+                }
+            )
+
 out = {
     "generated_by": "stats/tests/golden/make_golden.py",
     "scipy": __import__("scipy").__version__,
@@ -149,6 +173,7 @@ out = {
     "hedges": hedges,
     "mde": mde,
     "curves": curves,
+    "tost": tost,
 }
 path = Path(__file__).with_name("golden.json")
 path.write_text(json.dumps(out, indent=1) + "\n")
