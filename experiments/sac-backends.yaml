@@ -1,8 +1,10 @@
 # Does the lean SAC backend learn what SB3's does? SAC on the true reward
 # with each backend, the same settings and the same seeds, on Reacher and
 # InvertedDoublePendulum for 30k steps: 16 seeds × 2 backends × 2 tasks =
-# 64 jobs, about 2 h 45 min on 2 cores (in two halves where a session is
-# shorter: `--only seed=0,1,2,3,4,5,6,7`, then the same without `--only`).
+# 64 jobs, about 5 h on 2 cores of an AMD EPYC (SB3 ~49 and lean ~68 env
+# steps/s per job; where a session is shorter, `--only
+# seed=0,1,2,3,4,5,6,7` first, then the same command without `--only`
+# resumes).
 # The test, its margin and its power were fixed before the run
 # (docs/results.md, "sac-backends"):
 #
