@@ -437,15 +437,33 @@ fn done_summary(run: &Path) -> Value {
 
 #[test]
 fn a_real_sac_run_warned_and_requeued_resumes_from_its_checkpoint_bit_for_bit() {
+    resumes_bit_for_bit_through_slurm("sb3");
+}
+
+/// The same for the lean SAC backend (issue 16): its checkpoint holds
+/// everything its next update reads.
+#[test]
+fn a_lean_sac_run_warned_and_requeued_resumes_from_its_checkpoint_bit_for_bit() {
+    resumes_bit_for_bit_through_slurm("lean");
+}
+
+/// A real SAC run of `backend`, once whole and once through Slurm with an
+/// end-of-allocation warning at step 2000: the same episodes and policy.
+fn resumes_bit_for_bit_through_slurm(backend: &str) {
     if !slurm_here() {
         return;
     }
+    // One at a time: each runs two real SAC jobs, and the two tests side by
+    // side on the 2-CPU test node (beside the rest of the suite) made a
+    // requeued task wait past its timeout.
+    static ONE_SAC_TEST: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _turn = ONE_SAC_TEST.lock().unwrap_or_else(|e| e.into_inner());
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
     let sb = Sandbox::new();
     let file = sb.path().join("resume.yaml");
     std::fs::write(
         &file,
-        "name: resume\nseeds: [0]\nenvs: [inverted_double_pendulum]\nmethods: [env_reward]\nstages: [{name: train}]\nparams: {sac: {total_steps: 5000, learning_starts: 500, buffer_size: 10000, net_arch: [64, 64]}}\nresources: {threads: 1}\nretry: {retries: 0}\n",
+        format!("name: resume\nseeds: [0]\nenvs: [inverted_double_pendulum]\nmethods: [env_reward]\nstages: [{{name: train}}]\nparams: {{sac: {{backend: {backend}, total_steps: 5000, learning_starts: 500, buffer_size: 10000, net_arch: [64, 64]}}}}\nresources: {{threads: 1}}\nretry: {{retries: 0}}\n"),
     )
     .unwrap();
     let sweep = |store: &Path, extra: &[&str]| {
@@ -494,6 +512,7 @@ fn a_real_sac_run_warned_and_requeued_resumes_from_its_checkpoint_bit_for_bit() 
     let reference = whole.join("runs").join(&id);
     assert_eq!(episodes(&run), episodes(&reference));
     let (s, r) = (done_summary(&run), done_summary(&reference));
+    assert_eq!(s["sac"]["backend"], backend);
     assert_eq!(s["policy_sha256"], r["policy_sha256"]);
     assert!(!run.join("artifacts/checkpoint").exists());
 }
