@@ -190,6 +190,15 @@ fn equivalence_is_tested_within_k_sds_of_the_baseline() {
             .get("equivalence")
             .is_none()
     );
+    // The true reward as the baseline (two SAC backends compared, say):
+    // no oracle to set aside.
+    let (out, _) = report(&sb, &["--baseline", "env_reward", "--equivalence", "1"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(
+        md.contains("the family of those comparisons, and its size m"),
+        "{md}"
+    );
     for bad in ["0", "-1", "inf", "NaN"] {
         let (out, _) = report(&sb, &[&format!("--equivalence={bad}")]);
         assert_eq!(out.status.code(), Some(2), "{bad}: {}", stderr(&out));

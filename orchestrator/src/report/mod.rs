@@ -196,8 +196,8 @@ fn methods_text(analysis: &Analysis, opts: &Options) -> String {
          environment — {axes}). Groups are summarized by mean ± sample SD (ddof = 1), a 95% t-interval and a 95% \
          percentile bootstrap interval ({boot} resamples, seeded; at n = 5 its coverage is below nominal, so read the \
          t-interval first), and the interquartile mean. `{base}` is compared with every other method of an environment \
-         by {test} t-test (two-sided, α = {alpha}); the {corr} correction runs over the family of those comparisons \
-         {oracle}, and its size m is printed beside each adjusted p. Hedges' g (small-sample corrected, normal-approximation \
+         by {test} t-test (two-sided, α = {alpha}); the {corr} correction runs over the family of those comparisons{oracle}, \
+         and its size m is printed beside each adjusted p. Hedges' g (small-sample corrected, normal-approximation \
          interval), the probability that a `{base}` run beats a run of the other method (Mann–Whitney U / n₁n₂), and the \
          minimum detectable effect at this n, α/m and 80% power (exact noncentral t) go with each test. {tac}",
         tac = match opts.tac {
@@ -216,11 +216,15 @@ fn methods_text(analysis: &Analysis, opts: &Options) -> String {
         test = analysis::test_name(opts.test),
         alpha = opts.alpha,
         corr = opts.correction.name(),
-        oracle = if opts.oracle_in_family {
-            format!("(`{}` included)", opts.oracle)
+        // The true reward as the baseline (e.g. two SAC backends compared)
+        // leaves no oracle to speak of.
+        oracle = if opts.oracle == opts.baseline {
+            String::new()
+        } else if opts.oracle_in_family {
+            format!(" (`{}` included)", opts.oracle)
         } else {
             format!(
-                "(`{}`, the true reward, is shown but not in the family)",
+                " (`{}`, the true reward, is shown but not in the family)",
                 opts.oracle
             )
         },
