@@ -26,15 +26,20 @@ fn close(what: &str, got: f64, want: f64, rel: f64) {
     );
 }
 
+/// A case's `welch` flag as the test's variance assumption.
+fn variance_of(case: &Value) -> Variance {
+    if case["welch"].as_bool().unwrap() {
+        Variance::Unequal
+    } else {
+        Variance::Pooled
+    }
+}
+
 #[test]
 fn t_tests_match_scipy() {
     for case in golden()["t_tests"].as_array().unwrap() {
         let (a, b) = (floats(&case["a"]), floats(&case["b"]));
-        let variance = if case["welch"].as_bool().unwrap() {
-            Variance::Unequal
-        } else {
-            Variance::Pooled
-        };
+        let variance = variance_of(case);
         let r = t_test(&a, &b, variance);
         let f = |k: &str| case[k].as_f64().unwrap();
         close("t", r.t, f("t"), 1e-12);
@@ -54,11 +59,7 @@ fn tost_matches_scipy_one_sided_tests() {
     let (mut shown, mut scipy_shown) = (0, 0);
     for case in golden()["tost"].as_array().unwrap() {
         let (a, b) = (floats(&case["a"]), floats(&case["b"]));
-        let variance = if case["welch"].as_bool().unwrap() {
-            Variance::Unequal
-        } else {
-            Variance::Pooled
-        };
+        let variance = variance_of(case);
         let f = |k: &str| case[k].as_f64().unwrap();
         let r = tost(&a, &b, f("margin"), variance, f("alpha"));
         close("p_lower", r.p_lower, f("p_lower"), 1e-9);
