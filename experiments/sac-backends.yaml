@@ -9,7 +9,7 @@
 # (docs/results.md, "sac-backends"):
 #
 #   sweep run experiments/sac-backends.yaml
-#   sweep report results/sac-backends --baseline env_reward --last 10
+#   sweep report results/sac-backends --baseline env_reward --last 10 --equivalence 1
 #
 # SAC at SB3's defaults (256 × 256, batch 256, learning rate 3e-4, 1M
 # buffer, 100 random warm-up steps: the paper's "SB3 defaults" and R4's
