@@ -270,8 +270,8 @@ fn a_report_number_that_is_not_what_the_runs_give_fails_recompute() {
 }
 
 /// A report made with `--equivalence` is recomputed with it: the option
-/// reads back, and an equivalence number that is not what the runs give
-/// fails.
+/// reads back, and an equivalence number that is not what the runs give,
+/// or one taken out, fails.
 #[test]
 fn an_equivalence_report_is_recomputed_with_its_margin() {
     let sb = Sandbox::new();
@@ -298,6 +298,18 @@ fn an_equivalence_report_is_recomputed_with_its_margin() {
     let c = check(&checks, "recompute");
     assert!(
         evidence(c).contains(".envs[0].comparisons[0].equivalence.p: reported"),
+        "{c:#}"
+    );
+
+    // A test taken out of the report is a difference too.
+    let comparison = &mut v["envs"][0]["comparisons"][0];
+    comparison.as_object_mut().unwrap().remove("equivalence");
+    std::fs::write(&path, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(1));
+    let c = check(&checks, "recompute");
+    assert!(
+        evidence(c).contains(".envs[0].comparisons[0].equivalence: not in the report"),
         "{c:#}"
     );
 }

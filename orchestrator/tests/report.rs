@@ -179,7 +179,20 @@ fn equivalence_is_tested_within_k_sds_of_the_baseline() {
     let csv = std::fs::read_to_string(dir.join("results.csv")).unwrap();
     let width = csv.lines().next().unwrap().split(',').count();
     assert!(csv.lines().all(|l| l.split(',').count() == width), "{csv}");
-    assert!(csv.contains("equivalence,a,rbrl,final,"), "{csv}");
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let row: Vec<&str> = csv
+        .lines()
+        .find(|l| l.starts_with("equivalence,a,rbrl,final,"))
+        .expect("an equivalence row")
+        .split(',')
+        .collect();
+    let field = |name: &str| row[header.iter().position(|h| *h == name).unwrap()];
+    let number = |name: &str| field(name).parse::<f64>().unwrap();
+    assert!((number("margin") - 4.618802153517007).abs() < 1e-9, "{csv}");
+    assert!((number("p") - 0.0027168691273714318).abs() < 1e-9, "{csv}");
+    assert!((number("ci_low") - 1.221071215994765).abs() < 1e-9, "{csv}");
+    assert_eq!(field("significant"), "true", "{csv}");
+    assert_eq!(field("baseline"), "r4", "{csv}");
 
     // Without the flag nothing of it is written; a margin that is no
     // margin is refused before anything is.
@@ -199,6 +212,9 @@ fn equivalence_is_tested_within_k_sds_of_the_baseline() {
         md.contains("the family of those comparisons, and its size m"),
         "{md}"
     );
+    let (out, _) = report(&sb, &["--equivalence", "1", "--alpha", "0.5"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("below 0.5"), "{}", stderr(&out));
     for bad in ["0", "-1", "inf", "NaN"] {
         let (out, _) = report(&sb, &[&format!("--equivalence={bad}")]);
         assert_eq!(out.status.code(), Some(2), "{bad}: {}", stderr(&out));

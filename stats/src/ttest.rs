@@ -147,6 +147,8 @@ pub struct Tost {
     pub diff: f64,
     /// The margin δ: equivalence means |μ_a − μ_b| < δ.
     pub margin: f64,
+    /// The level of each one-sided test.
+    pub alpha: f64,
     /// Degrees of freedom of both one-sided tests.
     pub df: f64,
     /// p of H₀: μ_a − μ_b ≤ −δ against H₁: μ_a − μ_b > −δ.
@@ -162,10 +164,10 @@ pub struct Tost {
 }
 
 impl Tost {
-    /// Whether equivalence is shown at level `alpha` (the same α as the
-    /// call's, for which the interval lies inside ±δ exactly when p < α).
-    pub fn equivalent(&self, alpha: f64) -> bool {
-        self.p < alpha
+    /// Whether equivalence is shown: p < α, which is when the 1 − 2α
+    /// interval lies inside ±δ.
+    pub fn equivalent(&self) -> bool {
+        self.p < self.alpha
     }
 }
 
@@ -184,6 +186,7 @@ pub fn tost(a: &[f64], b: &[f64], margin: f64, variance: Variance, alpha: f64) -
     let undefined = Tost {
         diff: test.diff,
         margin,
+        alpha,
         df: test.df,
         p_lower: f64::NAN,
         p_upper: f64::NAN,
@@ -264,10 +267,7 @@ mod tests {
         let a = [1.0, 2.0, 3.0];
         for margin in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             let r = tost(&a, &a, margin, Variance::Unequal, 0.05);
-            assert!(
-                r.p.is_nan() && !r.equivalent(0.05),
-                "margin {margin}: {r:?}"
-            );
+            assert!(r.p.is_nan() && !r.equivalent(), "margin {margin}: {r:?}");
         }
         assert!(tost(&[1.0], &a, 1.0, Variance::Unequal, 0.05).p.is_nan());
         assert!(
@@ -289,7 +289,7 @@ mod tests {
             for alpha in [0.01, 0.05, 0.1] {
                 let r = tost(&a, &b, margin, Variance::Unequal, alpha);
                 let inside = -margin < r.ci_low && r.ci_high < margin;
-                assert_eq!(r.equivalent(alpha), inside, "δ {margin}, α {alpha}: {r:?}");
+                assert_eq!(r.equivalent(), inside, "δ {margin}, α {alpha}: {r:?}");
             }
         }
     }

@@ -67,7 +67,7 @@ fn tost_matches_scipy_one_sided_tests() {
         close("p", r.p, f("p_lower").max(f("p_upper")), 1e-9);
         close("ci_low", r.ci_low, f("ci_low"), 1e-9);
         close("ci_high", r.ci_high, f("ci_high"), 1e-9);
-        shown += usize::from(r.equivalent(f("alpha")));
+        shown += usize::from(r.equivalent());
         scipy_shown += usize::from(f("p_lower").max(f("p_upper")) < f("alpha"));
     }
     assert_eq!(shown, scipy_shown);

@@ -182,12 +182,13 @@ fn recompute(st: &store::Store, out: &Path) -> Result<store_audit::Check, Error>
     // asked for them, so they must come back the same (a misread option
     // shows here); an older report words them otherwise.
     let mut stored = stored;
-    if summary.report_version < crate::report::analysis::REPORT_VERSION
-        && let Some(fields) = stored.as_object_mut()
-    {
+    let current = summary.report_version >= crate::report::analysis::REPORT_VERSION;
+    if !current && let Some(fields) = stored.as_object_mut() {
         fields.remove("options");
     }
-    compare("", &stored, &fresh, &mut differences);
+    // An older report may lack what later versions added; only a current
+    // one must hold everything the recompute does.
+    compare("", &stored, &fresh, current, &mut differences);
     if differences.is_empty() {
         c.evidence.push(format!(
             "every number of {} recomputed to 1e-12",
@@ -201,27 +202,45 @@ fn recompute(st: &store::Store, out: &Path) -> Result<store_audit::Check, Error>
     Ok(c)
 }
 
-fn compare(at: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+/// Every value of the stored report `a` against the recomputed `b`; with
+/// `whole` (a report of this version) also what `b` has that `a` lacks, so
+/// a deleted number is a difference too.
+fn compare(
+    at: &str,
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+    whole: bool,
+    out: &mut Vec<String>,
+) {
     use serde_json::Value;
+    // Whether a sweep ran then, and the version of the sweep recomputing:
+    // not numbers of the report.
+    let skipped = |k: &str| at.is_empty() && ["sweep_active", "report_version"].contains(&k);
     match (a, b) {
         (Value::Object(x), Value::Object(y)) => {
             for (k, va) in x {
-                // Whether a sweep ran then, and the version of the sweep
-                // recomputing: not numbers of the report.
-                if at.is_empty() && ["sweep_active", "report_version"].contains(&k.as_str()) {
+                if skipped(k) {
                     continue;
                 }
                 compare(
                     &format!("{at}.{k}"),
                     va,
                     y.get(k).unwrap_or(&Value::Null),
+                    whole,
                     out,
                 );
+            }
+            if whole {
+                for (k, vb) in y {
+                    if !x.contains_key(k) && !skipped(k) {
+                        out.push(format!("{at}.{k}: not in the report, recomputed {vb}"));
+                    }
+                }
             }
         }
         (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
             for (i, (va, vb)) in x.iter().zip(y).enumerate() {
-                compare(&format!("{at}[{i}]"), va, vb, out);
+                compare(&format!("{at}[{i}]"), va, vb, whole, out);
             }
         }
         (Value::Number(x), Value::Number(y)) => {

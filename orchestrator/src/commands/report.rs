@@ -19,6 +19,12 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
             "--equivalence {k}: the margin in SDs of the baseline must be a positive number"
         )));
     }
+    if args.equivalence.is_some() && args.alpha >= 0.5 {
+        return Err(Error::Usage(format!(
+            "--alpha {} with --equivalence: each one-sided test needs α below 0.5 (its interval is 1 − 2α)",
+            args.alpha
+        )));
+    }
     if args.last == 0 {
         return Err(Error::Usage("--last 0: need at least one episode".into()));
     }

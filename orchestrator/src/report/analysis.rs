@@ -578,7 +578,7 @@ fn compare(
                         p: e.p,
                         ci_low: e.ci_low,
                         ci_high: e.ci_high,
-                        equivalent: e.equivalent(opts.alpha),
+                        equivalent: e.equivalent(),
                     }
                 }),
             }

@@ -216,9 +216,14 @@ fn methods_text(analysis: &Analysis, opts: &Options) -> String {
         test = analysis::test_name(opts.test),
         alpha = opts.alpha,
         corr = opts.correction.name(),
-        // The true reward as the baseline (e.g. two SAC backends compared)
-        // leaves no oracle to speak of.
-        oracle = if opts.oracle == opts.baseline {
+        // The true reward as the baseline (two SAC backends compared) or
+        // not run at all leaves no oracle to speak of.
+        oracle = if opts.oracle == opts.baseline
+            || !analysis
+                .envs
+                .iter()
+                .any(|e| e.methods.iter().any(|m| m.method == opts.oracle))
+        {
             String::new()
         } else if opts.oracle_in_family {
             format!(" (`{}` included)", opts.oracle)

@@ -203,7 +203,13 @@ fn equivalence_table(s: &mut String, env: &EnvReport, opts: &Options, metric: Me
             pval(e.p_lower),
             pval(e.p_upper),
             pval(e.p),
-            if e.equivalent { "yes" } else { "no" },
+            if e.equivalent {
+                "yes"
+            } else if e.p.is_nan() {
+                "— (undefined: no spread in the baseline, or too few runs)"
+            } else {
+                "no"
+            },
         );
     }
 }

@@ -33,7 +33,7 @@ def main():
     rng = np.random.default_rng(20261221)
     print("n per backend, margin k SD: P(equivalence claimed) at a true difference of")
     print("   n    k     0 SD  0.25 SD  0.5 SD   k SD (size)")
-    for n in (5, 8, 10, 16, 24):
+    for n in (5, 8, 10, 16, 24, 70):
         for k in (0.5, 1.0, 1.5):
             rates = []
             for true in (0.0, 0.25, 0.5, k):
