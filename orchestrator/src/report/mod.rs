@@ -171,13 +171,14 @@ fn methods_paragraph(analysis: &Analysis, opts: &Options) -> String {
     let equivalence = opts.equivalence.map(|k| {
         format!(
             " Equivalence of `{base}` and each method is tested by two one-sided {test} t-tests (TOST), each at \
-             α = {alpha}, with the margin ±{k} sample SDs of `{base}`'s runs on that metric (so the margin is estimated \
+             α = {alpha}, with the margin ±{k} sample SDs of `{base}`'s {units} on that metric (so the margin is estimated \
              from the data): equivalent when the {level}% interval of the difference lies inside it. These tests are \
              outside the correction family; a claim over several of them needs each to pass.",
             base = opts.baseline,
             test = analysis::test_name(opts.test),
             alpha = opts.alpha,
             k = tables::plain(k),
+            units = if opts.per.is_some() { "units" } else { "runs" },
             level = tables::plain(100.0 * (1.0 - 2.0 * opts.alpha)),
         )
     });
