@@ -453,9 +453,9 @@ fn resumes_bit_for_bit_through_slurm(backend: &str) {
     if !slurm_here() {
         return;
     }
-    // One at a time: each runs two real SAC jobs, and the two tests side by
-    // side on the 2-CPU test node (beside the rest of the suite) made a
-    // requeued task wait past its timeout.
+    // One at a time: each runs two real SAC jobs on the 2-CPU test node, and
+    // once, side by side beside a running sweep, a requeued task did not
+    // finish within its 600 s wait.
     static ONE_SAC_TEST: std::sync::Mutex<()> = std::sync::Mutex::new(());
     let _turn = ONE_SAC_TEST.lock().unwrap_or_else(|e| e.into_inner());
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
