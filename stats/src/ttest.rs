@@ -182,25 +182,28 @@ impl Tost {
 /// difference is exact, p = 0 when it lies strictly inside the margin,
 /// else 1.
 pub fn tost(a: &[f64], b: &[f64], margin: f64, variance: Variance, alpha: f64) -> Tost {
-    let test = t_test(a, b, variance);
+    let diff = mean(a) - mean(b);
+    let sized = a.len() >= 2 && b.len() >= 2;
+    let (se, df) = if sized {
+        let (na, nb) = (a.len() as f64, b.len() as f64);
+        se_and_df(sample_sd(a).powi(2), na, sample_sd(b).powi(2), nb, variance)
+    } else {
+        (f64::NAN, f64::NAN)
+    };
     let undefined = Tost {
-        diff: test.diff,
+        diff,
         margin,
         alpha,
-        df: test.df,
+        df,
         p_lower: f64::NAN,
         p_upper: f64::NAN,
         p: f64::NAN,
         ci_low: f64::NAN,
         ci_high: f64::NAN,
     };
-    if !(margin > 0.0 && margin.is_finite()) || test.diff.is_nan() || a.len() < 2 || b.len() < 2 {
+    if !(margin > 0.0 && margin.is_finite()) || diff.is_nan() || !sized {
         return undefined;
     }
-    let diff = test.diff;
-    let (na, nb) = (a.len() as f64, b.len() as f64);
-    let (va, vb) = (sample_sd(a).powi(2), sample_sd(b).powi(2));
-    let (se, df) = se_and_df(va, na, vb, nb, variance);
     if se == 0.0 {
         let (lower, upper) = (
             if diff > -margin { 0.0 } else { 1.0 },
@@ -227,7 +230,6 @@ pub fn tost(a: &[f64], b: &[f64], margin: f64, variance: Variance, alpha: f64) -
     );
     let half = dist.inverse_cdf(1.0 - alpha) * se;
     Tost {
-        df,
         p_lower: lower,
         p_upper: upper,
         p: lower.max(upper),
