@@ -87,12 +87,91 @@ fn attempts(run: &Path) -> Vec<Value> {
         .unwrap_or_default()
 }
 
-/// Slurm holds a requeued job back for about 120 s (`BeginTime`); the
-/// tests release it at once.
-fn release(task: &str) {
-    let _ = Command::new("scontrol")
-        .args(["update", &format!("jobid={task}"), "StartTime=now"])
-        .output();
+/// The task's Slurm state and reason (`PENDING BeginTime`), or "" once it
+/// has left the queue.
+fn queue_state(task: &str) -> String {
+    let out = Command::new("squeue")
+        .args([
+            "--noheader",
+            "--array",
+            "--format=%T %r",
+            &format!("--jobs={task}"),
+        ])
+        .output()
+        .unwrap();
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
+}
+
+/// What a failed wait on `task` for `run` prints: the run's record, the
+/// task's Slurm record and its log.
+fn diagnose(store: &Path, run: &Path, task: &str) -> String {
+    let show = Command::new("scontrol")
+        .args(["show", "job", task])
+        .output()
+        .unwrap();
+    let logs = std::fs::read_dir(store.join("slurm/logs"))
+        .map(|d| {
+            d.flatten()
+                .map(|e| {
+                    let text = std::fs::read_to_string(e.path()).unwrap_or_default();
+                    format!("--- {}\n{text}", e.path().display())
+                })
+                .collect::<String>()
+        })
+        .unwrap_or_default();
+    format!(
+        "status.json: {}\nscontrol show job {task}: {}\n{logs}",
+        std::fs::read_to_string(run.join("status.json")).unwrap_or_default(),
+        String::from_utf8_lossy(&show.stdout),
+    )
+}
+
+/// Waits for the requeued `task` to run `run` to success.
+///
+/// Slurm holds a requeued job back for about 120 s (`BeginTime`); this
+/// moves that to 2 s from now, once per requeue and only when the task is
+/// pending and not completing. Sooner is a different test: Slurm revokes
+/// the job's credential when it ends, by the second, and a relaunch in that
+/// same second is killed as "non-startable: Job credential revoked" and not
+/// requeued again (seen in CI when this released at once, every 250 ms).
+fn wait_for_success_releasing(store: &Path, run: &Path, task: &str) {
+    let start = Instant::now();
+    let mut released = false;
+    let mut gone_since: Option<Instant> = None;
+    loop {
+        if try_json(&run.join("status.json")).is_some_and(|s| s["state"] == "succeeded") {
+            return;
+        }
+        let state = queue_state(task);
+        match state.as_str() {
+            "PENDING BeginTime" if !released => {
+                let out = Command::new("scontrol")
+                    .args(["update", &format!("jobid={task}"), "StartTime=now+2"])
+                    .output()
+                    .unwrap();
+                released = out.status.success();
+            }
+            s if s.starts_with("RUNNING") => released = false,
+            _ => {}
+        }
+        // Out of the queue and not succeeded: nothing will run it again.
+        if state.is_empty() {
+            let since = *gone_since.get_or_insert_with(Instant::now);
+            assert!(
+                since.elapsed() < Duration::from_secs(15),
+                "the task left the queue and the run did not succeed\n{}",
+                diagnose(store, run, task)
+            );
+        } else {
+            gone_since = None;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(600),
+            "timed out waiting for the requeued task to succeed (last seen {state:?})\n{}",
+            diagnose(store, run, task)
+        );
+        std::thread::sleep(Duration::from_millis(250));
+    }
 }
 
 const TWO_STAGES: &str = "name: t\nseeds: [0, 1]\nenvs: [a, b]\nmethods: [m1, m2]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\nresources: {threads: 1, memory: 200M, time_limit: 5m}\n{worker}\n";
@@ -321,17 +400,6 @@ fn one_sleeping_job(sb: &Sandbox, params: &str) -> PathBuf {
     sb.run_dirs().remove(0)
 }
 
-fn wait_for_success_releasing(run: &Path, task: &str) {
-    wait_for(
-        "the requeued task to succeed",
-        Duration::from_secs(600),
-        || {
-            release(task);
-            try_json(&run.join("status.json")).is_some_and(|s| s["state"] == "succeeded")
-        },
-    );
-}
-
 #[test]
 fn a_requeued_task_runs_the_job_again() {
     if !slurm_here() {
@@ -345,7 +413,7 @@ fn a_requeued_task_runs_the_job_again() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", stderr(&out));
-    wait_for_success_releasing(&run, &task);
+    wait_for_success_releasing(&sb.store(), &run, &task);
     let a = attempts(&run);
     assert_eq!(a.len(), 2, "{a:?}");
     assert_eq!(a[0]["reason"], "interrupted");
@@ -369,7 +437,7 @@ fn the_end_of_allocation_warning_checkpoints_and_requeues_without_spending_retri
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", stderr(&out));
-    wait_for_success_releasing(&run, &task);
+    wait_for_success_releasing(&sb.store(), &run, &task);
     let a = attempts(&run);
     assert_eq!(a.len(), 2, "{a:?}");
     assert_eq!(a[0]["reason"], "preempted");
@@ -502,7 +570,7 @@ fn resumes_bit_for_bit_through_slurm(backend: &str) {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", stderr(&out));
-    wait_for_success_releasing(&run, &task);
+    wait_for_success_releasing(&stopped, &run, &task);
 
     let a = attempts(&run);
     let reasons: Vec<&Value> = a.iter().map(|a| &a["reason"]).collect();
