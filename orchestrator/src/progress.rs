@@ -79,7 +79,11 @@ impl Plain {
                 slots,
             } => {
                 self.total = to_run;
-                self.line(format!("sweep: {total} jobs, {already_done} already done, {to_run} to run on {slots} slots"));
+                self.line(format!(
+                    "sweep: {}, {already_done} already done, {to_run} to run on {}",
+                    count(total, "job"),
+                    count(slots, "slot")
+                ));
             }
             RunEvent::Started {
                 id, label, attempt, ..
@@ -249,5 +253,26 @@ impl Bars {
             bar.finish_and_clear();
         }
         self.main.finish();
+    }
+}
+
+/// `1 job`, `2 jobs`.
+fn count(n: usize, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::count;
+
+    #[test]
+    fn one_reads_in_the_singular() {
+        assert_eq!(count(1, "slot"), "1 slot");
+        assert_eq!(count(2, "slot"), "2 slots");
+        assert_eq!(count(0, "job"), "0 jobs");
     }
 }
