@@ -16,6 +16,9 @@ fn main() {
         Cmd::Completions(args) => commands::completions(args),
         Cmd::Task(args) => commands::task(args),
     };
+    // The workers' pooled cgroups go with sweep (`exit` runs no destructors).
+    #[cfg(target_os = "linux")]
+    sweep::exec::cgroup::remove_idle();
     match result {
         Ok(code) => std::process::exit(code),
         Err(e) => {

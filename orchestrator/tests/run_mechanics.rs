@@ -933,6 +933,42 @@ fn a_job_over_its_memory_limit_ends_as_oom() {
     assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
 }
 
+/// Attempts reuse one another's cgroups (creating one costs the kernel
+/// milliseconds): on one slot, an OOM-killed attempt's group runs the next
+/// ones, which must neither inherit its limit nor read its OOM kill as
+/// theirs.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_reused_cgroup_carries_no_limit_and_no_oom_over() {
+    if !cgroups_writable() {
+        eprintln!("skipped: no writable memory cgroup here");
+        return;
+    }
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nstages:\n  - {name: hog, params: {hog_mb: 400}, resources: {memory: 150M}}\n  - {name: killed, params: {hog_mb: 20, self_signal: 9}, resources: {memory: 150M}}\n  - {name: free, params: {hog_mb: 300}}\nretry: {retries: 0}\n{worker}\n",
+    );
+    let out = sb.sweep_run(&["--jobs", "1"]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let attempt = |stage: &str| {
+        let dir = sb
+            .run_dirs()
+            .into_iter()
+            .find(|d| d.file_name().unwrap().to_str().unwrap().starts_with(stage))
+            .unwrap();
+        sb.status(&dir)["attempts"][0].clone()
+    };
+    let (hog, killed, free) = (attempt("hog."), attempt("killed."), attempt("free."));
+    // In this order, so the later two ran in the group the OOM kill was in.
+    let started = |a: &Value| a["started"].as_str().unwrap().to_string();
+    assert!(started(&hog) < started(&killed) && started(&killed) < started(&free));
+    assert_eq!(hog["reason"], "oom", "{hog}");
+    assert_eq!(killed["reason"], "error", "{killed}");
+    assert_eq!(killed["signal"], 9, "{killed}");
+    // 300 MB under no limit: the earlier 150 MB limit is gone.
+    assert_eq!(free["reason"], "ok", "{free}");
+}
+
 /// A descendant that left the worker's process group (setsid) used to
 /// outlive its job; the job's cgroup holds it, and the attempt's end kills it.
 #[cfg(target_os = "linux")]

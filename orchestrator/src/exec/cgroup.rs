@@ -13,6 +13,14 @@
 //! when its memory controller can be enabled for children. Where neither
 //! can be written (no root, a read-only mount), workers run without one,
 //! as before, and nothing else changes.
+//!
+//! Groups are reused: creating and removing a memory cgroup costs the
+//! kernel 1–3 ms (on the 2-core VM, 2.6 ms a job under `strace`, the
+//! largest part of sweep's dispatch overhead over `xargs`), so an attempt's
+//! group, once empty, goes back to a pool for the next attempt, which sets
+//! its own limit and counts OOM kills from the count it found. The pool is
+//! removed when sweep exits ([`remove_idle`]); a sweep that dies leaves it
+//! to the next sweep's [`remove_stale`].
 
 use std::collections::BTreeSet;
 use std::ffi::CString;
@@ -35,14 +43,28 @@ pub struct JobGroup {
     /// `cgroup.procs` of the group, for the child to join itself before
     /// it runs the worker (so nothing it starts can be outside).
     procs: CString,
+    /// The group's OOM-kill count when this attempt got it: a reused
+    /// group's counter holds earlier attempts' kills.
+    ooms_before: u64,
 }
 
 impl JobGroup {
-    /// A new group for one attempt, limited to `memory_mb` if given; `None`
-    /// where cgroups cannot be used here.
+    /// A group for one attempt, limited to `memory_mb` if given (else
+    /// unlimited): an idle one of this process's if there is one, else a
+    /// new one; `None` where cgroups cannot be used here.
     pub fn create(memory_mb: Option<u64>) -> Option<JobGroup> {
-        static NEXT: AtomicU64 = AtomicU64::new(0);
         let (parent, version) = own_cgroup()?;
+        if let Some(dir) = idle().pop() {
+            match JobGroup::open(dir.clone(), version, memory_mb) {
+                Some(group) => return Some(group),
+                // The kernel refused the limit (say, a lower one than the
+                // charges the last attempt left): a fresh group instead.
+                None => {
+                    let _ = std::fs::remove_dir(&dir);
+                }
+            }
+        }
+        static NEXT: AtomicU64 = AtomicU64::new(0);
         let name = format!(
             "sweep-{}-{}",
             std::process::id(),
@@ -50,37 +72,31 @@ impl JobGroup {
         );
         let dir = parent.join(name);
         std::fs::create_dir(&dir).ok()?;
+        let group = JobGroup::open(dir.clone(), version, memory_mb);
+        if group.is_none() {
+            let _ = std::fs::remove_dir(&dir);
+        }
+        group
+    }
+
+    /// The existing, empty group `dir` for one attempt under `memory_mb`.
+    fn open(dir: PathBuf, version: Version, memory_mb: Option<u64>) -> Option<JobGroup> {
+        let procs = CString::new(
+            dir.join("cgroup.procs")
+                .into_os_string()
+                .into_encoded_bytes(),
+        )
+        .ok()?;
+        if !set_limit(&dir, version, memory_mb) {
+            return None;
+        }
         live().insert(dir.clone());
-        let group = JobGroup {
-            procs: CString::new(
-                dir.join("cgroup.procs")
-                    .into_os_string()
-                    .into_encoded_bytes(),
-            )
-            .ok()?,
+        Some(JobGroup {
+            procs,
+            ooms_before: oom_kills(&dir, version),
             dir,
             version,
-        };
-        if let Some(mb) = memory_mb {
-            let (file, bytes) = match version {
-                Version::V1 => ("memory.limit_in_bytes", mb << 20),
-                Version::V2 => ("memory.max", mb << 20),
-            };
-            if std::fs::write(group.dir.join(file), bytes.to_string()).is_err() {
-                return None;
-            }
-            // Swap counts too, else a host with swap pages the job out
-            // instead of stopping it (best effort: absent without swap
-            // accounting).
-            let _ = match version {
-                Version::V1 => std::fs::write(
-                    group.dir.join("memory.memsw.limit_in_bytes"),
-                    bytes.to_string(),
-                ),
-                Version::V2 => std::fs::write(group.dir.join("memory.swap.max"), "0"),
-            };
-        }
-        Some(group)
+        })
     }
 
     /// The path the child writes its pid to (see `process::spawn`).
@@ -88,21 +104,10 @@ impl JobGroup {
         &self.procs
     }
 
-    /// Whether the kernel's OOM killer killed a process of the group.
+    /// Whether the kernel's OOM killer killed a process of the group
+    /// during this attempt.
     pub fn oom_killed(&self) -> bool {
-        let (file, key) = match self.version {
-            Version::V1 => ("memory.oom_control", "oom_kill"),
-            Version::V2 => ("memory.events", "oom_kill"),
-        };
-        std::fs::read_to_string(self.dir.join(file))
-            .ok()
-            .and_then(|text| {
-                text.lines().find_map(|l| {
-                    let (k, v) = l.split_once(' ')?;
-                    (k == key).then(|| v.trim().parse::<u64>().ok()).flatten()
-                })
-            })
-            .is_some_and(|n| n > 0)
+        oom_kills(&self.dir, self.version) > self.ooms_before
     }
 
     /// SIGKILLs every process still in the group, descendants that left
@@ -112,18 +117,83 @@ impl JobGroup {
     }
 }
 
+/// Sets the memory limit, swap included, or lifts it (`None`); false
+/// if the kernel refused.
+fn set_limit(dir: &Path, version: Version, memory_mb: Option<u64>) -> bool {
+    let write = |file: &str, value: &str| std::fs::write(dir.join(file), value).is_ok();
+    let bytes = memory_mb.map(|mb| (mb << 20).to_string());
+    match version {
+        // v1 refuses a memory+swap limit below the memory limit, so
+        // memsw is lifted first and set last. Swap counts too, else a
+        // host with swap pages the job out instead of stopping it (best
+        // effort: memsw exists only with swap accounting).
+        Version::V1 => {
+            let memsw = dir.join("memory.memsw.limit_in_bytes").exists();
+            let limit = bytes.as_deref().unwrap_or("-1");
+            (!memsw || write("memory.memsw.limit_in_bytes", "-1"))
+                && write("memory.limit_in_bytes", limit)
+                && (!memsw || write("memory.memsw.limit_in_bytes", limit))
+        }
+        Version::V2 => {
+            let ok = write("memory.max", bytes.as_deref().unwrap_or("max"));
+            // Best effort, as above: absent without swap accounting.
+            let _ = write("memory.swap.max", if bytes.is_some() { "0" } else { "max" });
+            ok
+        }
+    }
+}
+
+/// A group's OOM-kill counter since it was made (0 if unreadable).
+fn oom_kills(dir: &Path, version: Version) -> u64 {
+    let (file, key) = match version {
+        Version::V1 => ("memory.oom_control", "oom_kill"),
+        Version::V2 => ("memory.events", "oom_kill"),
+    };
+    std::fs::read_to_string(dir.join(file))
+        .ok()
+        .and_then(|text| {
+            text.lines().find_map(|l| {
+                let (k, v) = l.split_once(' ')?;
+                (k == key).then(|| v.trim().parse::<u64>().ok()).flatten()
+            })
+        })
+        .unwrap_or(0)
+}
+
 impl Drop for JobGroup {
     fn drop(&mut self) {
         kill_members(&self.dir);
         live().remove(&self.dir);
-        // The kernel frees the group once its last process is reaped;
-        // a few retries cover the moment between SIGKILL and exit.
+        // Empty once its last process is reaped; a few retries cover the
+        // moment between SIGKILL and exit. Only an empty group is reused.
         for _ in 0..50 {
-            if std::fs::remove_dir(&self.dir).is_ok() || !self.dir.exists() {
+            if !self.dir.exists() {
+                return;
+            }
+            if members(&self.dir).is_empty() {
+                idle().push(self.dir.clone());
                 return;
             }
             std::thread::sleep(std::time::Duration::from_millis(10));
         }
+        // Still not empty, so not reusable; an rmdir fails on a group with
+        // members, which leaves it to a later sweep's `remove_stale`.
+        let _ = std::fs::remove_dir(&self.dir);
+    }
+}
+
+/// Empty groups of this process, ready for the next attempt.
+static IDLE: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+fn idle() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    // A panic elsewhere while holding it leaves the list itself intact.
+    IDLE.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Removes the pooled groups: for sweep's way out.
+pub fn remove_idle() {
+    for dir in idle().drain(..) {
+        let _ = std::fs::remove_dir(&dir);
     }
 }
 
@@ -211,6 +281,13 @@ fn kill_members(dir: &Path) -> usize {
 /// memory hierarchy's, or the v2 one's if its memory controller can be
 /// handed to children.
 fn own_cgroup() -> Option<(PathBuf, Version)> {
+    // Read once: a process does not move between cgroups here, and this
+    // runs for every attempt.
+    static OWN: std::sync::OnceLock<Option<(PathBuf, Version)>> = std::sync::OnceLock::new();
+    OWN.get_or_init(find_own_cgroup).clone()
+}
+
+fn find_own_cgroup() -> Option<(PathBuf, Version)> {
     let table = std::fs::read_to_string("/proc/self/cgroup").ok()?;
     let root = Path::new("/sys/fs/cgroup");
     for line in table.lines() {
