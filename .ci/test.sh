@@ -2,10 +2,11 @@
 # The whole test suite, from a fresh clone: builds sweep, builds the workers'
 # Python environment from the lock file (cached by its hash), installs
 # Debian's Chromium if missing (the report.html test opens the page in it,
-# headless; each test starts and closes its own browser), starts a private
-# single-node Slurm (.ci/slurm.sh; stopped on exit), then runs the Rust
-# tests (unit, mechanics with fixture workers, the real smoke experiment
-# locally and through Slurm) and the Python tests.
+# headless; each test starts and closes its own browser) and Debian's fusepy
+# (the EIO store-fault test), starts a private single-node Slurm
+# (.ci/slurm.sh; stopped on exit), then runs the Rust tests (unit, mechanics
+# with fixture workers, the real smoke experiment locally and through Slurm)
+# and the Python tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -35,6 +36,15 @@ fi
 /usr/bin/chromium --version 2>/dev/null
 # The browser test fails, rather than skips, without it.
 export SWEEP_BROWSER_TESTS=require
+
+echo "== FUSE (the EIO store-fault test mounts a file system that fails on demand)"
+if ! /usr/bin/python3 -c "import fusepy" 2>/dev/null; then
+    echo "installing python3-fusepy (Debian package)"
+    apt-get update -q >/dev/null
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends python3-fusepy >/dev/null
+fi
+# The EIO test fails, rather than skips, without it.
+export SWEEP_FUSE_TESTS=require
 
 echo "== single-node Slurm"
 slurm_dir="$(mktemp -d -t sweep-slurm.XXXXXX)"

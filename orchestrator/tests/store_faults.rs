@@ -1,4 +1,4 @@
-//! A store that cannot be written (full disk, immutable directory) ends the
+//! A store that cannot be written (full disk, EIO, immutable directory) ends the
 //! sweep within seconds with exit 3, a message naming the path and the fix,
 //! and no worker left running; fixing the fault and running the same
 //! command finishes with nothing lost. A damaged index file of one run
@@ -122,6 +122,158 @@ fn a_full_disk_ends_the_sweep_with_exit_3_and_a_rerun_finishes() {
         .unwrap();
         assert_eq!(status["state"], "succeeded", "seed {seed}: {status}");
         // The attempt the fault ended spent no retry (retries: 0 above).
+        let first = &status["attempts"][0]["reason"];
+        assert!(
+            first == "interrupted" || first == "store_error",
+            "seed {seed}: {status}"
+        );
+    }
+}
+
+/// `tests/fixtures/eio_fs.py` mounted over a backing directory: writes
+/// fail with EIO while [`Eio::fail`] is on. Unmounted when dropped.
+struct Eio {
+    dir: tempfile::TempDir,
+    server: std::process::Child,
+}
+
+impl Eio {
+    /// Needs /dev/fuse and Debian's python3-fusepy (`.ci/test.sh`
+    /// installs it); `Err` says which is missing.
+    fn mount() -> Result<Eio, String> {
+        // Debian's interpreter, where python3-fusepy installs.
+        let python = "/usr/bin/python3";
+        if !Path::new("/dev/fuse").exists() {
+            return Err("no /dev/fuse".into());
+        }
+        let probe = Command::new(python).args(["-c", "import fusepy"]).output();
+        if !probe.as_ref().is_ok_and(|o| o.status.success()) {
+            return Err(format!(
+                "{python} cannot import fusepy (apt-get install python3-fusepy)"
+            ));
+        }
+        let dir = tempfile::tempdir().unwrap();
+        for d in ["backing", "mnt"] {
+            std::fs::create_dir(dir.path().join(d)).unwrap();
+        }
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/eio_fs.py");
+        let server = Command::new(python)
+            .arg(script)
+            .arg(dir.path().join("backing"))
+            .arg(dir.path().join("mnt"))
+            .arg(dir.path().join("fail"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .map_err(|e| format!("cannot start {python}: {e}"))?;
+        let eio = Eio { dir, server };
+        let mounted = || {
+            std::fs::read_to_string("/proc/mounts")
+                .unwrap_or_default()
+                .contains(eio.path().to_str().unwrap())
+        };
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !mounted() {
+            if Instant::now() > deadline {
+                return Err("the FUSE file system did not mount within 10 s".into());
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        Ok(eio)
+    }
+
+    fn path(&self) -> std::path::PathBuf {
+        self.dir.path().join("mnt")
+    }
+
+    fn fail(&self, on: bool) {
+        let switch = self.dir.path().join("fail");
+        if on {
+            std::fs::write(switch, b"").unwrap();
+        } else {
+            std::fs::remove_file(switch).unwrap();
+        }
+    }
+}
+
+impl Drop for Eio {
+    fn drop(&mut self) {
+        // Lazy: a process killed a moment ago may still hold a file there.
+        let _ = Command::new("umount").arg("-l").arg(self.path()).status();
+        let _ = self.server.kill();
+        let _ = self.server.wait();
+    }
+}
+
+/// EIO, as from a failing disk or network file system: the same clean end
+/// as a full disk, and a rerun on the healed file system finishes.
+#[test]
+fn an_io_error_ends_the_sweep_with_exit_3_and_a_rerun_finishes() {
+    let fs = match Eio::mount() {
+        Ok(fs) => fs,
+        Err(why) => {
+            assert_ne!(
+                std::env::var("SWEEP_FUSE_TESTS").as_deref(),
+                Ok("require"),
+                "SWEEP_FUSE_TESTS=require, but: {why}"
+            );
+            eprintln!("skipped: {why}");
+            return;
+        }
+    };
+    let sb = Sandbox::new();
+    sb.experiment(TWO_JOBS);
+    let store = fs.path().join("store");
+    let mut child = sweep_in_background(&sb, &store, &["--jobs", "2", "--grace", "2"]);
+    wait_until("both workers", Duration::from_secs(30), || {
+        store.join("runs").is_dir()
+            && std::fs::read_dir(store.join("runs"))
+                .unwrap()
+                .filter(|e| e.as_ref().unwrap().path().join("pid").exists())
+                .count()
+                == 2
+    });
+    let long_pid = read_pid(&run_dir_of(&store, 0).join("pid")).unwrap();
+    // Seed 1 ends in ~2 s onto a file system that fails every write.
+    fs.fail(true);
+    let started = Instant::now();
+    let code = wait_with_limit(&mut child, Duration::from_secs(30));
+    let took = started.elapsed();
+    let err = output_of(child);
+    assert_eq!(code, Some(3), "{err}");
+    assert!(
+        took < Duration::from_secs(2 + 2 + 5 + 3),
+        "took {took:?}: {err}"
+    );
+    assert!(err.contains("Input/output error"), "{err}");
+    assert!(
+        err.contains(store.to_str().unwrap()),
+        "names the path: {err}"
+    );
+    assert!(err.contains("hint: fix the file system"), "{err}");
+    assert!(
+        !alive(long_pid),
+        "the other job's worker outlived the sweep"
+    );
+
+    fs.fail(false);
+    let out = sb.run(&[
+        "run",
+        "exp.yaml",
+        "--store",
+        store.to_str().unwrap(),
+        "--jobs",
+        "2",
+        "--progress",
+        "plain",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    for seed in [0, 1] {
+        let status: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(run_dir_of(&store, seed).join("status.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(status["state"], "succeeded", "seed {seed}: {status}");
         let first = &status["attempts"][0]["reason"];
         assert!(
             first == "interrupted" || first == "store_error",

@@ -14,9 +14,8 @@
 //! can be written (no root, a read-only mount), workers run without one,
 //! as before, and nothing else changes.
 //!
-//! Groups are reused: creating and removing a memory cgroup costs the
-//! kernel 1–3 ms (on the 2-core VM, 2.6 ms a job under `strace`, the
-//! largest part of sweep's dispatch overhead over `xargs`), so an attempt's
+//! Groups are reused: creating and removing a memory cgroup cost the
+//! kernel 2.6 ms a job on the 2-core VM (under `strace`), so an attempt's
 //! group, once empty, goes back to a pool for the next attempt, which sets
 //! its own limit and counts OOM kills from the count it found. The pool is
 //! removed when sweep exits ([`remove_idle`]); a sweep that dies leaves it
