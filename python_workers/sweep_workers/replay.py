@@ -1,8 +1,9 @@
-"""SB3's replay buffer with what online reward learning needs of it:
-relabelling every stored transition with a new reward model, a state-entropy
-reward in place of the stored one (PEBBLE's unsupervised pre-training), and
-hybrid sampling that draws part of each batch from the newest transitions
-(QPA's hybrid experience replay).
+"""SB3's replay buffer as checkpoints need it (pickled without its unused
+capacity), and with what online reward learning needs of it: relabelling
+every stored transition with a new reward model, a state-entropy reward in
+place of the stored one (PEBBLE's unsupervised pre-training), and hybrid
+sampling that draws part of each batch from the newest transitions (QPA's
+hybrid experience replay).
 
 SAC is handed this class through `replay_buffer_class`, so its own update
 code stays untouched: the buffer decides what a sampled batch holds.
@@ -61,7 +62,45 @@ class StateEntropy:
         self.count = total
 
 
-class OnlineReplayBuffer(ReplayBuffer):
+class CompactReplayBuffer(ReplayBuffer):
+    """SB3's `ReplayBuffer`, pickled (for checkpoints) without the part of
+    its capacity no transition has reached yet.
+
+    SB3 allocates every array at full capacity up front (1e6 transitions by
+    default, zeros), so a checkpoint 10k steps into an InvertedDoublePendulum
+    run wrote ~90 MB, nearly all zeros; under load that outlasted sweep's
+    10 s grace period and the stop lost the checkpoint. Unpickling pads the
+    arrays back with zeros, so the restored buffer equals the saved one
+    element for element. One row past `pos` is kept: with
+    `optimize_memory_usage` SB3 stores a transition's next observation there.
+    """
+
+    _ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        if not self.full:
+            used = min(self.pos + 1, self.buffer_size)
+            for name in self._ARRAYS:
+                if isinstance(state.get(name), np.ndarray):
+                    # A view pickles only its own elements.
+                    state[name] = state[name][:used]
+            state["_trimmed"] = True
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        trimmed = state.pop("_trimmed", False)
+        self.__dict__.update(state)
+        if trimmed:
+            for name in self._ARRAYS:
+                kept = getattr(self, name, None)
+                if isinstance(kept, np.ndarray):
+                    whole = np.zeros((self.buffer_size, *kept.shape[1:]), dtype=kept.dtype)
+                    whole[: len(kept)] = kept
+                    setattr(self, name, whole)
+
+
+class OnlineReplayBuffer(CompactReplayBuffer):
     """A single-env replay buffer that reward-learning methods can rewrite."""
 
     intrinsic: StateEntropy | None = None

@@ -40,7 +40,7 @@ import torch
 from stable_baselines3.common.monitor import Monitor
 
 from .protocol import Events
-from .replay import OnlineReplayBuffer, StateEntropy
+from .replay import CompactReplayBuffer, OnlineReplayBuffer, StateEntropy
 from .sac import SacParams, make_sac
 from .sac_lean import LeanSAC
 
@@ -219,8 +219,10 @@ def parameters_sha256(agent) -> str:
 
 def make_backend(env: gym.Env, params: SacParams, seed: int, device: str, online: bool = False) -> SacBackend:
     """SAC on `env` with `params` (`sac.make_sac`); `online`: with the replay
-    buffer online reward learning rewrites."""
-    return wrap(make_sac(env, params, seed=seed, device=device, replay_buffer_class=OnlineReplayBuffer if online else None))
+    buffer online reward learning rewrites. Either buffer checkpoints
+    without its unused capacity (`replay.CompactReplayBuffer`)."""
+    buffer = OnlineReplayBuffer if online else CompactReplayBuffer
+    return wrap(make_sac(env, params, seed=seed, device=device, replay_buffer_class=buffer))
 
 
 def train(

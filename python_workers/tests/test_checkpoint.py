@@ -152,3 +152,48 @@ def test_an_unreadable_checkpoint_is_removed_and_reported_as_temporary(tmp_path)
     (run / "artifacts/checkpoint/LATEST").write_text("step-5")
     assert attempt(run, "env_reward", 2) == 75
     assert not (run / "artifacts/checkpoint").exists()
+
+
+@pytest.mark.parametrize("optimize_memory_usage", [False, True])
+def test_a_replay_buffer_is_pickled_without_its_unused_capacity(optimize_memory_usage):
+    """A buffer of 100,000 transitions holding 50 pickles to a few KB, not
+    the ~10 MB of its preallocated arrays, and unpickles equal to itself
+    element for element: every array, `pos` and `full`."""
+    import pickle
+
+    import numpy as np
+    from gymnasium import spaces
+
+    from sweep_workers.replay import CompactReplayBuffer, OnlineReplayBuffer
+
+    obs_space = spaces.Box(-1.0, 1.0, (11,), np.float32)
+    act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    for cls in (CompactReplayBuffer, OnlineReplayBuffer):
+        buf = cls(
+            100_000,
+            obs_space,
+            act_space,
+            device="cpu",
+            optimize_memory_usage=optimize_memory_usage,
+            # SB3 refuses timeouts with optimize_memory_usage.
+            handle_timeout_termination=not optimize_memory_usage,
+        )
+        rng = np.random.default_rng(0)
+        for _ in range(50):
+            obs, nxt = rng.random((1, 11), dtype=np.float32), rng.random((1, 11), dtype=np.float32)
+            buf.add(obs, nxt, rng.random((1, 3), dtype=np.float32), rng.random(1), np.array([False]), [{}])
+        data = pickle.dumps(buf)
+        # 51 rows of 11 + 11 + 3 + 1 + 1 + 1 float32s: about 6 KB.
+        assert len(data) < 20_000, len(data)
+        back = pickle.loads(data)
+        assert (back.pos, back.full, back.buffer_size) == (buf.pos, buf.full, buf.buffer_size)
+        for name in CompactReplayBuffer._ARRAYS:
+            a, b = getattr(buf, name, None), getattr(back, name, None)
+            if a is None:
+                assert b is None
+                continue
+            assert a.shape == b.shape and a.dtype == b.dtype, name
+            assert np.array_equal(a, b), name
+        # The last transition's next observation, where optimize_memory_usage keeps it.
+        inds = np.array([49])
+        assert np.array_equal(buf._get_samples(inds).next_observations, back._get_samples(inds).next_observations)
