@@ -67,9 +67,9 @@ class CompactReplayBuffer(ReplayBuffer):
     its capacity no transition has reached yet.
 
     SB3 allocates every array at full capacity up front (1e6 transitions by
-    default, zeros), so a checkpoint 10k steps into an InvertedDoublePendulum
-    run wrote ~90 MB, nearly all zeros; under load that outlasted sweep's
-    10 s grace period and the stop lost the checkpoint. Unpickling pads the
+    default, zeros), so the buffer of an InvertedDoublePendulum run pickled
+    to 160 MB at any step (0.05 MB trimmed, at step 200); under load such a
+    checkpoint outlasted sweep's 10 s grace period and the stop lost it. Unpickling pads the
     arrays back with zeros, so the restored buffer equals the saved one
     element for element. One row past `pos` is kept: with
     `optimize_memory_usage` SB3 stores a transition's next observation there.
