@@ -63,6 +63,46 @@ fn run_dir_of(store: &Path, seed: u64) -> std::path::PathBuf {
 /// seed 1 ends after 2 s.
 const TWO_JOBS: &str = "name: t\nseeds: [0, 1]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 2}\noverrides:\n  - {when: {seed: 0}, params: {sleep: 0, sleep_first: 60}}\nretry: {retries: 0}\n{worker}\n";
 
+/// Waits until both jobs of [`TWO_JOBS`] have a running worker.
+fn wait_for_both_workers(store: &Path, limit: Duration) {
+    wait_until("both workers", limit, || {
+        store.join("runs").is_dir()
+            && std::fs::read_dir(store.join("runs"))
+                .unwrap()
+                .filter(|e| e.as_ref().unwrap().path().join("pid").exists())
+                .count()
+                == 2
+    });
+}
+
+/// The same command again, on the healed store, finishes both jobs of
+/// [`TWO_JOBS`]; the attempt the fault ended spent no retry (retries: 0).
+fn rerun_finishes_both(sb: &Sandbox, store: &Path) {
+    let out = sb.run(&[
+        "run",
+        "exp.yaml",
+        "--store",
+        store.to_str().unwrap(),
+        "--jobs",
+        "2",
+        "--progress",
+        "plain",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    for seed in [0, 1] {
+        let status: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(run_dir_of(&store, seed).join("status.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(status["state"], "succeeded", "seed {seed}: {status}");
+        let first = &status["attempts"][0]["reason"];
+        assert!(
+            first == "interrupted" || first == "store_error",
+            "seed {seed}: {status}"
+        );
+    }
+}
+
 #[test]
 fn a_full_disk_ends_the_sweep_with_exit_3_and_a_rerun_finishes() {
     let fs = match Tmpfs::mount("4m") {
@@ -76,14 +116,7 @@ fn a_full_disk_ends_the_sweep_with_exit_3_and_a_rerun_finishes() {
     sb.experiment(TWO_JOBS);
     let store = fs.path().join("store");
     let mut child = sweep_in_background(&sb, &store, &["--jobs", "2", "--grace", "2"]);
-    wait_until("both workers", Duration::from_secs(20), || {
-        store.join("runs").is_dir()
-            && std::fs::read_dir(store.join("runs"))
-                .unwrap()
-                .filter(|e| e.as_ref().unwrap().path().join("pid").exists())
-                .count()
-                == 2
-    });
+    wait_for_both_workers(&store, Duration::from_secs(20));
     let long_pid = read_pid(&run_dir_of(&store, 0).join("pid")).unwrap();
     // Seed 1 finishes in ~2 s into a full disk; seed 0 would run a minute.
     fs.fill();
@@ -104,30 +137,7 @@ fn a_full_disk_ends_the_sweep_with_exit_3_and_a_rerun_finishes() {
     );
 
     fs.unfill();
-    let out = sb.run(&[
-        "run",
-        "exp.yaml",
-        "--store",
-        store.to_str().unwrap(),
-        "--jobs",
-        "2",
-        "--progress",
-        "plain",
-    ]);
-    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    for seed in [0, 1] {
-        let status: serde_json::Value = serde_json::from_slice(
-            &std::fs::read(run_dir_of(&store, seed).join("status.json")).unwrap(),
-        )
-        .unwrap();
-        assert_eq!(status["state"], "succeeded", "seed {seed}: {status}");
-        // The attempt the fault ended spent no retry (retries: 0 above).
-        let first = &status["attempts"][0]["reason"];
-        assert!(
-            first == "interrupted" || first == "store_error",
-            "seed {seed}: {status}"
-        );
-    }
+    rerun_finishes_both(&sb, &store);
 }
 
 /// `tests/fixtures/eio_fs.py` mounted over a backing directory: writes
@@ -225,14 +235,7 @@ fn an_io_error_ends_the_sweep_with_exit_3_and_a_rerun_finishes() {
     sb.experiment(TWO_JOBS);
     let store = fs.path().join("store");
     let mut child = sweep_in_background(&sb, &store, &["--jobs", "2", "--grace", "2"]);
-    wait_until("both workers", Duration::from_secs(30), || {
-        store.join("runs").is_dir()
-            && std::fs::read_dir(store.join("runs"))
-                .unwrap()
-                .filter(|e| e.as_ref().unwrap().path().join("pid").exists())
-                .count()
-                == 2
-    });
+    wait_for_both_workers(&store, Duration::from_secs(30));
     let long_pid = read_pid(&run_dir_of(&store, 0).join("pid")).unwrap();
     // Seed 1 ends in ~2 s onto a file system that fails every write.
     fs.fail(true);
@@ -257,29 +260,7 @@ fn an_io_error_ends_the_sweep_with_exit_3_and_a_rerun_finishes() {
     );
 
     fs.fail(false);
-    let out = sb.run(&[
-        "run",
-        "exp.yaml",
-        "--store",
-        store.to_str().unwrap(),
-        "--jobs",
-        "2",
-        "--progress",
-        "plain",
-    ]);
-    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    for seed in [0, 1] {
-        let status: serde_json::Value = serde_json::from_slice(
-            &std::fs::read(run_dir_of(&store, seed).join("status.json")).unwrap(),
-        )
-        .unwrap();
-        assert_eq!(status["state"], "succeeded", "seed {seed}: {status}");
-        let first = &status["attempts"][0]["reason"];
-        assert!(
-            first == "interrupted" || first == "store_error",
-            "seed {seed}: {status}"
-        );
-    }
+    rerun_finishes_both(&sb, &store);
 }
 
 #[test]
