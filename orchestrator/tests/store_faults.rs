@@ -91,7 +91,7 @@ fn rerun_finishes_both(sb: &Sandbox, store: &Path) {
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     for seed in [0, 1] {
         let status: serde_json::Value = serde_json::from_slice(
-            &std::fs::read(run_dir_of(&store, seed).join("status.json")).unwrap(),
+            &std::fs::read(run_dir_of(store, seed).join("status.json")).unwrap(),
         )
         .unwrap();
         assert_eq!(status["state"], "succeeded", "seed {seed}: {status}");
