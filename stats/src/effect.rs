@@ -1,7 +1,8 @@
 //! Effect sizes and power: how large a difference is, and how large one
 //! this many seeds could have detected.
 
-use statrs::distribution::{ChiSquared, Continuous, ContinuousCDF, Normal, StudentsT};
+use statrs::distribution::{ContinuousCDF, Normal, StudentsT};
+use statrs::function::gamma::ln_gamma;
 
 use crate::describe::{mean, sample_sd};
 
@@ -73,15 +74,19 @@ pub fn probability_of_improvement(a: &[f64], b: &[f64]) -> f64 {
 /// u = w² makes the integrand smooth at 0, so Simpson's rule on the bulk
 /// of the χ² density is accurate to ~1e-12.
 fn noncentral_t_cdf(t: f64, df: f64, delta: f64) -> f64 {
-    let chi = ChiSquared::new(df).expect("df > 0");
     let normal = Normal::standard();
     let hi = (df + 40.0 * (2.0 * df).sqrt() + 40.0).sqrt();
     let steps = 4000;
     let h = hi / steps as f64;
-    let f = |w: f64| normal.cdf(t * w / df.sqrt() - delta) * chi.pdf(w * w) * 2.0 * w;
-    // At w = 0 the χ²₁ density is infinite and ∞·0 is NaN, which made every
-    // power NaN and the MDE 0 at n_a + n_b = 3; the limit of f there is
-    // Φ(−δ)·2/√(2π) for ν = 1 and 0 for ν > 1 (the density is finite).
+    // The χ² density at w² times 2w is 2·w^(ν−1)·e^(−w²/2) / (2^(ν/2)·Γ(ν/2)):
+    // its log's constant once, then a log and an exp a point (statrs'
+    // density recomputes Γ at every point: most of a report's statistics).
+    let log_c = std::f64::consts::LN_2 * (1.0 - df / 2.0) - ln_gamma(df / 2.0);
+    let f = |w: f64| {
+        normal.cdf(t * w / df.sqrt() - delta) * (log_c + (df - 1.0) * w.ln() - w * w / 2.0).exp()
+    };
+    // At w = 0, ln w is −∞ (and ν = 1 makes (ν−1)·ln w NaN); the limit of
+    // f there is Φ(−δ)·2/√(2π) for ν = 1 and 0 for ν > 1.
     let at_zero = if df == 1.0 {
         normal.cdf(-delta) * 2.0 / (2.0 * std::f64::consts::PI).sqrt()
     } else {

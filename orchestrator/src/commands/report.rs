@@ -32,9 +32,9 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
     let loaded = load::load(&store, args.stage.as_deref()).map_err(|e| match e {
         load::LoadError::Store(s) => Error::Store(s),
         // An unreadable metrics file is a damaged store, not bad input.
-        load::LoadError::Polars(p) => Error::Store(crate::store::StoreError::Io {
-            path: store.root.join("runs"),
-            source: std::io::Error::other(format!("reading metrics.parquet: {p}")),
+        load::LoadError::Metrics { path, source } => Error::Store(crate::store::StoreError::Io {
+            path,
+            source: std::io::Error::other(source.to_string()),
         }),
         other => Error::Usage(other.to_string()),
     })?;

@@ -333,8 +333,11 @@ pub fn analyze(loaded: &Loaded, opts: &Options) -> Analysis {
             envs.push(r.env.clone());
         }
     }
+    // Environments are independent (their bootstrap streams are salted by
+    // name), so they are analysed on every core, in order.
+    use rayon::prelude::*;
     let env_reports: Vec<EnvReport> = envs
-        .iter()
+        .par_iter()
         .map(|env| {
             let runs: Vec<&Run> = loaded.runs.iter().filter(|r| &r.env == env).collect();
             analyze_env(env, &runs, opts)

@@ -686,21 +686,9 @@ pub fn draw_all(
             .chain(analysis.ablations.iter().map(|a| a.worker_method.as_str())),
     );
     let palette = &palette;
-    let mut drawn = Vec::new();
-    let mut put = |stem: String,
-                   env: &str,
-                   caption: String,
-                   fig: &dyn Fn(&Path) -> Result<(PathBuf, PathBuf)>|
-     -> Result<()> {
-        let (png, svg) = fig(&dir.join(stem))?;
-        drawn.push(Drawn {
-            png,
-            svg,
-            env: env.to_string(),
-            caption,
-        });
-        Ok(())
-    };
+    // What to draw, in the report's order; drawn after on every core (each
+    // figure is its own PNG and SVG, so they do not wait on each other).
+    let mut figures: Vec<(String, &str, String, AnyFigure)> = Vec::new();
     for env in &analysis.envs {
         let runs: Vec<&Run> = loaded
             .runs
@@ -718,30 +706,33 @@ pub fn draw_all(
             palette,
             per,
         };
-        put(
+        let caption = curves.caption();
+        figures.push((
             format!("curves-{}", env.env),
             &env.env,
-            curves.caption(),
-            &|p| render(p, &curves),
-        )?;
+            caption,
+            AnyFigure::Curves(curves),
+        ));
         let finals = Finals { env, last, palette };
-        put(
+        let caption = finals.caption();
+        figures.push((
             format!("final-{}", env.env),
             &env.env,
-            finals.caption(),
-            &|p| render(p, &finals),
-        )?;
+            caption,
+            AnyFigure::Finals(finals),
+        ));
         if runs
             .iter()
             .any(|r| r.episodes.iter().any(|e| e.learned_return.is_some()))
         {
             let scatter = Scatter { env, runs, palette };
-            put(
+            let caption = scatter.caption();
+            figures.push((
                 format!("learned-vs-true-{}", env.env),
                 &env.env,
-                scatter.caption(),
-                &|p| render(p, &scatter),
-            )?;
+                caption,
+                AnyFigure::Scatter(scatter),
+            ));
         }
     }
     for a in &analysis.ablations {
@@ -750,14 +741,48 @@ pub fn draw_all(
             last,
             palette,
         };
-        put(
+        let caption = sweep.caption();
+        figures.push((
             format!("sweep-{}-{}", a.env, a.worker_method),
             &a.env,
-            sweep.caption(),
-            &|p| render(p, &sweep),
-        )?;
+            caption,
+            AnyFigure::Sweep(sweep),
+        ));
     }
-    Ok(drawn)
+    use rayon::prelude::*;
+    figures
+        .into_par_iter()
+        .map(|(stem, env, caption, figure)| {
+            // plotters' errors are not `Send`: their text crosses threads.
+            let (png, svg) = figure.render(&dir.join(stem)).map_err(|e| e.to_string())?;
+            Ok(Drawn {
+                png,
+                svg,
+                env: env.to_string(),
+                caption,
+            })
+        })
+        .collect::<std::result::Result<Vec<_>, String>>()
+        .map_err(Into::into)
+}
+
+/// One of the report's figures, whichever kind.
+enum AnyFigure<'a> {
+    Curves(Curves<'a>),
+    Finals(Finals<'a>),
+    Scatter(Scatter<'a>),
+    Sweep(Sweep<'a>),
+}
+
+impl AnyFigure<'_> {
+    fn render(&self, stem: &Path) -> Result<(PathBuf, PathBuf)> {
+        match self {
+            AnyFigure::Curves(f) => render(stem, f),
+            AnyFigure::Finals(f) => render(stem, f),
+            AnyFigure::Scatter(f) => render(stem, f),
+            AnyFigure::Sweep(f) => render(stem, f),
+        }
+    }
 }
 
 #[cfg(test)]

@@ -1,7 +1,14 @@
 //! Reading what a report needs from a store: the current plan's runs of
-//! one stage, their state, their per-episode curves (one lazy polars scan
-//! over every complete run's `metrics.parquet`), the worker and params of
-//! each run, and the provenance recorded in the manifests.
+//! one stage, their state, their per-episode curves (each complete run's
+//! `metrics.parquet`), the worker and params of each run, and the
+//! provenance recorded in the manifests.
+//!
+//! Runs are read one per task on every core. A run's `metrics.parquet`
+//! holds that run's rows only, so it is read on its own and its rows go
+//! straight into its curve, on the thread that read them: no `job_id`
+//! column to decode and match row by row, as one polars scan over many
+//! files needed, and one file's columns held per thread instead of a
+//! scan's worth of rows.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -19,8 +26,8 @@ pub enum LoadError {
     NoPlan(PathBuf),
     #[error("the plan has no stage `{stage}` with methods; its stages: {known}")]
     NoStage { stage: String, known: String },
-    #[error("reading metrics.parquet: {0}")]
-    Polars(#[from] PolarsError),
+    #[error("{}: {source}", path.display())]
+    Metrics { path: PathBuf, source: PolarsError },
 }
 
 /// One episode of a run's learning curve.
@@ -109,57 +116,26 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
         .ok_or_else(|| LoadError::NoPlan(store.root.clone()))?;
     let stage = pick_stage(&plan.jobs, stage)?;
     let live = store.is_locked();
-    let mut runs = Vec::new();
+    // Each run's files are read on their own, on every core (most of a
+    // report's time on a large store); what they add up to, in plan order.
+    use rayon::prelude::*;
+    let read: Vec<(Run, Option<Option<crate::store::Manifest>>)> = plan
+        .jobs
+        .par_iter()
+        .filter(|j| j.stage == stage)
+        .filter_map(|job| match (&job.env, &job.method) {
+            (Some(env), Some(method)) => Some(read_run(store, job, env, method, live)),
+            _ => None,
+        })
+        .collect::<Result<_, _>>()?;
     let mut provenance = Provenance::default();
-    for job in plan.jobs.iter().filter(|j| j.stage == stage) {
-        let (Some(env), Some(method)) = (&job.env, &job.method) else {
-            continue;
-        };
-        // One damaged run is one incomplete run, never a failed report.
-        let (status, condition) = match store.read_status(&job.id) {
-            Err(crate::store::StoreError::Damaged { .. }) => (None, Condition::Incomplete),
-            other => {
-                let status = other?;
-                let condition = store.condition(&job.id, status.as_ref(), live)?;
-                (status, condition)
-            }
-        };
-        let failure = (condition == Condition::Failed)
-            .then(|| status.as_ref().and_then(|s| s.last_attempt()))
-            .flatten()
-            .map(|a| {
-                let reason = a.reason.map(|r| r.word().to_string());
-                match (&a.message, reason) {
-                    (Some(m), Some(r)) => format!("{r}: {m}"),
-                    (None, Some(r)) => r,
-                    (m, None) => m.clone().unwrap_or_default(),
-                }
-            });
-        // A record off its type counts as unknown here (`sweep audit`
-        // names it); a later layout or an unreadable file stops the report.
-        use crate::store::off_type_is_none;
-        let spec = crate::store::JobFile::read(store, &job.id).or_else(off_type_is_none)?;
-        if condition == Condition::Done {
-            provenance.add(
-                crate::store::Manifest::read(store, &job.id)
-                    .or_else(off_type_is_none)?
-                    .as_ref(),
-            );
+    let mut runs = Vec::with_capacity(read.len());
+    for (run, manifest) in read {
+        if let Some(m) = manifest {
+            provenance.add(m.as_ref());
         }
-        runs.push(Run {
-            id: job.id.clone(),
-            env: env.clone(),
-            method: method.clone(),
-            seed: job.seed,
-            condition,
-            failure,
-            episodes: Vec::new(),
-            final_tac: None,
-            worker_method: spec.as_ref().and_then(|s| s.method.clone()),
-            params: spec.map_or(Json::Null, |s| Json::Object(s.params)),
-        });
+        runs.push(run);
     }
-    read_curves(store, &mut runs)?;
     let ids: Vec<&str> = plan.jobs.iter().map(|j| j.id.as_str()).collect();
     Ok(Loaded {
         experiment: plan.experiment,
@@ -171,142 +147,135 @@ pub fn load(store: &Store, stage: Option<&str>) -> Result<Loaded, LoadError> {
     })
 }
 
-/// Run files per polars scan. A scan's rows are held as one DataFrame,
-/// about 100 bytes a row (the job id as a string on every row), beside the
-/// curves being filled: the 5M rows of 1,000 runs in one scan peaked at
-/// 0.73 GiB of RSS, in scans of this many files the report stays under
-/// 0.5 GiB, and each scan still reads its files in parallel.
-const FILES_PER_SCAN: usize = 64;
-
-/// Fills the episodes and the final-model TAC of every done run from lazy
-/// scans of their `metrics.parquet` files, [`FILES_PER_SCAN`] at a time.
-fn read_curves(store: &Store, runs: &mut [Run]) -> Result<(), LoadError> {
-    let paths: Vec<PlRefPath> = runs
-        .iter()
-        .filter(|r| r.is_done())
-        .map(|r| {
-            let p = store.run_dir(&r.id).join("metrics.parquet");
-            PlRefPath::new(p.to_string_lossy().as_ref())
-        })
-        .collect();
-    let index: BTreeMap<&str, usize> = runs
-        .iter()
-        .enumerate()
-        .map(|(i, r)| (r.id.as_str(), i))
-        .collect();
-    let mut curves: Vec<Curve> = vec![Curve::default(); runs.len()];
-    let mut tacs: Vec<Option<f64>> = vec![None; runs.len()];
-    for batch in paths.chunks(FILES_PER_SCAN) {
-        let df = LazyFrame::scan_parquet_files(
-            batch.iter().cloned().collect(),
-            ScanArgsParquet::default(),
-        )?
-        .filter(
-            col("event").eq(lit("episode")).or(col("event")
-                .eq(lit("metric"))
-                .and(col("name").eq(lit("tac")))),
-        )
-        .select([
-            col("job_id"),
-            col("event"),
-            col("episode"),
-            col("step").cast(DataType::Float64),
-            col("env_return"),
-            col("learned_return"),
-            col("value"),
-        ])
-        .collect()?;
-        add_rows(&df, &index, &mut curves, &mut tacs)?;
-    }
-    for ((run, curve), tac) in runs.iter_mut().zip(curves).zip(tacs) {
-        run.final_tac = tac;
-        let Curve { numbers, episodes } = curve;
-        run.episodes = if numbers.is_sorted() {
-            episodes
-        } else {
-            // Stable, as a sort of (number, episode) pairs by number is.
-            let mut order: Vec<usize> = (0..numbers.len()).collect();
-            order.sort_by_key(|&k| numbers[k]);
-            order.into_iter().map(|k| episodes[k]).collect()
-        };
-    }
-    Ok(())
-}
-
-/// One run's rows as read: the episode numbers beside the episodes, so the
-/// episodes become the run's as they are when in order (nearly always).
-#[derive(Debug, Clone, Default)]
-struct Curve {
-    numbers: Vec<i64>,
-    episodes: Vec<Episode>,
-}
-
-/// Appends one scan's rows to the curves and TACs of the runs they belong to.
-fn add_rows(
-    df: &DataFrame,
-    index: &BTreeMap<&str, usize>,
-    curves: &mut [Curve],
-    tacs: &mut [Option<f64>],
-) -> Result<(), LoadError> {
-    // No sort: a scan keeps its files' order and each file is in event
-    // order, so a run's rows come together and in episode order; a run
-    // whose rows are not (a hand-made file) is sorted on its own after.
-    let ids = df.column("job_id")?.str()?;
-    let kinds = df.column("event")?.str()?;
-    let values = df.column("value")?.f64()?;
-    let numbers = df.column("episode")?.i64()?;
-    let steps = df.column("step")?.f64()?;
-    let env_returns = df.column("env_return")?.f64()?;
-    let learned = df.column("learned_return")?.f64()?;
-    // Rows counted per run first, so that each curve is allocated once:
-    // grown by doubling, the 5M rows' curves cost a share of the load in
-    // copies and page faults.
-    let mut counts = vec![0usize; curves.len()];
-    let mut current: (Option<&str>, Option<usize>) = (None, None);
-    for id in ids.iter().flatten() {
-        if current.0 != Some(id) {
-            current = (Some(id), index.get(id).copied());
+/// One run of the plan as the store holds it: its state, why it failed,
+/// its method and params, and when it is done its curve, TAC and manifest
+/// (`Some(None)`: done, no readable manifest).
+fn read_run(
+    store: &Store,
+    job: &PlanEntry,
+    env: &str,
+    method: &str,
+    live: bool,
+) -> Result<(Run, Option<Option<crate::store::Manifest>>), LoadError> {
+    // One damaged run is one incomplete run, never a failed report.
+    let (status, condition) = match store.read_status(&job.id) {
+        Err(crate::store::StoreError::Damaged { .. }) => (None, Condition::Incomplete),
+        other => {
+            let status = other?;
+            let condition = store.condition(&job.id, status.as_ref(), live)?;
+            (status, condition)
         }
-        if let Some(i) = current.1 {
-            counts[i] += 1;
-        }
-    }
-    for (curve, n) in curves.iter_mut().zip(counts) {
-        curve.numbers.reserve_exact(n);
-        curve.episodes.reserve_exact(n);
-    }
-    let mut current: (Option<&str>, Option<usize>) = (None, None);
-    let rows = ids
-        .iter()
-        .zip(kinds.iter())
-        .zip(values.iter())
-        .zip(numbers.iter())
-        .zip(steps.iter())
-        .zip(env_returns.iter())
-        .zip(learned.iter());
-    for ((((((id, kind), value), number), step), ret), l) in rows {
-        let Some(id) = id else { continue };
-        if current.0 != Some(id) {
-            current = (Some(id), index.get(id).copied());
-        }
-        if kind == Some("metric") {
-            if let Some(i) = current.1 {
-                tacs[i] = value;
+    };
+    let failure = (condition == Condition::Failed)
+        .then(|| status.as_ref().and_then(|s| s.last_attempt()))
+        .flatten()
+        .map(|a| {
+            let reason = a.reason.map(|r| r.word().to_string());
+            match (&a.message, reason) {
+                (Some(m), Some(r)) => format!("{r}: {m}"),
+                (None, Some(r)) => r,
+                (m, None) => m.clone().unwrap_or_default(),
             }
+        });
+    // A record off its type counts as unknown here (`sweep audit` names
+    // it); a later layout or an unreadable file stops the report.
+    use crate::store::off_type_is_none;
+    let spec = crate::store::JobFile::read(store, &job.id).or_else(off_type_is_none)?;
+    let mut run = Run {
+        id: job.id.clone(),
+        env: env.to_string(),
+        method: method.to_string(),
+        seed: job.seed,
+        condition,
+        failure,
+        episodes: Vec::new(),
+        final_tac: None,
+        worker_method: spec.as_ref().and_then(|s| s.method.clone()),
+        params: spec.map_or(Json::Null, |s| Json::Object(s.params)),
+    };
+    if condition != Condition::Done {
+        return Ok((run, None));
+    }
+    let manifest = crate::store::Manifest::read(store, &job.id).or_else(off_type_is_none)?;
+    let path = store.run_dir(&job.id).join("metrics.parquet");
+    (run.episodes, run.final_tac) =
+        read_curve(&path).map_err(|source| LoadError::Metrics { path, source })?;
+    Ok((run, Some(manifest)))
+}
+
+/// One run's episodes (in episode order) and the TAC of its final reward
+/// model from its `metrics.parquet`: the rows of `episode` events with a
+/// return, and the last `metric` row named `tac`.
+fn read_curve(path: &std::path::Path) -> Result<(Vec<Episode>, Option<f64>), PolarsError> {
+    // One thread per file: the files are what is read in parallel.
+    let df = ParquetReader::new(std::fs::File::open(path)?)
+        .with_columns(Some(
+            [
+                "event",
+                "name",
+                "episode",
+                "step",
+                "env_return",
+                "learned_return",
+                "value",
+            ]
+            .map(String::from)
+            .to_vec(),
+        ))
+        .read_parallel(ParallelStrategy::None)
+        .finish()?;
+    // No rows, no chunk to take the arrays of.
+    if df.height() == 0 {
+        return Ok((Vec::new(), None));
+    }
+    // Row by row over the columns' arrays (a file is one row group, so
+    // each column is one chunk after a no-op rechunk): zipping seven
+    // nullable iterators, or polars' `get`, cost more than the decoding.
+    use polars_arrow::array::Array as _;
+    let mut df = df;
+    df.rechunk_mut();
+    let kinds = df.column("event")?.str()?.downcast_as_array();
+    let names = df.column("name")?.str()?.downcast_as_array();
+    let values = df.column("value")?.f64()?.downcast_as_array();
+    let numbers = df.column("episode")?.i64()?.downcast_as_array();
+    let steps = df.column("step")?.cast(&DataType::Float64)?;
+    let steps = steps.f64()?.downcast_as_array();
+    let env_returns = df.column("env_return")?.f64()?.downcast_as_array();
+    let learned = df.column("learned_return")?.f64()?.downcast_as_array();
+    let at =
+        |a: &polars_arrow::array::PrimitiveArray<f64>, i: usize| a.is_valid(i).then(|| a.value(i));
+    let mut tac = None;
+    let mut order = Vec::with_capacity(df.height());
+    let mut episodes = Vec::with_capacity(df.height());
+    for i in 0..df.height() {
+        if !kinds.is_valid(i) {
             continue;
         }
-        let Some(ret) = ret else { continue };
-        if let Some(i) = current.1 {
-            let episode = Episode {
-                step,
-                env_return: ret,
-                learned_return: l,
-            };
-            curves[i].numbers.push(number.unwrap_or(0));
-            curves[i].episodes.push(episode);
+        match kinds.value(i) {
+            "episode" if env_returns.is_valid(i) => {
+                order.push(if numbers.is_valid(i) {
+                    numbers.value(i)
+                } else {
+                    0
+                });
+                episodes.push(Episode {
+                    step: at(steps, i),
+                    env_return: env_returns.value(i),
+                    learned_return: at(learned, i),
+                });
+            }
+            "metric" if names.is_valid(i) && names.value(i) == "tac" => tac = at(values, i),
+            _ => {}
         }
     }
-    Ok(())
+    // Each file is in event order, so this is nearly always a no-op; a
+    // hand-made file out of order is sorted, stably, by episode number.
+    if !order.is_sorted() {
+        let mut by_number: Vec<usize> = (0..order.len()).collect();
+        by_number.sort_by_key(|&k| order[k]);
+        episodes = by_number.into_iter().map(|k| episodes[k]).collect();
+    }
+    Ok((episodes, tac))
 }
 
 impl Provenance {
@@ -556,15 +525,15 @@ mod tests {
         (1000 * i + k) as f64
     }
 
-    /// Runs in more scans than one, one of them failed in the middle of a
-    /// scan, one written out of order: every done run gets exactly its own
-    /// episodes, in episode order, and its TAC.
+    /// Many more runs than threads, one of them failed among them, one
+    /// written out of order: every done run gets exactly its own episodes,
+    /// in episode order, and its TAC.
     #[test]
-    fn runs_read_in_several_scans_get_their_own_rows() {
+    fn runs_read_in_parallel_get_their_own_rows() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::new(dir.path());
-        let count = 2 * FILES_PER_SCAN + 5;
-        let failed = FILES_PER_SCAN + 3;
+        let count = 133;
+        let failed = 67;
         let mut entries = Vec::new();
         for i in 0..count {
             let job = job(i);
