@@ -522,7 +522,10 @@ const FAULTS: &[Fault] = &[
     Fault {
         name: "an escaped descendant past the time limit",
         params: "{escape: true, sleep: 60}",
-        resources: "{time_limit: 1s}",
+        // Long enough for the fixture to start Python and write
+        // escaped.pid first on a loaded node (1 s was not, once, in CI
+        // beside two SAC workers): the limit must fall in the sleep.
+        resources: "{time_limit: 5s}",
         reasons: &["timeout"],
         args: &["--grace", "1"],
         pids: &["escaped.pid"],
