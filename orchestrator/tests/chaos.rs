@@ -482,7 +482,8 @@ const FAULTS: &[Fault] = &[
     Fault {
         name: "hang past the time limit",
         params: "{sleep: 60, child: true}",
-        resources: "{time_limit: 1s}",
+        // As below: child.pid must be written before the limit falls.
+        resources: "{time_limit: 5s}",
         retries: 1,
         reasons: &["timeout", "timeout"],
         args: &["--grace", "1"],
@@ -522,9 +523,9 @@ const FAULTS: &[Fault] = &[
     Fault {
         name: "an escaped descendant past the time limit",
         params: "{escape: true, sleep: 60}",
-        // Long enough for the fixture to start Python and write
-        // escaped.pid first on a loaded node (1 s was not, once, in CI
-        // beside two SAC workers): the limit must fall in the sleep.
+        // Long enough for the fixture to start Python and write its pid
+        // file first on a loaded node (1 s was not, once, in CI beside
+        // two SAC workers): the limit must fall in the sleep.
         resources: "{time_limit: 5s}",
         reasons: &["timeout"],
         args: &["--grace", "1"],
