@@ -78,22 +78,13 @@ fn wait_for_both_workers(store: &Path, limit: Duration) {
 /// The same command again, on the healed store, finishes both jobs of
 /// [`TWO_JOBS`]; the attempt the fault ended spent no retry (retries: 0).
 fn rerun_finishes_both(sb: &Sandbox, store: &Path) {
-    let out = sb.run(&[
-        "run",
-        "exp.yaml",
-        "--store",
-        store.to_str().unwrap(),
-        "--jobs",
-        "2",
-        "--progress",
-        "plain",
-    ]);
+    let out = sb
+        .sweep_run_cmd_at(store, &["--jobs", "2"])
+        .output()
+        .expect("sweep runs");
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     for seed in [0, 1] {
-        let status: serde_json::Value = serde_json::from_slice(
-            &std::fs::read(run_dir_of(store, seed).join("status.json")).unwrap(),
-        )
-        .unwrap();
+        let status = sb.status(&run_dir_of(store, seed));
         assert_eq!(status["state"], "succeeded", "seed {seed}: {status}");
         let first = &status["attempts"][0]["reason"];
         assert!(
