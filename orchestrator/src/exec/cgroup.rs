@@ -254,10 +254,18 @@ fn members(dir: &Path) -> Vec<i32> {
 }
 
 fn kill_members(dir: &Path) -> usize {
-    let mut killed = 0;
-    // A process may fork between the read and the kill: repeat until empty.
+    // Counted by pid: a process SIGKILLed here can still be listed on the
+    // next read while it exits, and counting it again made one leftover
+    // read as three.
+    let mut killed = BTreeSet::new();
+    // A process may fork between the read and the kill: repeat until no
+    // live member is left. A zombie is already dead (v1 lists it until its
+    // parent reaps it), so it is neither signalled nor counted.
     for _ in 0..20 {
-        let pids = members(dir);
+        let pids: Vec<i32> = members(dir)
+            .into_iter()
+            .filter(|&pid| !exited(pid))
+            .collect();
         if pids.is_empty() {
             break;
         }
@@ -268,12 +276,22 @@ fn kill_members(dir: &Path) -> usize {
             )
             .is_ok()
             {
-                killed += 1;
+                killed.insert(pid);
             }
         }
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    killed
+    killed.len()
+}
+
+/// Whether `pid` has exited and waits to be reaped (or is gone): the
+/// state field of `/proc/<pid>/stat`, which follows the last `)` because
+/// the command name before it may hold any character.
+fn exited(pid: i32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |stat| {
+        stat.rsplit_once(')')
+            .is_some_and(|(_, rest)| rest.trim_start().starts_with(['Z', 'X']))
+    })
 }
 
 /// The cgroup directory this process runs in, and its version: the v1
