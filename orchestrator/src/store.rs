@@ -14,10 +14,13 @@
 //! is fsynced; the rest is recreated by the next run if a crash loses it:
 //! `metrics.parquet` from the run's events (fsynced by the worker at
 //! `done`) without running the worker again, anything else by rerunning.
+//! A run's `status.json` is written once per attempt, at its end; the
+//! attempt running meanwhile is a line of the run's `claim`, rewritten in
+//! place ([`RunClaim`]), and [`Store::read_status`] joins the two.
 
 use std::collections::BTreeMap;
 use std::fs::{self, File};
-use std::io::{self, Write};
+use std::io::{self, Read, Seek, Write};
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -855,18 +858,37 @@ impl Store {
 
     /// A run's status; [`StoreError::Damaged`] when the file is there but
     /// does not parse, which callers treat as "this run is incomplete".
+    ///
+    /// An attempt that is running (or whose sweep died while it ran) is
+    /// recorded in the run's claim, not in `status.json`: its runner
+    /// writes that file once per attempt, at the end. Read here, it is the
+    /// status's last attempt, still open, with the state `running`.
     pub fn read_status(&self, id: &str) -> Result<Option<Status>, StoreError> {
-        let path = self.run_dir(id).join("status.json");
-        match read_json::<Status>(&path) {
-            Err(StoreError::Json { path, source }) => Err(StoreError::Damaged {
-                path,
-                problem: source.to_string(),
-            }),
+        let dir = self.run_dir(id);
+        let path = dir.join("status.json");
+        let status = match read_json::<Status>(&path) {
+            Err(StoreError::Json { path, source }) => {
+                return Err(StoreError::Damaged {
+                    path,
+                    problem: source.to_string(),
+                });
+            }
             Ok(status) => {
                 check_schema(&path, status.as_ref().map(|s| s.schema))?;
-                Ok(status)
+                status
             }
-            other => other,
+            Err(e) => return Err(e),
+        };
+        let recorded = status.as_ref().map_or(0, |s| s.attempts.len());
+        match claimed_attempt(&dir.join("claim")) {
+            Some(open) if open.number as usize == recorded + 1 => {
+                let mut status = status.unwrap_or_else(|| Status::new(id));
+                status.state = State::Running;
+                status.outputs.clear();
+                status.attempts.push(open);
+                Ok(Some(status))
+            }
+            _ => Ok(status),
         }
     }
 
@@ -874,7 +896,11 @@ impl Store {
     /// `attempts/damaged-<n>/`, so the run starts afresh and the evidence is
     /// kept. Only while holding the run's claim: on Slurm another node may
     /// be running it. Returns where they went.
-    pub fn quarantine_run_files(&self, id: &str, _claim: &RunClaim) -> Result<PathBuf, StoreError> {
+    pub fn quarantine_run_files(
+        &self,
+        id: &str,
+        claim: &mut RunClaim,
+    ) -> Result<PathBuf, StoreError> {
         let run = self.run_dir(id);
         let attempts = run.join("attempts");
         let mut n = 1;
@@ -922,6 +948,8 @@ impl Store {
                 fs::rename(&from, dest.join(name)).map_err(io_err(&from))?;
             }
         }
+        // An attempt it names belonged to the files moved aside.
+        claim.clear_attempt()?;
         Ok(dest)
     }
 
@@ -1240,7 +1268,12 @@ impl Store {
     ) -> Result<Result<RunClaim, String>, StoreError> {
         let dir = self.run_dir(id);
         fs::create_dir_all(&dir).map_err(io_err(&dir))?;
-        Ok(try_lock_file(&dir.join("claim"), holder)?.map(|file| RunClaim { _file: file }))
+        let path = dir.join("claim");
+        Ok(try_lock_file(&path, holder, true)?.map(|file| RunClaim {
+            file,
+            path,
+            holder: holder.to_string(),
+        }))
     }
 
     /// Whether some process runs this run now.
@@ -1253,12 +1286,58 @@ impl Store {
 }
 
 /// A run's claim, released when dropped or when its process dies.
+///
+/// The claim file's first line names the holder; a second line, while
+/// an attempt runs, is that attempt as JSON ([`Store::read_status`] reads
+/// it as the status's open attempt). Rewritten in place: an attempt's
+/// start then costs no new file, no rename and no freed inode, which on
+/// ext4 every later file creation nearby would step around for minutes.
 pub struct RunClaim {
-    _file: File,
+    file: File,
+    path: PathBuf,
+    holder: String,
 }
 
-/// An exclusive lock on `path`, which then names `holder`; `Ok(Err(who))`
-/// names the current holder when it is taken.
+impl RunClaim {
+    /// Records `attempt` as the one running now.
+    pub fn record_attempt(&mut self, attempt: &Attempt) -> Result<(), StoreError> {
+        self.rewrite(&claim_text(&self.holder, attempt))
+    }
+
+    /// Clears the running attempt, once `status.json` records its end (or
+    /// the run's files were moved aside).
+    pub fn clear_attempt(&mut self) -> Result<(), StoreError> {
+        self.rewrite(&self.holder.clone())
+    }
+
+    fn rewrite(&mut self, text: &str) -> Result<(), StoreError> {
+        rewrite_from_start(&mut self.file, text).map_err(io_err(&self.path))
+    }
+}
+
+fn claim_text(holder: &str, attempt: &Attempt) -> String {
+    let line = serde_json::to_string(attempt).expect("store types serialize");
+    format!("{holder}\n{line}\n")
+}
+
+/// The attempt a run's claim file records as running, if it records one
+/// that parses. Only informational: a damaged line reads as none.
+fn claimed_attempt(path: &Path) -> Option<Attempt> {
+    attempt_line(&fs::read_to_string(path).ok()?)
+}
+
+fn attempt_line(text: &str) -> Option<Attempt> {
+    // The second line only: a reader may see a longer line's tail after
+    // a shorter one being written over it.
+    serde_json::from_str::<Attempt>(text.lines().nth(1)?)
+        .ok()
+        .filter(|a| a.ended.is_none())
+}
+
+/// An exclusive lock on `path`, whose first line then names `holder`;
+/// `Ok(Err(who))` names the current holder when it is taken.
+/// `keep_attempt`: a run's claim keeps the open attempt its last holder
+/// recorded (see [`RunClaim`]), for this holder to close.
 ///
 /// A lock whose holder was killed a moment ago can stay taken a little
 /// longer: a worker it was starting, forked but not yet exec'd, shares the
@@ -1266,7 +1345,11 @@ pub struct RunClaim {
 /// it exits on its parent-death check (`exec::process`). A holder that
 /// names a process of this host that is gone is waited out, up to
 /// [`DEAD_HOLDER_WAIT`].
-fn try_lock_file(path: &Path, holder: &str) -> Result<Result<File, String>, StoreError> {
+fn try_lock_file(
+    path: &Path,
+    holder: &str,
+    keep_attempt: bool,
+) -> Result<Result<File, String>, StoreError> {
     let mut file = fs::OpenOptions::new()
         .read(true)
         .write(true)
@@ -1279,10 +1362,8 @@ fn try_lock_file(path: &Path, holder: &str) -> Result<Result<File, String>, Stor
         match file.try_lock() {
             Ok(()) => break,
             Err(fs::TryLockError::WouldBlock) => {
-                let who = fs::read_to_string(path)
-                    .unwrap_or_default()
-                    .trim()
-                    .to_string();
+                let text = fs::read_to_string(path).unwrap_or_default();
+                let who = text.lines().next().unwrap_or("").trim().to_string();
                 if holder_is_gone(&who) && std::time::Instant::now() < deadline {
                     std::thread::sleep(std::time::Duration::from_millis(10));
                     continue;
@@ -1292,9 +1373,28 @@ fn try_lock_file(path: &Path, holder: &str) -> Result<Result<File, String>, Stor
             Err(fs::TryLockError::Error(e)) => return Err(io_err(path)(e)),
         }
     }
-    file.set_len(0).map_err(io_err(path))?;
-    file.write_all(holder.as_bytes()).map_err(io_err(path))?;
+    let kept = if keep_attempt {
+        let mut bytes = Vec::new();
+        file.read_to_end(&mut bytes).map_err(io_err(path))?;
+        attempt_line(&String::from_utf8_lossy(&bytes))
+    } else {
+        None
+    };
+    let text = match kept {
+        Some(open) => claim_text(holder, &open),
+        None => holder.to_string(),
+    };
+    rewrite_from_start(&mut file, &text).map_err(io_err(path))?;
     Ok(Ok(file))
+}
+
+/// Overwrites a small file in place: no new inode, unlike
+/// [`atomic_write`]. A reader may see it half written; only for files
+/// whose readers tolerate that (lock holders, a claim's attempt line).
+fn rewrite_from_start(file: &mut File, text: &str) -> io::Result<()> {
+    file.seek(io::SeekFrom::Start(0))?;
+    file.write_all(text.as_bytes())?;
+    file.set_len(text.len() as u64)
 }
 
 /// How long a lock held on behalf of a process that is gone is waited for
@@ -1347,7 +1447,7 @@ impl StoreLock {
             lock_holder(&crate::provenance::hostname()),
             crate::provenance::now()
         );
-        match try_lock_file(&store.root.join("sweep.lock"), &holder)? {
+        match try_lock_file(&store.root.join("sweep.lock"), &holder, false)? {
             Ok(file) => Ok(StoreLock { _file: file }),
             Err(holder) => Err(StoreError::Locked {
                 path: store.root.clone(),
@@ -1522,5 +1622,95 @@ mod tests {
             ]
         );
         assert!(!dir.path().join(".plan.json.tmp-41").exists());
+    }
+
+    fn attempt(number: u32) -> Attempt {
+        Attempt {
+            number,
+            started: "2026-12-21T23:00:00Z".into(),
+            ended: None,
+            host: "h".into(),
+            pid: Some(4242),
+            exit_code: None,
+            signal: None,
+            reason: None,
+            message: None,
+            seconds: None,
+        }
+    }
+
+    /// An attempt's start lives in the run's claim until its end is in
+    /// `status.json`: readers see it as the open last attempt of a
+    /// `running` status, another holder's claim keeps it, and an end,
+    /// a mismatched number or a damaged line hide it.
+    #[test]
+    fn the_claim_records_the_running_attempt_until_the_status_records_its_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::new(dir.path());
+        let id = "train.a-1";
+        let mut claim = store.claim_run(id, "pid 1 on h").unwrap().unwrap();
+        assert_eq!(store.read_status(id).unwrap(), None);
+
+        // The first attempt runs: no status.json yet.
+        claim.record_attempt(&attempt(1)).unwrap();
+        let running = store.read_status(id).unwrap().unwrap();
+        assert_eq!(running.state, State::Running);
+        assert_eq!(running.attempts, [attempt(1)]);
+        assert!(!store.run_dir(id).join("status.json").exists());
+
+        // Its end recorded: the claim's line no longer counts, cleared or not.
+        let mut failed = running.clone();
+        failed.state = State::Failed;
+        failed.attempts[0].ended = Some("2026-12-21T23:00:09Z".into());
+        failed.attempts[0].reason = Some(EndReason::Error);
+        failed.outputs.insert(
+            "events.jsonl".into(),
+            OutputFile {
+                bytes: 1,
+                sha256: "00".into(),
+                modified_ns: None,
+            },
+        );
+        write_json(&store.run_dir(id).join("status.json"), &failed, false).unwrap();
+        assert_eq!(store.read_status(id).unwrap().unwrap(), failed);
+        claim.clear_attempt().unwrap();
+        assert_eq!(store.read_status(id).unwrap().unwrap(), failed);
+
+        // The retry runs: the recorded attempts and the open one, no outputs.
+        claim.record_attempt(&attempt(2)).unwrap();
+        let retry = store.read_status(id).unwrap().unwrap();
+        assert_eq!(retry.state, State::Running);
+        assert_eq!(retry.attempts, [failed.attempts[0].clone(), attempt(2)]);
+        assert!(retry.outputs.is_empty());
+
+        // Its holder dies: the next holder's claim keeps the line, so the
+        // next runner (or the Slurm follower) finds the attempt open.
+        drop(claim);
+        let next = store.claim_run(id, "pid 2 on h").unwrap().unwrap();
+        let text = fs::read_to_string(store.run_dir(id).join("claim")).unwrap();
+        assert!(text.starts_with("pid 2 on h\n"), "{text}");
+        assert_eq!(store.read_status(id).unwrap().unwrap(), retry);
+        // And is named by its first line alone to whoever finds it taken.
+        assert_eq!(
+            store.claim_run(id, "pid 3 on h").unwrap().err(),
+            Some("pid 2 on h".to_string())
+        );
+        drop(next);
+
+        // A number that does not follow the recorded attempts, an ended
+        // attempt, or a line that does not parse: the status as written.
+        let claim_path = store.run_dir(id).join("claim");
+        for line in [
+            serde_json::to_string(&attempt(3)).unwrap(),
+            serde_json::to_string(&Attempt {
+                ended: Some("x".into()),
+                ..attempt(2)
+            })
+            .unwrap(),
+            r#"{"number": 2, "start"#.to_string(),
+        ] {
+            fs::write(&claim_path, format!("pid 2 on h\n{line}\n")).unwrap();
+            assert_eq!(store.read_status(id).unwrap().unwrap(), failed, "{line}");
+        }
     }
 }

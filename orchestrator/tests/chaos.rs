@@ -1191,12 +1191,9 @@ fn run_store_fault(fault: StoreFault, at_ms: u64) -> Result<(), String> {
                     .unwrap()
                     .flatten()
                     .map(|e| e.path())
-                    .find(|p| {
-                        std::fs::read(p.join("status.json")).is_ok_and(|b| {
-                            serde_json::from_slice::<Value>(&b)
-                                .is_ok_and(|v| v["state"] == "running")
-                        })
-                    })
+                    // Started (the fixture wrote its pid) and not ended:
+                    // a first attempt's status.json is written at its end.
+                    .find(|p| p.join("pid").exists() && !p.join("status.json").exists())
                     .unwrap_or_else(|| store.join("runs")),
                 _ => unreachable!(),
             };

@@ -15,7 +15,8 @@ use super::{Cancel, RunEvent};
 use crate::plan::Job;
 use crate::provenance::{self, SweepProvenance};
 use crate::store::{
-    self, Attempt, EndReason, JobState, OutputFile, Retry, State, Status, Store, StoreError,
+    self, Attempt, EndReason, JobState, OutputFile, Retry, RunClaim, State, Status, Store,
+    StoreError,
 };
 use crate::worker::{self, EventTail, exit};
 
@@ -129,13 +130,13 @@ pub async fn run_job(
             store::lock_holder(&ctx.provenance.host)
         ),
     };
-    let claim = match ctx.store.claim_run(&job.id, &holder)? {
+    let mut claim = match ctx.store.claim_run(&job.id, &holder)? {
         Ok(claim) => claim,
         Err(other) => return Ok(Outcome::Busy(other)),
     };
     let status = match ctx.store.read_status(&job.id) {
         Err(StoreError::Damaged { path, problem }) => {
-            let to = ctx.store.quarantine_run_files(&job.id, &claim)?;
+            let to = ctx.store.quarantine_run_files(&job.id, &mut claim)?;
             eprintln!(
                 "sweep: {} is damaged ({problem}); moved the run's files to {} and running it afresh",
                 path.display(),
@@ -162,17 +163,22 @@ pub async fn run_job(
         _ => {}
     }
     // A run left `running` belongs to a sweep that died: close its attempt.
+    // Recorded now, so that the claim's next attempt follows it on disk.
     if let Some(last) = status.attempts.last_mut()
         && last.ended.is_none()
     {
         last.ended = Some(provenance::now());
         last.reason = Some(EndReason::Interrupted);
         last.message = Some("sweep stopped before the attempt ended".into());
+        status.state = State::Interrupted;
+        store::write_json(&run_dir.join("status.json"), &status, false)?;
+        claim.clear_attempt()?;
     }
     let mut record = Record {
         status,
         open: false,
         uncommitted: false,
+        claim,
     };
     let result = attempts(&ctx, &job, &needs, &slot, &mut record, &mut cancel, &events).await;
     // The worker is gone and the run's files are written: the slot takes
@@ -183,6 +189,8 @@ pub async fn run_job(
         mut status,
         open,
         uncommitted,
+        // Held to the end: the run is this runner's until its last write.
+        claim: _claim,
     } = record;
     let result = match result {
         Ok(outcome) if uncommitted => commit(run_dir.join("status.json")).await.map(|()| outcome),
@@ -224,6 +232,8 @@ struct Record {
     /// Whether `status.json` holds the last attempt's end but is not yet
     /// durable (see [`store::commit`]).
     uncommitted: bool,
+    /// The run's claim, which records the attempt running.
+    claim: RunClaim,
 }
 
 /// Makes a written `status.json` durable, off the runtime's threads.
@@ -249,6 +259,7 @@ async fn attempts(
         status,
         open,
         uncommitted,
+        claim,
     } = record;
     let run_dir = ctx.store.run_dir(&job.id);
     let retries = ctx.retries.unwrap_or(job.retry.retries);
@@ -282,7 +293,7 @@ async fn attempts(
         *open = true;
 
         let started = Instant::now();
-        let result = attempt(ctx, job, &run_dir, slot, status, cancel, events).await?;
+        let result = attempt(ctx, job, slot, status, claim, cancel, events).await?;
         let seconds = started.elapsed().as_secs_f64();
         let (reason, message, tail) = result;
 
@@ -301,6 +312,7 @@ async fn attempts(
         store::write_json(&path, &*status, false)?;
         *open = false;
         *uncommitted = true;
+        claim.clear_attempt()?;
 
         let requeue = reason == EndReason::Preempted && preemptions(status) <= MAX_REQUEUES;
         let retrying =
@@ -352,12 +364,13 @@ type AttemptResult = (EndReason, Option<String>, EventTail);
 async fn attempt(
     ctx: &Context,
     job: &Job,
-    run_dir: &Path,
     slot: &Slot,
     status: &mut Status,
+    claim: &mut RunClaim,
     cancel: &mut watch::Receiver<Cancel>,
     events: &mpsc::UnboundedSender<RunEvent>,
 ) -> Result<AttemptResult, StoreError> {
+    let run_dir = &ctx.store.run_dir(&job.id);
     let events_path = run_dir.join("events.jsonl");
     let mut tail = EventTail::default();
     let open = |name: &str| {
@@ -379,14 +392,15 @@ async fn attempt(
         job.resources.memory_mb,
     ) {
         Ok(s) => s,
+        // Its end is recorded at once, by the caller.
         Err(e) => {
             let msg = format!("cannot start the worker `{}`: {e}", argv[0]);
-            store::write_json(&run_dir.join("status.json"), status, false)?;
             return Ok((EndReason::Error, Some(msg), tail));
         }
     };
-    status.attempts.last_mut().expect("pushed").pid = Some(spawned.pid);
-    store::write_json(&run_dir.join("status.json"), status, false)?;
+    let running = status.attempts.last_mut().expect("pushed");
+    running.pid = Some(spawned.pid);
+    claim.record_attempt(running)?;
     let number = status.attempts.len() as u32;
     let _ = events.send(RunEvent::Started {
         id: job.id.clone(),

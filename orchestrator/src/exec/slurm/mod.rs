@@ -277,8 +277,9 @@ pub fn settle_with_slurm(
             else {
                 continue;
             };
-            // A task that never started has nothing to settle.
-            if !store.run_dir(id).join("status.json").exists() {
+            // A task that never started (never claimed its run) has
+            // nothing to settle.
+            if !store.run_dir(id).join("claim").exists() {
                 continue;
             }
             let Ok(_claim) = store.claim_run(id, "the Slurm follower")? else {
@@ -433,11 +434,25 @@ mod tests {
                 EndReason::Error,
             ),
         ];
+        // As each task left its run: an attempt that ended is in
+        // status.json; one whose end the task never recorded is only in
+        // the run's claim, which the task held.
         for (id, last, _) in &cases {
+            let mut claim = store
+                .claim_run(id, &format!("Slurm task 4711 (pid 1 on node01) for {id}"))
+                .unwrap()
+                .unwrap();
+            if last.ended.is_none() {
+                claim.record_attempt(last).unwrap();
+                continue;
+            }
             let mut status = Status::new(id);
-            status.state = State::Running;
+            status.state = match last.reason {
+                Some(EndReason::Ok) => State::Succeeded,
+                Some(EndReason::Error) => State::Failed,
+                _ => State::Interrupted,
+            };
             status.attempts.push(last.clone());
-            std::fs::create_dir_all(store.run_dir(id)).unwrap();
             store::write_json(&store.run_dir(id).join("status.json"), &status, false).unwrap();
         }
         let array = SubmittedArray {
