@@ -1290,8 +1290,9 @@ impl Store {
 /// The claim file's first line names the holder; a second line, while
 /// an attempt runs, is that attempt as JSON ([`Store::read_status`] reads
 /// it as the status's open attempt). Rewritten in place: an attempt's
-/// start then costs no new file, no rename and no freed inode, which on
-/// ext4 every later file creation nearby would step around for minutes.
+/// start then costs no new file, no rename and no freed inode (ext4
+/// without a journal steps around a freed inode at every allocation in
+/// its group for a minute or more).
 pub struct RunClaim {
     file: File,
     path: PathBuf,
