@@ -1302,17 +1302,14 @@ pub struct RunClaim {
 impl RunClaim {
     /// Records `attempt` as the one running now.
     pub fn record_attempt(&mut self, attempt: &Attempt) -> Result<(), StoreError> {
-        self.rewrite(&claim_text(&self.holder, attempt))
+        rewrite_from_start(&mut self.file, &claim_text(&self.holder, attempt))
+            .map_err(io_err(&self.path))
     }
 
     /// Clears the running attempt, once `status.json` records its end (or
     /// the run's files were moved aside).
     pub fn clear_attempt(&mut self) -> Result<(), StoreError> {
-        self.rewrite(&self.holder.clone())
-    }
-
-    fn rewrite(&mut self, text: &str) -> Result<(), StoreError> {
-        rewrite_from_start(&mut self.file, text).map_err(io_err(&self.path))
+        rewrite_from_start(&mut self.file, &self.holder).map_err(io_err(&self.path))
     }
 }
 
