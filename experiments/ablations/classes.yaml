@@ -25,6 +25,9 @@ stages:
     share: true
     seed: 0
     params: {sac: {total_steps: 30000, learning_starts: 1000, buffer_size: 100000}}
+    # 30k SAC steps at SB3's 256 x 256: 52 min on a slow 2-core VM beside
+    # a CI run, so the file's 1h would leave no margin.
+    resources: {time_limit: 2h}
   - name: train
     needs: [collect]
 overrides:
