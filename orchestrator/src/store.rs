@@ -105,6 +105,39 @@ pub fn io_err(path: &Path) -> impl FnOnce(io::Error) -> StoreError + '_ {
     }
 }
 
+/// The records of the files a finished run left under `artifacts/`, keyed
+/// by their path in the run's directory (`artifacts/dataset.npz`). The
+/// checkpoint directory is a resumable state, not an output, and links
+/// are not followed: neither is the run's own data.
+pub fn artifact_outputs(run_dir: &Path) -> Result<Vec<(String, OutputFile)>, StoreError> {
+    fn walk(dir: &Path, key: &str, out: &mut Vec<(String, OutputFile)>) -> Result<(), StoreError> {
+        let entries = match fs::read_dir(dir) {
+            Ok(entries) => entries,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(()),
+            Err(e) => return Err(io_err(dir)(e)),
+        };
+        for entry in entries {
+            let entry = entry.map_err(io_err(dir))?;
+            let path = entry.path();
+            // A name that is not UTF-8 could not be looked up again from
+            // status.json's key: such a file is left out, not recorded.
+            let Some(name) = entry.file_name().to_str().map(|n| format!("{key}/{n}")) else {
+                continue;
+            };
+            let kind = entry.file_type().map_err(io_err(&path))?;
+            if kind.is_dir() && name != "artifacts/checkpoint" {
+                walk(&path, &name, out)?;
+            } else if kind.is_file() {
+                out.push((name, OutputFile::read(&path).map_err(io_err(&path))?));
+            }
+        }
+        Ok(())
+    }
+    let mut out = Vec::new();
+    walk(&run_dir.join("artifacts"), "artifacts", &mut out)?;
+    Ok(out)
+}
+
 /// Writes `bytes` to `path` atomically; `durable` also fsyncs the file, for
 /// the writes a resume relies on.
 pub fn atomic_write(path: &Path, bytes: &[u8], durable: bool) -> Result<(), StoreError> {
@@ -318,6 +351,18 @@ impl OutputFile {
         }
     }
 
+    /// The record of `path` as it is on disk, read in pieces (an artifact
+    /// may be a large dataset).
+    pub fn read(path: &Path) -> io::Result<OutputFile> {
+        let file = File::open(path)?;
+        let (bytes, sha256) = crate::provenance::sha256_hex_of(&file)?;
+        Ok(OutputFile {
+            bytes,
+            sha256,
+            modified_ns: file.metadata().ok().and_then(|m| modified_ns(&m)),
+        })
+    }
+
     /// Whether `path` still holds what was recorded. Size first (a cut
     /// or deleted file); then the modification time, and only where that
     /// moved (a rewrite in place, or a copy of the store that did not keep
@@ -360,7 +405,11 @@ pub struct Status {
     /// budget (`--retry-failed` moves it).
     #[serde(default)]
     pub budget_from: usize,
-    /// Files whose presence and size make the run complete.
+    /// Files whose presence and size make the run complete, by path in
+    /// the run's directory: its events, its table and what it left under
+    /// `artifacts/` (a later stage's input, such as a collect job's
+    /// dataset), so a file a scratch purge deleted reruns the job that
+    /// made it instead of failing every job that reads it.
     #[serde(default)]
     pub outputs: BTreeMap<String, OutputFile>,
 }
@@ -1153,9 +1202,15 @@ impl Store {
             })
             .unwrap_or_else(|| "never attempted".into());
         if status.state == State::Succeeded {
-            return Ok(JobState::Rerun(
-                "outputs missing or changed since it succeeded".into(),
-            ));
+            let dir = self.run_dir(&job.id);
+            let changed = status
+                .outputs
+                .iter()
+                .find(|(name, out)| !out.intact(&dir.join(name)))
+                .map_or("its records", |(name, _)| name.as_str());
+            return Ok(JobState::Rerun(format!(
+                "{changed} missing or changed since it succeeded"
+            )));
         }
         Ok(match status.retry(retries.unwrap_or(job.retry.retries)) {
             Retry::Never(EndReason::BadSpec) => {

@@ -679,6 +679,75 @@ fn only_filters_and_pulls_in_what_is_needed() {
 }
 
 #[test]
+fn an_artifact_deleted_after_its_job_succeeded_reruns_that_job_not_its_readers() {
+    // A scratch purge or a machine move can drop a collect job's dataset
+    // while its small records stay: the job that made it runs again,
+    // before the stage that reads it, instead of that stage failing.
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0, 1]\nenvs: [a]\nmethods: [m]\nstages:\n  - {name: collect, over: [env], params: {artifact: true}}\n  - {name: train, needs: [collect], params: {read_needs: true}}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let (collect, trains): (Vec<_>, Vec<_>) = sb.run_dirs().into_iter().partition(|d| {
+        d.file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("collect.")
+    });
+    let collect = &collect[0];
+    let outputs = sb.status(collect)["outputs"].clone();
+    let recorded: Vec<&String> = outputs.as_object().unwrap().keys().collect();
+    assert_eq!(
+        recorded,
+        [
+            "artifacts/data/collect.txt",
+            "events.jsonl",
+            "metrics.parquet"
+        ],
+        "the checkpoint directory is not an output"
+    );
+    let train_status: Vec<Vec<u8>> = trains
+        .iter()
+        .map(|d| std::fs::read(d.join("status.json")).unwrap())
+        .collect();
+
+    std::fs::remove_file(collect.join("artifacts/data/collect.txt")).unwrap();
+    let plan = sb.run(&["plan", "exp.yaml", "--store", sb.store().to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&plan.stdout);
+    assert!(
+        text.contains(
+            "will rerun (artifacts/data/collect.txt missing or changed since it succeeded)"
+        ),
+        "{text}"
+    );
+    assert_eq!(plan_json(&sb, "exp.yaml")["totals"]["done"], 2);
+
+    let out = sb.sweep_run(&[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let rerun = sb.status(collect);
+    assert_eq!(rerun["attempts"].as_array().unwrap().len(), 2, "{rerun}");
+    assert!(collect.join("artifacts/data/collect.txt").exists());
+    for (d, before) in trains.iter().zip(&train_status) {
+        assert!(
+            std::fs::read(d.join("status.json")).unwrap() == *before,
+            "{} was run again",
+            d.display()
+        );
+    }
+    // A file changed in place, same size, is found by its hash.
+    std::fs::write(
+        collect.join("artifacts/data/collect.txt"),
+        "x".repeat(
+            rerun["outputs"]["artifacts/data/collect.txt"]["bytes"]
+                .as_u64()
+                .unwrap() as usize,
+        ),
+    )
+    .unwrap();
+    assert_eq!(plan_json(&sb, "exp.yaml")["totals"]["done"], 2);
+}
+
+#[test]
 fn a_store_holds_one_experiment() {
     let sb = Sandbox::new();
     sb.experiment("name: t\nenvs: [a]\nmethods: [m]\n{worker}\n");

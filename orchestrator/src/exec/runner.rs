@@ -628,6 +628,7 @@ fn ingest(
     status
         .outputs
         .insert("events.jsonl".into(), OutputFile::of(&events, &raw));
+    status.outputs.extend(store::artifact_outputs(run_dir)?);
     Ok(Ok(()))
 }
 
