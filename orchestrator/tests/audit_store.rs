@@ -237,6 +237,36 @@ fn methods_on_different_sac_backends_fail_protocol_parity() {
     );
 }
 
+/// Where the backend is the treatment (issue 16's equivalence runs: one
+/// method and its variant on the other backend), nothing is mixed; a
+/// second method on one backend only mixes again.
+#[test]
+fn a_method_run_on_each_backend_as_variants_passes_protocol_parity() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods:\n  m: {}\n  m-lean: {use: m, params: {sac: {backend: lean}}}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(0), "{checks:#}");
+    let c = check(&checks, "protocol parity");
+    assert_eq!(c["level"], "pass", "{c:#}");
+    let e = evidence(c);
+    assert!(
+        e.contains("the backend is what is compared, not mixed: m each ran on SAC backend lean (fp32) and SAC backend sb3 (fp32)"),
+        "{e}"
+    );
+
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods:\n  m: {}\n  m-lean: {use: m, params: {sac: {backend: lean}}}\n  other: {}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(1));
+    let e = evidence(check(&checks, "protocol parity"));
+    assert!(e.contains("SAC backend sb3 (fp32) for m, other"), "{e}");
+}
+
 #[test]
 fn a_report_number_that_is_not_what_the_runs_give_fails_recompute() {
     let sb = Sandbox::new();

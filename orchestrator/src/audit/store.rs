@@ -419,12 +419,19 @@ fn integrity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
 /// else the steps their `done` summary reports; and the same SAC backend and precision (`sac.backend`,
 /// `sac.precision`; the workers' defaults `sb3`, `fp32` where unset), since
 /// a comparison across SAC implementations measures the implementations
-/// too. The report's AUC axis and correction family are stated.
+/// too — unless the backend is what the store compares: every worker
+/// method of the stage and environment ran on every backend there, as
+/// variants (`env_reward` and `env_reward-lean: {use: env_reward}`), so
+/// each method's runs on one backend have their twins on the other. The
+/// report's AUC axis and correction family are stated.
 fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
     let mut c = Check::new("protocol parity");
     let mut budgets: BTreeMap<(String, String), BTreeMap<String, BTreeSet<String>>> =
         BTreeMap::new();
     let mut backends: BTreeMap<(String, String), BTreeMap<String, BTreeSet<String>>> =
+        BTreeMap::new();
+    // The backends each worker method (a variant's `use:`) ran on.
+    let mut backends_of: BTreeMap<(String, String), BTreeMap<String, BTreeSet<String>>> =
         BTreeMap::new();
     for job in &plan.jobs {
         let (Some(env), Some(method)) = (&job.env, &job.method) else {
@@ -434,11 +441,16 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
             continue;
         };
         // One that does not read fails the identity check above.
-        let spec = match crate::store::JobFile::read(store, &job.id) {
-            Ok(file) => file.map_or(Json::Null, |f| f.spec),
-            Err(crate::store::StoreError::Json { .. }) => Json::Null,
+        let file = match crate::store::JobFile::read(store, &job.id) {
+            Ok(file) => file,
+            Err(crate::store::StoreError::Json { .. }) => None,
             Err(e) => return Err(e),
         };
+        let worker_method = file
+            .as_ref()
+            .and_then(|f| f.method.clone())
+            .unwrap_or_else(|| method.clone());
+        let spec = file.map_or(Json::Null, |f| f.spec);
         let params = &spec["params"];
         let setting = |key: &str| match &params["sac"][key] {
             Json::Null => params[key].clone(),
@@ -466,6 +478,12 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
             text(setting("backend"), "sb3"),
             text(setting("precision"), "fp32")
         );
+        backends_of
+            .entry((job.stage.clone(), env.clone()))
+            .or_default()
+            .entry(worker_method)
+            .or_default()
+            .insert(backend.clone());
         backends
             .entry((job.stage.clone(), env.clone()))
             .or_default()
@@ -474,7 +492,21 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
             .insert(method.clone());
     }
     for ((stage, env), by_backend) in &backends {
-        if by_backend.len() > 1 {
+        let each_on_all = backends_of[&(stage.clone(), env.clone())]
+            .values()
+            .all(|ran_on| ran_on.len() == by_backend.len());
+        if by_backend.len() > 1 && each_on_all {
+            let names: Vec<&str> = by_backend.keys().map(String::as_str).collect();
+            let methods: Vec<&str> = backends_of[&(stage.clone(), env.clone())]
+                .keys()
+                .map(String::as_str)
+                .collect();
+            c.evidence.push(format!(
+                "stage {stage}, {env}: the backend is what is compared, not mixed: {} each ran on {}",
+                methods.join(", "),
+                names.join(" and ")
+            ));
+        } else if by_backend.len() > 1 {
             for (backend, methods) in by_backend {
                 let list: Vec<&str> = methods.iter().map(String::as_str).collect();
                 c.note(
