@@ -53,13 +53,16 @@ class Checkpointed(Exception):
 
 def latest_checkpoint(job: "Job") -> Path | None:
     """The directory of the run's newest complete checkpoint, if any:
-    `artifacts/checkpoint/LATEST` names it, and is written last."""
+    `artifacts/checkpoint/LATEST` names it, and is written last. One whose
+    state is gone (a scratch purge, or a copy of the store that kept only
+    small files, as a machine move here did) is none: the run starts over
+    in this attempt, without the events that went with it."""
     root = job.run_dir / "artifacts" / "checkpoint"
     try:
         name = (root / "LATEST").read_text().strip()
     except OSError:
         return None
-    return root / name if name and (root / name).is_dir() else None
+    return root / name if name and (root / name / "state.pt").is_file() else None
 
 
 def restore_events(job: "Job", events: "Events") -> None:

@@ -154,6 +154,21 @@ def test_an_unreadable_checkpoint_is_removed_and_reported_as_temporary(tmp_path)
     assert not (run / "artifacts/checkpoint").exists()
 
 
+def test_a_checkpoint_whose_state_is_gone_is_none_and_the_run_starts_over(tmp_path):
+    """Its events stay out of the run and no retry is spent: the attempt
+    runs from step 0 and succeeds."""
+    run = tmp_path / "r"
+    (run / "artifacts/checkpoint/step-5").mkdir(parents=True)
+    planted = {"event": "episode", "step": 5, "episode": 1, "length": 5, "env_return": -12345.0}
+    (run / "artifacts/checkpoint/step-5/events.jsonl").write_text(json.dumps(planted) + "\n")
+    (run / "artifacts/checkpoint/LATEST").write_text("step-5")
+    assert attempt(run, "env_reward", 2) == 0
+    got = events(run)
+    assert all(e.get("env_return") != -12345.0 for e in got)
+    assert not any(e["event"] == "resumed" for e in got)
+    assert next(e for e in got if e["event"] == "episode")["step"] > 5
+
+
 @pytest.mark.parametrize("optimize_memory_usage", [False, True])
 def test_a_replay_buffer_is_pickled_without_its_unused_capacity(optimize_memory_usage):
     """A buffer of 100,000 transitions holding 50 pickles to a few KB, not
