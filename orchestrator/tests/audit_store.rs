@@ -196,6 +196,59 @@ fn reruns_are_compared_bit_for_bit_and_a_noisy_worker_fails_determinism() {
     assert!(e.contains("first 20 steps"), "{e}");
 }
 
+/// A store audited while its sweep runs: a run in its first attempt has
+/// no manifest yet, which is not damage; a finished run without one is.
+#[test]
+fn only_a_finished_run_without_its_manifest_fails_provenance() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods:\n  m1: {}\n  m2: {params: {sleep: 60}}\n{worker}\n",
+    );
+    let mut sweep = sb
+        .cmd(&["run", "exp.yaml", "--store", "store", "--progress", "none"])
+        .spawn()
+        .unwrap();
+    let run_of = |sb: &Sandbox, method: &str| {
+        sb.run_dirs()
+            .into_iter()
+            .find(|d| d.to_string_lossy().contains(&format!(".{method}.")))
+    };
+    wait_until(
+        "m1 to finish and m2 to run",
+        std::time::Duration::from_secs(20),
+        || {
+            run_of(&sb, "m1").is_some_and(|d| {
+                std::fs::read_to_string(d.join("status.json"))
+                    .is_ok_and(|s| s.contains("\"succeeded\""))
+            }) && run_of(&sb, "m2").is_some_and(|d| read_pid(&d.join("pid")).is_some())
+        },
+    );
+    let (_, checks) = audit(&sb);
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(sweep.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .unwrap();
+    sweep.wait().unwrap();
+    // (A fixture worker records no packages: a warning, not a failure.)
+    let c = check(&checks, "provenance");
+    assert_ne!(c["level"], "fail", "{c:#}");
+    assert!(!evidence(c).contains("no manifest.json"), "{c:#}");
+    assert_eq!(check(&checks, "completeness")["level"], "fail");
+
+    let m1 = run_of(&sb, "m1").unwrap();
+    std::fs::remove_file(m1.join("manifest.json")).unwrap();
+    let (_, checks) = audit(&sb);
+    let c = check(&checks, "provenance");
+    assert_eq!(c["level"], "fail", "{c:#}");
+    let e = evidence(c);
+    let missing: Vec<&str> = e
+        .lines()
+        .filter(|l| l.contains("no manifest.json"))
+        .collect();
+    assert!(missing.len() == 1 && missing[0].contains(".m1."), "{e}");
+}
+
 #[test]
 fn methods_with_different_budgets_fail_protocol_parity() {
     let sb = Sandbox::new();

@@ -281,12 +281,15 @@ fn provenance(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
         for job in jobs {
             let m = match crate::store::Manifest::read(store, &job.id) {
                 Ok(Some(m)) => m,
+                // An attempt's end writes its manifest: a run that never
+                // ended one, or whose retry runs now, has none yet, which
+                // is the completeness check's to report, not damage.
                 Ok(None) => {
-                    if store
+                    let ended = store
                         .read_status(&job.id)
                         .or_else(crate::store::no_damage)?
-                        .is_some()
-                    {
+                        .is_some_and(|s| !matches!(s.state, State::Pending | State::Running));
+                    if ended {
                         c.note(Level::Fail, format!("{}: no manifest.json", job.id));
                     }
                     continue;
