@@ -428,14 +428,21 @@ fn integrity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
 /// each method's runs on one backend have their twins on the other. The
 /// report's AUC axis and correction family are stated.
 fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
+    /// Per (stage, environment): the members of each group, e.g. the
+    /// methods that ran on each budget.
+    type Groups = BTreeMap<(String, String), BTreeMap<String, BTreeSet<String>>>;
+    fn add(groups: &mut Groups, at: &(String, String), group: String, member: String) {
+        groups
+            .entry(at.clone())
+            .or_default()
+            .entry(group)
+            .or_default()
+            .insert(member);
+    }
     let mut c = Check::new("protocol parity");
-    let mut budgets: BTreeMap<(String, String), BTreeMap<String, BTreeSet<String>>> =
-        BTreeMap::new();
-    let mut backends: BTreeMap<(String, String), BTreeMap<String, BTreeSet<String>>> =
-        BTreeMap::new();
+    let (mut budgets, mut backends) = (Groups::new(), Groups::new());
     // The backends each worker method (a variant's `use:`) ran on.
-    let mut backends_of: BTreeMap<(String, String), BTreeMap<String, BTreeSet<String>>> =
-        BTreeMap::new();
+    let mut backends_of = Groups::new();
     for job in &plan.jobs {
         let (Some(env), Some(method)) = (&job.env, &job.method) else {
             continue;
@@ -467,12 +474,8 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
             Json::Null => format!("{steps} steps"),
             cap => format!("{steps} steps, at most {cap} episodes"),
         };
-        budgets
-            .entry((job.stage.clone(), env.clone()))
-            .or_default()
-            .entry(budget)
-            .or_default()
-            .insert(method.clone());
+        let at = (job.stage.clone(), env.clone());
+        add(&mut budgets, &at, budget, method.clone());
         // Only runs that train SAC have a backend: a `collect` or
         // non-SAC job carries neither key and counts as the default.
         let text = |v: Json, default: &str| v.as_str().unwrap_or(default).to_string();
@@ -481,29 +484,16 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
             text(setting("backend"), "sb3"),
             text(setting("precision"), "fp32")
         );
-        backends_of
-            .entry((job.stage.clone(), env.clone()))
-            .or_default()
-            .entry(worker_method)
-            .or_default()
-            .insert(backend.clone());
-        backends
-            .entry((job.stage.clone(), env.clone()))
-            .or_default()
-            .entry(backend)
-            .or_default()
-            .insert(method.clone());
+        add(&mut backends_of, &at, worker_method, backend.clone());
+        add(&mut backends, &at, backend, method.clone());
     }
-    for ((stage, env), by_backend) in &backends {
-        let each_on_all = backends_of[&(stage.clone(), env.clone())]
-            .values()
-            .all(|ran_on| ran_on.len() == by_backend.len());
+    for (at, by_backend) in &backends {
+        let (stage, env) = at;
+        let ran_on = &backends_of[at];
+        let each_on_all = ran_on.values().all(|set| set.len() == by_backend.len());
         if by_backend.len() > 1 && each_on_all {
             let names: Vec<&str> = by_backend.keys().map(String::as_str).collect();
-            let methods: Vec<&str> = backends_of[&(stage.clone(), env.clone())]
-                .keys()
-                .map(String::as_str)
-                .collect();
+            let methods: Vec<&str> = ran_on.keys().map(String::as_str).collect();
             c.evidence.push(format!(
                 "stage {stage}, {env}: the backend is what is compared, not mixed: {} each ran on {}",
                 methods.join(", "),
