@@ -308,15 +308,15 @@ fn markdown(
             a.parameter
         );
         for (v, m, sm) in &a.points {
+            let ((mean, sd), (lo, hi)) = (
+                tables::pair(sm.mean, sm.sd),
+                tables::pair(sm.ci_low, sm.ci_high),
+            );
             let _ = writeln!(
                 s,
-                "| {} | {m} | {} | {} ± {} | [{}, {}] |",
+                "| {} | {m} | {} | {mean} ± {sd} | [{lo}, {hi}] |",
                 tables::num(*v),
                 sm.n,
-                tables::num(sm.mean),
-                tables::num(sm.sd),
-                tables::num(sm.ci_low),
-                tables::num(sm.ci_high)
             );
         }
         s.push('\n');

@@ -46,16 +46,31 @@ pub fn pval(p: f64) -> String {
     }
 }
 
+/// Two numbers read together (an interval's ends, a mean and its SD) in
+/// one notation: where one needs scientific notation because it is large,
+/// both take it, so an interval never reads `[-9.690e6, 851486]`.
+pub fn pair(a: f64, b: f64) -> (String, String) {
+    let defined = |x: f64| x.is_finite() && x != 0.0;
+    let scientific = |x: f64| defined(x) && !(1e-3..1e6).contains(&x.abs());
+    if defined(a) && defined(b) && scientific(a) != scientific(b) && a.abs().max(b.abs()) >= 1e6 {
+        (format!("{a:.3e}"), format!("{b:.3e}"))
+    } else {
+        (num(a), num(b))
+    }
+}
+
 fn mean_sd(s: &Summary) -> String {
     if s.n == 0 {
         "—".into()
     } else {
-        format!("{} ± {}", num(s.mean), num(s.sd))
+        let (mean, sd) = pair(s.mean, s.sd);
+        format!("{mean} ± {sd}")
     }
 }
 
 fn interval(lo: f64, hi: f64) -> String {
-    format!("[{}, {}]", num(lo), num(hi))
+    let (lo, hi) = pair(lo, hi);
+    format!("[{lo}, {hi}]")
 }
 
 pub fn metric_label(metric: Metric, env: &EnvReport, opts: &Options) -> String {
@@ -222,9 +237,8 @@ fn tex_escape(s: &str) -> String {
         .replace('#', "\\#")
 }
 
-fn tex_num(x: f64) -> String {
-    num(x)
-        .replace('—', "--")
+fn tex_num(text: &str) -> String {
+    text.replace('—', "--")
         .replace('−', "-")
         .replace('∞', "\\infty")
 }
@@ -252,7 +266,8 @@ pub fn latex(analysis: &Analysis, opts: &Options) -> String {
                 if s.n == 0 {
                     "--".to_string()
                 } else {
-                    format!("${} \\pm {}$", tex_num(s.mean), tex_num(s.sd))
+                    let (mean, sd) = pair(s.mean, s.sd);
+                    format!("${} \\pm {}$", tex_num(&mean), tex_num(&sd))
                 }
             };
             let bold = |x: String| {
@@ -389,4 +404,24 @@ pub fn csv(analysis: &Analysis) -> String {
         }
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_read_together_share_a_notation() {
+        let p = |a, b| {
+            let (a, b) = pair(a, b);
+            format!("{a}, {b}")
+        };
+        // sac-backends' AUC interval, as it printed before.
+        assert_eq!(p(-9.690e6, 851486.0), "-9.690e6, 8.515e5");
+        assert_eq!(p(1.818e8, 9.964e6), "1.818e8, 9.964e6");
+        assert_eq!(p(9351.0, 1.078), "9351, 1.078");
+        // A zero or an undefined end keeps its own reading.
+        assert_eq!(p(0.0, 2.0e6), "0, 2.000e6");
+        assert_eq!(p(f64::NAN, 2.0e6), "—, 2.000e6");
+    }
 }
