@@ -299,6 +299,18 @@ fn failures_are_retried_with_every_attempt_recorded() {
 }
 
 #[test]
+fn a_temporary_failure_says_why() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {exit: 75}\nretry: {retries: 0}\n{worker}\n");
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(1));
+    let status = sb.status(&sb.run_dirs()[0]);
+    assert_eq!(
+        status["attempts"][0]["message"],
+        "temporary failure (exit 75): exiting with 75 on purpose"
+    );
+}
+
+#[test]
 fn budget_spent_then_retry_failed_grants_a_new_one() {
     let sb = Sandbox::new();
     sb.experiment("name: t\nseeds: [0, 1]\nenvs: [a]\nmethods: [m]\nparams: {fail: [1]}\nretry: {retries: 1, backoff: 0}\n{worker}\n");

@@ -514,9 +514,11 @@ async fn attempt(
             Some(stderr_hint(run_dir, "bad job spec (exit 2)")),
             tail,
         ),
+        // The worker says why on stderr (a checkpoint that did not load,
+        // a busy file system): the attempt's message carries it.
         Some(Exit::Code(exit::TEMPFAIL)) => (
             EndReason::Error,
-            Some("temporary failure (exit 75)".into()),
+            Some(stderr_hint(run_dir, "temporary failure (exit 75)")),
             tail,
         ),
         Some(Exit::Code(exit::REQUEUE)) => (
