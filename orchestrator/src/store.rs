@@ -107,8 +107,8 @@ pub fn io_err(path: &Path) -> impl FnOnce(io::Error) -> StoreError + '_ {
 
 /// The records of the files a finished run left under `artifacts/`, keyed
 /// by their path in the run's directory (`artifacts/dataset.npz`). The
-/// checkpoint directory is a resumable state, not an output, and links
-/// are not followed: neither is the run's own data.
+/// checkpoint directory is a resumable state, not an output; symbolic
+/// links are left out, as what they point to is not the run's own.
 pub fn artifact_outputs(run_dir: &Path) -> Result<Vec<(String, OutputFile)>, StoreError> {
     fn walk(dir: &Path, key: &str, out: &mut Vec<(String, OutputFile)>) -> Result<(), StoreError> {
         let entries = match fs::read_dir(dir) {
