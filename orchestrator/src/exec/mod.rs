@@ -14,6 +14,8 @@ pub mod process;
 pub mod runner;
 pub mod signals;
 pub mod slurm;
+#[cfg(target_os = "linux")]
+mod vfork;
 
 use crate::store::EndReason;
 

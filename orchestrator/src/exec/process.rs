@@ -5,15 +5,21 @@
 //! period, then SIGKILL. On Linux each worker also asks the kernel to
 //! SIGKILL it when sweep dies, so a SIGKILLed `sweep` leaves no orphans
 //! (children a worker starts outside its group are beyond this; under Slurm
-//! the job's cgroup covers them).
+//! the job's cgroup covers them), and it starts without a fork of sweep
+//! (see `vfork`).
 
 use std::collections::BTreeSet;
 use std::path::Path;
-use std::process::Stdio;
 use std::sync::Mutex;
 use std::time::Duration;
 
-use tokio::process::{Child, Command};
+#[cfg(target_os = "linux")]
+use super::vfork::Child;
+#[cfg(not(target_os = "linux"))]
+use {
+    std::process::Stdio,
+    tokio::process::{Child, Command},
+};
 
 use super::cgroup::JobGroup;
 use super::logs::{Copier, LogLimit};
@@ -109,54 +115,52 @@ pub fn spawn(
     limit: LogLimit,
     memory_mb: Option<u64>,
 ) -> std::io::Result<Spawned> {
+    let (out_read, out_write) = std::io::pipe()?;
+    let (err_read, err_write) = std::io::pipe()?;
     #[cfg(target_os = "linux")]
-    let group = JobGroup::create(memory_mb);
+    let (group, mut child) = {
+        let group = JobGroup::create(memory_mb);
+        let child = super::vfork::spawn(super::vfork::Spec {
+            argv,
+            cwd,
+            env,
+            stdout: out_write.into(),
+            stderr: err_write.into(),
+            cgroup_procs: group.as_ref().map(JobGroup::procs_path),
+        })?;
+        (group, child)
+    };
     #[cfg(not(target_os = "linux"))]
-    let group: Option<JobGroup> = None;
-    let mut cmd = Command::new(&argv[0]);
-    cmd.args(&argv[1..])
-        .current_dir(cwd)
-        .envs(env.iter().map(|(k, v)| (k, v)))
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .kill_on_drop(true);
-    #[cfg(unix)]
-    {
-        cmd.process_group(0);
-    }
-    #[cfg(target_os = "linux")]
-    {
-        let parent = std::process::id();
-        let procs = group.as_ref().map(|g| g.procs_path().clone());
-        // SAFETY: between fork and exec only async-signal-safe calls are
-        // made (open, write, close, getpid, prctl, getppid, _exit).
-        unsafe {
-            cmd.pre_exec(move || {
-                // First, so that everything the worker starts is inside;
-                // a group that cannot be joined just goes unused.
-                if let Some(procs) = &procs {
-                    let _ = super::cgroup::join_in_child(procs);
-                }
-                nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL)?;
-                // sweep may have died before the prctl took effect.
-                if nix::unistd::getppid().as_raw() as u32 != parent {
-                    nix::libc::_exit(137);
-                }
-                Ok(())
-            });
-        }
-    }
-    let mut child = cmd.spawn()?;
+    let (group, mut child): (Option<JobGroup>, Child) = {
+        let _ = memory_mb;
+        let mut cmd = Command::new(&argv[0]);
+        cmd.args(&argv[1..])
+            .current_dir(cwd)
+            .envs(env.iter().map(|(k, v)| (k, v)))
+            .stdin(Stdio::null())
+            .stdout(out_write)
+            .stderr(err_write)
+            .kill_on_drop(true)
+            .process_group(0);
+        (None, cmd.spawn()?)
+    };
     let pid = child.id().unwrap_or(0);
     live_groups().insert(pid);
-    let mut logs = Vec::new();
-    if let Some(out) = child.stdout.take() {
-        logs.push(Copier::start(out, stdout, limit));
-    }
-    if let Some(err) = child.stderr.take() {
-        logs.push(Copier::start(err, stderr, limit));
-    }
+    let logs = [(out_read, stdout), (err_read, stderr)]
+        .into_iter()
+        .map(|(read, file)| {
+            let read = tokio::net::unix::pipe::Receiver::from_owned_fd(read.into())?;
+            Ok(Copier::start(read, file, limit))
+        })
+        .collect::<std::io::Result<Vec<_>>>();
+    let logs = match logs {
+        Ok(logs) => logs,
+        Err(e) => {
+            let _ = child.start_kill();
+            live_groups().remove(&pid);
+            return Err(e);
+        }
+    };
     Ok(Spawned {
         child,
         pid,
