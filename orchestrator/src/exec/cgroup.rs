@@ -332,35 +332,3 @@ fn find_own_cgroup() -> Option<(PathBuf, Version)> {
         || std::fs::write(&control, "+memory").is_ok();
     enabled.then_some((dir, Version::V2))
 }
-
-/// Moves the calling process into the group whose `cgroup.procs` is
-/// `procs`. For the child between fork and exec: only async-signal-safe
-/// calls (open, write, close, getpid), no allocation.
-pub fn join_in_child(procs: &CString) -> std::io::Result<()> {
-    use nix::libc;
-    let mut digits = [0u8; 20];
-    // SAFETY: getpid never fails; the buffer holds any pid's digits.
-    let mut pid = unsafe { libc::getpid() } as u64;
-    let mut at = digits.len();
-    loop {
-        at -= 1;
-        digits[at] = b'0' + (pid % 10) as u8;
-        pid /= 10;
-        if pid == 0 {
-            break;
-        }
-    }
-    // SAFETY: `procs` is a valid NUL-terminated path; the fd is closed.
-    unsafe {
-        let fd = libc::open(procs.as_ptr(), libc::O_WRONLY | libc::O_CLOEXEC);
-        if fd < 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-        let n = libc::write(fd, digits[at..].as_ptr().cast(), digits.len() - at);
-        libc::close(fd);
-        if n < 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-    }
-    Ok(())
-}

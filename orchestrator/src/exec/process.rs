@@ -156,6 +156,8 @@ pub fn spawn(
     let logs = match logs {
         Ok(logs) => logs,
         Err(e) => {
+            #[cfg(unix)]
+            signal_group(pid, nix::sys::signal::Signal::SIGKILL);
             let _ = child.start_kill();
             live_groups().remove(&pid);
             return Err(e);
