@@ -138,16 +138,19 @@ impl Drop for Child {
             // so no zombie stays behind for the rest of the sweep. Where no
             // thread can be made (a process limit reached), the zombie
             // stays until sweep exits rather than a panic in a drop.
-            let _ = std::thread::Builder::new().spawn(move || {
-                let mut raw = 0;
-                // SAFETY: blocking waitpid on our own child.
-                while unsafe { libc::waitpid(pid, &mut raw, 0) } < 0
-                    && io::Error::last_os_error().kind() == io::ErrorKind::Interrupted
-                {
-                }
-            });
+            let _ = std::thread::Builder::new().spawn(move || reap(pid));
         }
     }
+}
+
+/// Blocks until `pid`, a child of sweep's that nothing else reaps, has
+/// ended and been reaped.
+fn reap(pid: libc::pid_t) {
+    let mut raw = 0;
+    // SAFETY: blocking waitpid on our own child; `raw` is a valid out-pointer.
+    while unsafe { libc::waitpid(pid, &mut raw, 0) } < 0
+        && io::Error::last_os_error().kind() == io::ErrorKind::Interrupted
+    {}
 }
 
 fn cstring(bytes: impl Into<Vec<u8>>) -> io::Result<CString> {
@@ -312,11 +315,7 @@ pub fn spawn(spec: Spec) -> io::Result<Child> {
     let errno = prepared.failed.load(Ordering::SeqCst);
     if errno != 0 {
         // It has exited already; reap it before saying why.
-        let mut raw = 0;
-        // SAFETY: blocking waitpid on our own, already ended child.
-        while unsafe { libc::waitpid(pid, &mut raw, 0) } < 0
-            && io::Error::last_os_error().kind() == io::ErrorKind::Interrupted
-        {}
+        reap(pid);
         return Err(io::Error::from_raw_os_error(errno));
     }
     match exited(pid) {
@@ -327,17 +326,12 @@ pub fn spawn(spec: Spec) -> io::Result<Child> {
         }),
         Err(e) => {
             // Nothing could wait for it: it and its group end here.
-            let mut raw = 0;
-            // SAFETY: signals to our own unreaped child and its group, then
-            // a blocking waitpid on it.
+            // SAFETY: signals to our own unreaped child and its group.
             unsafe {
                 libc::killpg(pid, libc::SIGKILL);
                 libc::kill(pid, libc::SIGKILL);
-                while libc::waitpid(pid, &mut raw, 0) < 0
-                    && io::Error::last_os_error().kind() == io::ErrorKind::Interrupted
-                {
-                }
             }
+            reap(pid);
             Err(e)
         }
     }
