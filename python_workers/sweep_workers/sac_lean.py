@@ -157,11 +157,22 @@ class Stack:
         ∂loss/∂input (count, B, D) if `input_grad`."""
         for i in reversed(range(self.layers)):
             x = cache[i]
+            # A one-output layer (the critics' head): MKL's batched multiply
+            # with a dimension of 1 takes 5-10x as long as one multiply per
+            # network (same bits on the CPUs measured: the runs' parameter
+            # hashes did not change) or, for the outer product, broadcasting
+            # (one product per entry, so the same bits anywhere);
+            # docs/benchmarks.md, SAC backends.
+            single = self.sizes[i + 1] == 1 and self.count > 1
             if d.dtype != x.dtype:
                 d = d.to(x.dtype)
             if param_grads:
                 gw, gb = self.g[2 * i], self.g[2 * i + 1]
-                if x.dtype == F32:
+                if single:
+                    for c in range(self.count):
+                        torch.mm(x[c].t(), d[c], out=gw[c])
+                    torch.sum(d, 1, out=gb)
+                elif x.dtype == F32:
                     torch.bmm(x.transpose(1, 2), d, out=gw)
                     torch.sum(d, 1, out=gb)
                 else:
@@ -169,7 +180,7 @@ class Stack:
                     torch.sum(d, 1, dtype=F32, out=gb)
             if i > 0 or input_grad:
                 w, _ = self._weights(i)
-                d = torch.bmm(d, w.transpose(1, 2))
+                d = d * w.transpose(1, 2) if single else torch.bmm(d, w.transpose(1, 2))
                 if i > 0:
                     # ReLU's gradient: this layer's input is the previous
                     # layer's ReLU output, positive exactly where it passed.

@@ -444,6 +444,44 @@ def test_same_seed_same_parameters_other_seed_other_parameters():
     assert shas[0] == shas[1] != shas[2]
 
 
+# LeanNets' parameters after 30 updates on fixed random batches, per CPU
+# kind (its float results depend on the kernels MKL picks there), recorded
+# at 5e0869c, before the critics' one-output layer left MKL's batched
+# multiply: that change (and any later one meant to keep the arithmetic)
+# must give these bits. Kinds not listed skip.
+PINNED_UPDATES = {
+    "AuthenticAMD AVX2": {
+        "reacher_256": "95ba25f5150dc771bf16982df22649820c6b7de3362e60fd3b2978554137bb12",
+        "half_cheetah_256": "748838353449c6da2be6e227a848d172f4316c1fadb31300c1cd686231778e49",
+        "walker_walk_128": "9192a97a398f9ab93c604bd9d03bccdb7743fe8e215409fb794e80cef82e2853",
+    },
+}
+PINNED_SHAPES = {"reacher_256": (10, 2, [256, 256], 256), "half_cheetah_256": (17, 6, [256, 256], 256), "walker_walk_128": (24, 6, [128, 128], 128)}
+
+
+@pytest.mark.parametrize("name", list(PINNED_SHAPES))
+def test_updates_keep_their_recorded_bits(name):
+    from test_golden_episodes import cpu_kind
+
+    pinned = PINNED_UPDATES.get(cpu_kind())
+    if pinned is None:
+        pytest.skip(f"no pinned lean updates for a `{cpu_kind()}` CPU (recorded: {', '.join(PINNED_UPDATES)})")
+    obs_dim, act_dim, hidden, batch = PINNED_SHAPES[name]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        nets = LeanNets(obs_dim, act_dim, hidden, seed=3, target_entropy=-float(act_dim), init_alpha=1.0)
+        gen = torch.Generator().manual_seed(4)
+        for _ in range(30):
+            obs, next_obs = torch.randn(batch, obs_dim, generator=gen), torch.randn(batch, obs_dim, generator=gen)
+            act = torch.rand(batch, act_dim, generator=gen) * 2 - 1
+            rew, done = torch.randn(batch, 1, generator=gen), (torch.rand(batch, 1, generator=gen) < 0.05).float()
+            nets.update(obs, act, next_obs, rew, done, 0.99, 3e-4, 3e-4, 0.005, move_target=True)
+    finally:
+        torch.set_num_threads(threads)
+    assert nets.sha256() == pinned[name]
+
+
 def worker_run(tmp_path, seed: int, **params) -> list[dict]:
     tmp_path.mkdir(parents=True)
     job = {
