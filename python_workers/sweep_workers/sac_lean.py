@@ -157,13 +157,13 @@ class Stack:
         ∂loss/∂input (count, B, D) if `input_grad`."""
         for i in reversed(range(self.layers)):
             x = cache[i]
-            # A one-output layer (the critics' head): MKL's batched multiply
-            # with a dimension of 1 takes 5-10x as long as one multiply per
-            # network (same bits on the CPUs measured: the runs' parameter
-            # hashes did not change) or, for the outer product, broadcasting
-            # (one product per entry, so the same bits anywhere);
-            # docs/benchmarks.md, SAC backends.
-            single = self.sizes[i + 1] == 1 and self.count > 1
+            # A one-output fp32 layer (the critics' head): MKL's batched
+            # multiply with a dimension of 1 takes 5-10x as long as one
+            # multiply per network (the same bits on the AVX2 EPYC measured:
+            # test_updates_keep_their_recorded_bits) or, for the outer
+            # product, broadcasting (one product per entry, so the same bits
+            # anywhere); docs/benchmarks.md, SAC backends.
+            single = self.sizes[i + 1] == 1 and self.count > 1 and x.dtype == F32
             if d.dtype != x.dtype:
                 d = d.to(x.dtype)
             if param_grads:

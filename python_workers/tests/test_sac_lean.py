@@ -192,8 +192,8 @@ def test_each_update_is_sb3s_sac_step(case):
 # --- hand-written gradients against autograd ---------------------------------
 
 
-def tiny_nets(bf16: bool = False) -> LeanNets:
-    nets = LeanNets(obs_dim=3, act_dim=2, hidden=[6, 5], seed=3, target_entropy=-2.0, init_alpha=0.7, bf16=bf16)
+def tiny_nets(bf16: bool = False, hidden: tuple[int, ...] = (6, 5)) -> LeanNets:
+    nets = LeanNets(obs_dim=3, act_dim=2, hidden=list(hidden), seed=3, target_entropy=-2.0, init_alpha=0.7, bf16=bf16)
     # The second action's log σ at 3, above its clamp (2) for every state
     # and well clear of it, so the clamp's zero gradient is exercised too.
     nets.actor.p[-2][0, :, 3] = 0.0
@@ -224,6 +224,23 @@ def test_critic_gradients_match_autograd():
     loss = 0.5 * sum(F.mse_loss(mlp(params, torch.cat([obs, act], 1), c), y) for c in range(2))
     loss.backward()
     assert relative_error(nets.critic.grad, flat(p.grad for p in params)) < GRAD_TOLERANCE
+
+
+def test_a_one_unit_layer_between_wider_ones_has_autograds_gradients():
+    """One-output layers take their own backward path (`Stack.backward`);
+    a one-unit hidden layer takes it in fp32 and, being hidden to hidden,
+    not in bf16."""
+    obs, act, y = batch(64)
+    grads = []
+    for bf16 in (False, True):
+        nets = tiny_nets(bf16, hidden=(6, 1, 5))
+        nets.critic_gradients(obs, act, y)
+        grads.append(nets.critic.grad.clone())
+    params = [p.clone().requires_grad_() for p in nets.critic.p]
+    loss = 0.5 * sum(F.mse_loss(mlp(params, torch.cat([obs, act], 1), c), y) for c in range(2))
+    loss.backward()
+    assert relative_error(grads[0], flat(p.grad for p in params)) < GRAD_TOLERANCE
+    assert relative_error(grads[1], grads[0]) < 0.05
 
 
 def test_actor_gradients_match_autograd():
