@@ -4,7 +4,8 @@ Its hand-written gradients against torch autograd; each of its updates
 against SB3's SAC.train formulas computed by autograd and torch's Adam
 (`Reference`), one case per setting; each SAC setting through `make_sac`;
 and the hooks the methods use (relabelling, state-entropy reward, hybrid
-replay, critic reset, parameter hash, update counts, same-seed runs).
+replay, critic reset, parameter hash, update counts, same-seed runs);
+and 30 updates pinned to bits recorded before a change meant to keep them.
 Checkpoint/resume with lean is in `test_checkpoint.py`, the target-update
 counting in `test_sac.py`, a tiny run of every method in
 `test_every_method_runs_on_the_lean_backend` below."""
@@ -24,7 +25,7 @@ from sweep_workers.replay import OnlineReplayBuffer, StateEntropy
 from sweep_workers.sac import SacParams, make_sac
 from sweep_workers.sac_backend import parameters_sha256, wrap
 from sweep_workers.sac_lean import LeanNets, LeanSAC, Stack
-from test_golden_episodes import JOBS as GOLDEN_JOBS, golden_runs_for_shape, job_spec, observed, run_worker
+from test_golden_episodes import JOBS as GOLDEN_JOBS, cpu_kind, golden_runs_for_shape, job_spec, observed, run_worker
 
 TINY = {"learning_starts": 30, "batch_size": 8, "buffer_size": 200, "net_arch": [8, 8], "backend": "lean"}
 ENV = "inverted_double_pendulum"  # 9-dim observations, 1-dim actions
@@ -478,8 +479,6 @@ PINNED_SHAPES = {"reacher_256": (10, 2, [256, 256], 256), "half_cheetah_256": (1
 
 @pytest.mark.parametrize("name", list(PINNED_SHAPES))
 def test_updates_keep_their_recorded_bits(name):
-    from test_golden_episodes import cpu_kind
-
     pinned = PINNED_UPDATES.get(cpu_kind())
     if pinned is None:
         pytest.skip(f"no pinned lean updates for a `{cpu_kind()}` CPU (recorded: {', '.join(PINNED_UPDATES)})")
