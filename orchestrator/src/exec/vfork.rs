@@ -364,11 +364,12 @@ macro_rules! sys {
 }
 
 /// Writes the child's pid into the cgroup's `cgroup.procs`, moving it in
-/// (the same for cgroup v1 and v2).
+/// (the same for cgroup v1 and v2); where that fails, the child stays
+/// where it is and the group goes unused.
 ///
 /// # Safety
 /// Only system calls; safe in a vfork child.
-unsafe fn join_cgroup(procs: &CString) -> bool {
+unsafe fn join_cgroup(procs: &CString) {
     let mut digits = [0u8; 20];
     // SAFETY: getpid never fails; the buffer holds any pid's digits.
     let mut pid = unsafe { sys!(SYS_getpid) } as u64;
@@ -389,12 +390,10 @@ unsafe fn join_cgroup(procs: &CString) -> bool {
             procs.as_ptr(),
             libc::O_WRONLY | libc::O_CLOEXEC
         );
-        if fd < 0 {
-            return false;
+        if fd >= 0 {
+            sys!(SYS_write, fd, digits[at..].as_ptr(), digits.len() - at);
+            sys!(SYS_close, fd);
         }
-        let n = sys!(SYS_write, fd, digits[at..].as_ptr(), digits.len() - at);
-        sys!(SYS_close, fd);
-        n > 0
     }
 }
 
