@@ -25,7 +25,8 @@ overrides:
   # for one Large model, seeds 0-2). SAC sees r-hat scaled to unit spread
   # over the dataset (reward.normalize, the default); with the raw r-hat,
   # SAC's entropy bonus dominated and the true return did not improve.
-  # This scale: 13.9 min on 2 cores, R4 TAC 0.64-0.71 (docs/results.md).
+  # This scale: 12-37 min for the jobs on 2 cores, R4 TAC 0.64-0.76 (the
+  # same seeds give other runs on other kinds of CPU; docs/results.md).
   - when: {stage: train, method: [r4, rbrl]}
     params:
       rater: {bins: paper, trajectories: 200}

@@ -810,7 +810,7 @@ fn malformed_cases() -> Vec<(&'static str, Vec<u8>, &'static str)> {
         (
             "an override of an unknown env",
             with("overrides:\n  - {when: {env: zz}, params: {x: 1}}\n"),
-            "exp.yaml:7:3:",
+            "exp.yaml:7:18:",
         ),
         (
             "a negative seeds.start",

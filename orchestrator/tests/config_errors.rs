@@ -151,6 +151,28 @@ fn stage_dag_errors() {
     );
 }
 
+/// A typo in the methods list breaks the overrides that name the method
+/// right: the typo's error comes first (the file's order), and the
+/// override's does not suggest the typo as the fix.
+#[test]
+fn a_typo_in_the_methods_list_comes_first_and_is_not_suggested() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nenvs: [reacher]\nmethods: [env_reward, rbrll]\noverrides:\n  - when: {method: rbrl}\n    params: {x: 1}\n");
+    let out = sb.run(&["plan", "exp.yaml"]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    let typo = err
+        .find(
+            "exp.yaml:3:23: key `methods[1]`: unknown method `rbrll`\n  hint: did you mean `rbrl`?",
+        )
+        .expect(&err);
+    let broken = err
+        .find("exp.yaml:5:20: key `overrides[0].when.method`: `rbrl` is not one of the experiment's methods\n  hint: this experiment's methods: env_reward, rbrll")
+        .expect(&err);
+    assert!(typo < broken, "not in the file's order:\n{err}");
+    assert!(!err.contains("did you mean `rbrll`"), "{err}");
+}
+
 #[test]
 fn unknown_stage_names_for_the_project_workers_point_at_the_name() {
     rejects(
@@ -166,7 +188,20 @@ fn unknown_stage_names_for_the_project_workers_point_at_the_name() {
 fn override_references_are_checked() {
     rejects(
         "name: t\nenvs: [a]\nmethods: [m]\noverrides:\n  - when: {env: b}\n    params: {x: 1}\n{worker}\n",
-        &["key `overrides[0].when`: unknown env `b`"],
+        &[
+            "exp.yaml:5:17: key `overrides[0].when.env`: `b` is not one of the experiment's envs",
+            "hint: this experiment's envs: a",
+        ],
+    );
+    // Each name at its own place, in the override it is in (the second
+    // override's used to point at the first's line).
+    rejects(
+        "name: t\nseeds: [0, 1]\nenvs: [a, b]\nmethods: [m]\nstages:\n  - {name: train, methods: [m, n]}\noverrides:\n  - when: {env: a}\n    params: {x: 1}\n  - when: {env: [a, c], seed: [1, 5]}\n    params: {x: 2}\n{worker}\n",
+        &[
+            "exp.yaml:6:32: key `stages[0].methods[1]`: `n` is not one of the experiment's methods",
+            "exp.yaml:10:21: key `overrides[1].when.env[1]`: `c` is not one of the experiment's envs",
+            "exp.yaml:10:35: key `overrides[1].when.seed[1]`: seed 5 is not among the experiment's seeds",
+        ],
     );
 }
 
@@ -415,9 +450,9 @@ fn exclude_names_must_exist_and_must_not_drop_what_a_stage_needs() {
     rejects(
         "name: t\nseeds: [0]\nenvs: [a, b]\nmethods: [m, n]\nexclude:\n  - {env: c, method: m}\n  - {}\n  - {seed: 7}\n{worker}\n",
         &[
-            "exp.yaml:6:5: key `exclude[0]`: unknown env `c`",
+            "exp.yaml:6:11: key `exclude[0].env`: `c` is not one of the experiment's envs",
             "exp.yaml:7:5: key `exclude[1]`: empty: it would drop every job",
-            "exp.yaml:8:5: key `exclude[2]`: seed 7 is not among the experiment's seeds",
+            "exp.yaml:8:12: key `exclude[2].seed`: seed 7 is not among the experiment's seeds",
         ],
     );
     rejects(

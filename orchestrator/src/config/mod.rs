@@ -409,7 +409,15 @@ pub fn load(
     }
     match (experiment, reader.errors.is_empty()) {
         (Some(exp), true) => Ok(exp),
-        _ => Err(ConfigErrors(reader.errors)),
+        _ => {
+            // In the file's order, as a compiler's: a typo's own error comes
+            // before what it breaks further down. The command line's and the
+            // whole file's (no position) first.
+            reader
+                .errors
+                .sort_by_key(|e| e.pos.map(|p| (p.line, p.col)));
+            Err(ConfigErrors(reader.errors))
+        }
     }
 }
 
@@ -1206,14 +1214,18 @@ impl<'s> Reader<'s> {
                     );
                 }
             }
+            let written = match root.get("stages").map(|n| &n.value) {
+                Some(Value::Seq(items)) => items.get(i),
+                _ => None,
+            };
             for m in stage.methods.iter().flatten() {
-                self.unknown_name(
-                    m,
-                    &method_names,
-                    "method",
-                    stage_pos(root, i, "methods"),
-                    &format!("stages[{i}].methods"),
-                );
+                if !method_names.contains(&m.as_str()) {
+                    let is = |v: &Value| matches!(v, Value::Str(s) if s == m);
+                    let fallback = stage_pos(root, i, "methods");
+                    let (pos, key) =
+                        written_at(written, "methods", is, fallback, &format!("stages[{i}]"));
+                    self.not_the_experiments(m, &method_names, "method", pos, &key);
+                }
             }
             if stage.methods.as_ref().is_some_and(|m| m.is_empty()) {
                 self.err(
@@ -1232,32 +1244,51 @@ impl<'s> Reader<'s> {
                 None,
             );
         }
-        let overrides_pos = pos_of(&["overrides"]);
+        let items: Vec<&Node> = match root.get("overrides").map(|n| &n.value) {
+            Some(Value::Seq(items)) => items.iter().collect(),
+            _ => Vec::new(),
+        };
         for (i, o) in exp.overrides.iter().enumerate() {
-            self.check_matcher(&o.when, exp, overrides_pos, &format!("overrides[{i}].when"));
+            let when = items.get(i).and_then(|item| item.get("when"));
+            let pos = when.or(items.get(i).copied()).map_or(root.pos, |n| n.pos);
+            self.check_matcher(&o.when, exp, when, pos, &format!("overrides[{i}].when"));
         }
     }
 
     /// The stages, envs, methods and seeds a `when` or an `exclude` names
-    /// must be the experiment's.
-    fn check_matcher(&mut self, m: &Matcher, exp: &Experiment, pos: Pos, key: &str) {
+    /// must be the experiment's. `node` is the matcher as written, for the
+    /// position and key of each name (`pos` and `key` are the matcher's).
+    fn check_matcher(
+        &mut self,
+        m: &Matcher,
+        exp: &Experiment,
+        node: Option<&Node>,
+        pos: Pos,
+        key: &str,
+    ) {
         let stage_names: Vec<&str> = exp.stages.iter().map(|s| s.name.as_str()).collect();
         let env_names: Vec<&str> = exp.envs.iter().map(|e| e.name.as_str()).collect();
         let method_names: Vec<&str> = exp.methods.iter().map(|e| e.name.as_str()).collect();
-        for s in &m.stages {
-            self.unknown_name(s, &stage_names, "stage", pos, key);
-        }
-        for e in &m.envs {
-            self.unknown_name(e, &env_names, "env", pos, key);
-        }
-        for name in &m.methods {
-            self.unknown_name(name, &method_names, "method", pos, key);
+        for (field, names, known) in [
+            ("stage", &m.stages, &stage_names),
+            ("env", &m.envs, &env_names),
+            ("method", &m.methods, &method_names),
+        ] {
+            for name in names {
+                if !known.contains(&name.as_str()) {
+                    let is = |v: &Value| matches!(v, Value::Str(s) if s == name);
+                    let (pos, key) = written_at(node, field, is, pos, key);
+                    self.not_the_experiments(name, known, field, pos, &key);
+                }
+            }
         }
         for seed in &m.seeds {
             if !exp.seeds.contains(seed) {
+                let is = |v: &Value| matches!(v, Value::Int(i) if u64::try_from(*i) == Ok(*seed));
+                let (pos, key) = written_at(node, "seed", is, pos, key);
                 self.err(
                     pos,
-                    key,
+                    &key,
                     format!("seed {seed} is not among the experiment's seeds"),
                     None,
                 );
@@ -1276,7 +1307,7 @@ impl<'s> Reader<'s> {
         for (i, m) in exp.exclude.iter().enumerate() {
             let pos = items.get(i).map(|n| n.pos).unwrap_or(root.pos);
             let key = format!("exclude[{i}]");
-            self.check_matcher(m, exp, pos, &key);
+            self.check_matcher(m, exp, items.get(i).copied(), pos, &key);
             for needed in exp
                 .stages
                 .iter()
@@ -1316,13 +1347,17 @@ impl<'s> Reader<'s> {
         }
     }
 
-    fn unknown_name(&mut self, name: &str, known: &[&str], what: &str, pos: Pos, key: &str) {
-        if !known.contains(&name) {
-            let hint = did_you_mean(name, known.iter().copied())
-                .map(|s| format!("did you mean `{s}`?"))
-                .or_else(|| Some(format!("this experiment's {what}s: {}", known.join(", "))));
-            self.err(pos, key, format!("unknown {what} `{name}`"), hint);
-        }
+    /// A matcher's name that is not one of the file's own `what`s. The hint
+    /// lists them rather than guessing: when the typo is in the list itself
+    /// (`methods: [rbrll]` against `when: {method: rbrl}`), the closest name
+    /// would be the typo.
+    fn not_the_experiments(&mut self, name: &str, known: &[&str], what: &str, pos: Pos, key: &str) {
+        self.err(
+            pos,
+            key,
+            format!("`{name}` is not one of the experiment's {what}s"),
+            Some(format!("this experiment's {what}s: {}", known.join(", "))),
+        );
     }
 
     /// With the default worker, names must be ones the workers implement.
@@ -1411,6 +1446,30 @@ impl<'s> Reader<'s> {
                 );
             }
         }
+    }
+}
+
+/// Where a name of `node`'s `field` (one name or a list of them) is in the
+/// file, and its key: the list entry `is` picks, else the field, else
+/// `pos`; `key` is `node`'s.
+fn written_at(
+    node: Option<&Node>,
+    field: &str,
+    is: impl Fn(&Value) -> bool,
+    pos: Pos,
+    key: &str,
+) -> (Pos, String) {
+    let key = format!("{key}.{field}");
+    match node.and_then(|n| n.get(field)) {
+        Some(Node {
+            value: Value::Seq(items),
+            ..
+        }) => match items.iter().position(|n| is(&n.value)) {
+            Some(j) => (items[j].pos, format!("{key}[{j}]")),
+            None => (pos, key),
+        },
+        Some(n) => (n.pos, key),
+        None => (pos, key),
     }
 }
 
