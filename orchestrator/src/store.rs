@@ -51,6 +51,10 @@ pub enum StoreError {
         found: String,
         wanted: String,
     },
+    #[error(
+        "the store {path} is a file, not a directory\n  hint: pass another --store: a new directory or one `sweep run` made"
+    )]
+    NotADirectory { path: PathBuf },
     /// An index file that does not parse (truncated, garbled): that run
     /// alone is treated as incomplete, never the whole store.
     #[error("{path} is damaged ({problem})")]
@@ -1000,6 +1004,17 @@ impl Store {
         // An attempt it names belonged to the files moved aside.
         claim.clear_attempt()?;
         Ok(dest)
+    }
+
+    /// A store is a directory, or nothing yet: said before the first read
+    /// meets a file there as "plan.json: Not a directory".
+    pub fn check_root(&self) -> Result<(), StoreError> {
+        match fs::metadata(&self.root) {
+            Ok(meta) if !meta.is_dir() => Err(StoreError::NotADirectory {
+                path: self.root.clone(),
+            }),
+            _ => Ok(()),
+        }
     }
 
     /// Refuses to mix two experiments in one store.

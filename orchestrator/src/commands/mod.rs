@@ -107,6 +107,7 @@ pub(crate) fn load(args: &ExperimentArgs) -> Result<Loaded, Error> {
         config::params::check_plan(&exp, &plan.select(&only), &catalog.params)?;
     }
     let store = Store::new(store_dir(args.store.as_deref(), &exp.name));
+    store.check_root()?;
     Ok(Loaded {
         exp,
         project,
