@@ -115,6 +115,7 @@ pub struct CancelArgs {
     /// The run store.
     #[arg(value_name = "STORE")]
     pub store_pos: Option<PathBuf>,
+    /// The run store (the same as STORE).
     #[arg(long, value_name = "DIR", conflicts_with = "store_pos")]
     pub store: Option<PathBuf>,
 }
@@ -190,6 +191,7 @@ pub struct StatusArgs {
     /// The run store (a directory holding plan.json).
     #[arg(value_name = "STORE")]
     pub store_pos: Option<PathBuf>,
+    /// The run store (the same as STORE).
     #[arg(long, value_name = "DIR", conflicts_with = "store_pos")]
     pub store: Option<PathBuf>,
     /// Print JSON for scripts.
@@ -205,6 +207,7 @@ pub struct CleanArgs {
     /// The run store.
     #[arg(value_name = "STORE")]
     pub store_pos: Option<PathBuf>,
+    /// The run store (the same as STORE).
     #[arg(long, value_name = "DIR", conflicts_with = "store_pos")]
     pub store: Option<PathBuf>,
     /// Remove runs that are not in the store's current plan.
@@ -220,6 +223,7 @@ pub struct ReportArgs {
     /// The run store.
     #[arg(value_name = "STORE")]
     pub store_pos: Option<PathBuf>,
+    /// The run store (the same as STORE).
     #[arg(long, value_name = "DIR", conflicts_with = "store_pos")]
     pub store: Option<PathBuf>,
     /// The method every other is tested against.
