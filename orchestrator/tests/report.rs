@@ -447,6 +447,17 @@ overrides:
     );
     assert!(md.contains("thin lines: the mean of its seeds"), "{md}");
 
+    // A key no run has is a typo, not one unit per run.
+    let (out, _) = report(&sb, &["--per", "rater.participnt", "--baseline", "r4"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains(
+            "--per rater.participnt: no run of stage `train` has this parameter\n  hint: did you mean `rater.participant`?"
+        ),
+        "{}",
+        stderr(&out)
+    );
+
     // Variants that differ in more than the participant are not one method.
     let sb = Sandbox::new();
     sb.experiment(

@@ -329,6 +329,24 @@ fn param_at(params: &Json, key: &str) -> Option<String> {
     })
 }
 
+/// Every leaf of `params` as a dotted key (`rater.participant`).
+fn dotted_keys(params: &Json, prefix: &str, out: &mut Vec<String>) {
+    match params.as_object() {
+        Some(map) => {
+            for (k, v) in map {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                dotted_keys(v, &key, out);
+            }
+        }
+        None if !prefix.is_empty() => out.push(prefix.to_string()),
+        None => {}
+    }
+}
+
 fn without(params: &Json, key: &str) -> Json {
     let mut p = params.clone();
     let mut parts: Vec<&str> = key.split('.').collect();
@@ -362,6 +380,27 @@ pub fn per_unit(loaded: Loaded, key: &str) -> Result<Loaded, String> {
         env: String,
         value: Option<String>,
         members: Vec<Run>,
+    }
+    // A key no run has (a typo) would make every run a unit of its own and
+    // the report look averaged per value when it is not.
+    if !loaded
+        .runs
+        .iter()
+        .any(|r| param_at(&r.params, key).is_some())
+    {
+        let mut keys = Vec::new();
+        for run in &loaded.runs {
+            dotted_keys(&run.params, "", &mut keys);
+        }
+        keys.sort();
+        keys.dedup();
+        let hint = crate::config::did_you_mean(key, keys.iter().map(String::as_str))
+            .map(|k| format!("\n  hint: did you mean `{k}`?"))
+            .unwrap_or_default();
+        return Err(format!(
+            "--per {key}: no run of stage `{}` has this parameter{hint}",
+            loaded.stage
+        ));
     }
     let mut units: Vec<Unit> = Vec::new();
     for run in loaded.runs {
