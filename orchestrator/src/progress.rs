@@ -257,7 +257,7 @@ impl Bars {
 }
 
 /// `1 job`, `2 jobs`.
-fn count(n: usize, noun: &str) -> String {
+pub(crate) fn count(n: usize, noun: &str) -> String {
     if n == 1 {
         format!("1 {noun}")
     } else {

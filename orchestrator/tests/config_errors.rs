@@ -245,7 +245,24 @@ fn bad_set_and_only() {
         "{}",
         stderr(&out)
     );
+    // Seeds are listed, not guessed at by edit distance ("did you mean `0`?").
+    let out = sb.run(&["run", "exp.yaml", "--store", "store", "--only", "seed=9"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains(
+            "--only: key `seed=9`: seed 9 is not among the experiment's seeds\n  hint: this experiment's seeds: 0\n"
+        ),
+        "{}",
+        stderr(&out)
+    );
     assert!(sb.files().is_empty());
+    // One job reads in the singular.
+    let out = sb.run(&["plan", "exp.yaml", "--store", "store"]);
+    assert!(
+        stdout(&out).contains("\n1 job: 0 done,"),
+        "{}",
+        stdout(&out)
+    );
 }
 
 #[test]

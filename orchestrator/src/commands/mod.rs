@@ -166,7 +166,20 @@ fn parse_only(only: &[String], exp: &Experiment) -> Result<Matcher, Error> {
             }
         };
         for v in &values {
-            if !known.contains(v) {
+            if known.contains(v) {
+                continue;
+            }
+            if axis == "seed" {
+                // An edit distance between numbers means nothing: list them.
+                let shown = match known.len() {
+                    0..=12 => known.join(", "),
+                    n => format!("{}, …, {} ({n} seeds)", known[..3].join(", "), known[n - 1]),
+                };
+                error(
+                    format!("seed {v} is not among the experiment's seeds"),
+                    Some(format!("this experiment's seeds: {shown}")),
+                );
+            } else {
                 let hint = config::did_you_mean(v, known.iter().map(String::as_str))
                     .map(|s| format!("did you mean `{s}`?"))
                     .or_else(|| Some(format!("this experiment's {axis}s: {}", known.join(", "))));

@@ -170,8 +170,8 @@ pub fn plan(args: PlanArgs) -> Result<i32, Error> {
         );
     }
     println!(
-        "\n{} jobs: {} done, {} running, {} pending, {} will rerun, {} failed; store {}",
-        rows.len(),
+        "\n{}: {} done, {} running, {} pending, {} will rerun, {} failed; store {}",
+        crate::progress::count(rows.len(), "job"),
         count("done"),
         count("running"),
         count("pending"),

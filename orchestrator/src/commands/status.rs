@@ -134,8 +134,8 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
     );
     let line: Vec<String> = counts.iter().map(|(k, v)| format!("{v} {k}")).collect();
     println!(
-        "{} jobs: {}{}",
-        plan.jobs.len(),
+        "{}: {}{}",
+        crate::progress::count(plan.jobs.len(), "job"),
         line.join(", "),
         if active {
             "  (a sweep is running on this store)"
