@@ -482,16 +482,16 @@ def test_updates_keep_their_recorded_bits(name):
     pinned = PINNED_UPDATES.get(cpu_kind())
     if pinned is None:
         pytest.skip(f"no pinned lean updates for a `{cpu_kind()}` CPU (recorded: {', '.join(PINNED_UPDATES)})")
-    obs_dim, act_dim, hidden, batch = PINNED_SHAPES[name]
+    obs_dim, act_dim, hidden, size = PINNED_SHAPES[name]
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         nets = LeanNets(obs_dim, act_dim, hidden, seed=3, target_entropy=-float(act_dim), init_alpha=1.0)
         gen = torch.Generator().manual_seed(4)
         for _ in range(30):
-            obs, next_obs = torch.randn(batch, obs_dim, generator=gen), torch.randn(batch, obs_dim, generator=gen)
-            act = torch.rand(batch, act_dim, generator=gen) * 2 - 1
-            rew, done = torch.randn(batch, 1, generator=gen), (torch.rand(batch, 1, generator=gen) < 0.05).float()
+            obs, next_obs = torch.randn(size, obs_dim, generator=gen), torch.randn(size, obs_dim, generator=gen)
+            act = torch.rand(size, act_dim, generator=gen) * 2 - 1
+            rew, done = torch.randn(size, 1, generator=gen), (torch.rand(size, 1, generator=gen) < 0.05).float()
             nets.update(obs, act, next_obs, rew, done, 0.99, 3e-4, 3e-4, 0.005, move_target=True)
     finally:
         torch.set_num_threads(threads)

@@ -1214,10 +1214,7 @@ impl<'s> Reader<'s> {
                     );
                 }
             }
-            let written = match root.get("stages").map(|n| &n.value) {
-                Some(Value::Seq(items)) => items.get(i),
-                _ => None,
-            };
+            let written = root.get("stages").and_then(|l| l.at(i));
             for m in stage.methods.iter().flatten() {
                 if !method_names.contains(&m.as_str()) {
                     let is = |v: &Value| matches!(v, Value::Str(s) if s == m);
@@ -1244,13 +1241,10 @@ impl<'s> Reader<'s> {
                 None,
             );
         }
-        let items: Vec<&Node> = match root.get("overrides").map(|n| &n.value) {
-            Some(Value::Seq(items)) => items.iter().collect(),
-            _ => Vec::new(),
-        };
         for (i, o) in exp.overrides.iter().enumerate() {
-            let when = items.get(i).and_then(|item| item.get("when"));
-            let pos = when.or(items.get(i).copied()).map_or(root.pos, |n| n.pos);
+            let item = root.get("overrides").and_then(|l| l.at(i));
+            let when = item.and_then(|n| n.get("when"));
+            let pos = when.or(item).map_or(root.pos, |n| n.pos);
             self.check_matcher(&o.when, exp, when, pos, &format!("overrides[{i}].when"));
         }
     }
@@ -1300,14 +1294,11 @@ impl<'s> Reader<'s> {
     /// needs: an excluded upstream job would leave its dependents without
     /// their input.
     fn check_excludes(&mut self, exp: &Experiment, root: &Node) {
-        let items: Vec<&Node> = match root.get("exclude").map(|n| &n.value) {
-            Some(Value::Seq(items)) => items.iter().collect(),
-            _ => Vec::new(),
-        };
         for (i, m) in exp.exclude.iter().enumerate() {
-            let pos = items.get(i).map(|n| n.pos).unwrap_or(root.pos);
+            let item = root.get("exclude").and_then(|l| l.at(i));
+            let pos = item.map_or(root.pos, |n| n.pos);
             let key = format!("exclude[{i}]");
-            self.check_matcher(m, exp, items.get(i).copied(), pos, &key);
+            self.check_matcher(m, exp, item, pos, &key);
             for needed in exp
                 .stages
                 .iter()
@@ -1459,7 +1450,7 @@ fn written_at(
     pos: Pos,
     key: &str,
 ) -> (Pos, String) {
-    let key = format!("{key}.{field}");
+    let key = join(key, field);
     match node.and_then(|n| n.get(field)) {
         Some(Node {
             value: Value::Seq(items),

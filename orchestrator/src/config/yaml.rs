@@ -82,6 +82,14 @@ impl Node {
             _ => None,
         }
     }
+
+    /// Entry `i` of a list.
+    pub fn at(&self, i: usize) -> Option<&Node> {
+        match &self.value {
+            Value::Seq(items) => items.get(i),
+            _ => None,
+        }
+    }
 }
 
 /// A syntax error, or a structural one such as a duplicate key.

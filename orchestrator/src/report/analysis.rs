@@ -9,7 +9,7 @@ use serde::Serialize;
 use serde_json::Value as Json;
 use stats::{Correction, Variance};
 
-use super::load::{Loaded, Run};
+use super::load::{Loaded, Run, leaves};
 
 /// What to compute, from the command line.
 #[derive(Debug, Clone)]
@@ -606,25 +606,6 @@ fn min_detectable_effect(na: usize, nb: usize, alpha: f64) -> f64 {
     let d = stats::min_detectable_effect(na, nb, alpha, 0.8);
     seen.lock().expect("not poisoned").insert(key, d);
     d
-}
-
-/// Leaf values of nested params, keyed by their dotted path.
-fn leaves(prefix: &str, v: &Json, out: &mut BTreeMap<String, Json>) {
-    match v {
-        Json::Object(map) => {
-            for (k, v) in map {
-                let key = if prefix.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{prefix}.{k}")
-                };
-                leaves(&key, v, out);
-            }
-        }
-        other => {
-            out.insert(prefix.to_string(), other.clone());
-        }
-    }
 }
 
 /// Variants of one worker method that differ in exactly one numeric param.

@@ -329,21 +329,22 @@ fn param_at(params: &Json, key: &str) -> Option<String> {
     })
 }
 
-/// Every leaf of `params` as a dotted key (`rater.participant`).
-fn dotted_keys(params: &Json, prefix: &str, out: &mut Vec<String>) {
-    match params.as_object() {
-        Some(map) => {
+/// Leaf values of nested params, keyed by their dotted path.
+pub(super) fn leaves(prefix: &str, v: &Json, out: &mut BTreeMap<String, Json>) {
+    match v {
+        Json::Object(map) => {
             for (k, v) in map {
                 let key = if prefix.is_empty() {
                     k.clone()
                 } else {
                     format!("{prefix}.{k}")
                 };
-                dotted_keys(v, &key, out);
+                leaves(&key, v, out);
             }
         }
-        None if !prefix.is_empty() => out.push(prefix.to_string()),
-        None => {}
+        other => {
+            out.insert(prefix.to_string(), other.clone());
+        }
     }
 }
 
@@ -388,13 +389,11 @@ pub fn per_unit(loaded: Loaded, key: &str) -> Result<Loaded, String> {
         .iter()
         .any(|r| param_at(&r.params, key).is_some())
     {
-        let mut keys = Vec::new();
+        let mut keys = BTreeMap::new();
         for run in &loaded.runs {
-            dotted_keys(&run.params, "", &mut keys);
+            leaves("", &run.params, &mut keys);
         }
-        keys.sort();
-        keys.dedup();
-        let hint = crate::config::did_you_mean(key, keys.iter().map(String::as_str))
+        let hint = crate::config::did_you_mean(key, keys.keys().map(String::as_str))
             .map(|k| format!("\n  hint: did you mean `{k}`?"))
             .unwrap_or_default();
         return Err(format!(
