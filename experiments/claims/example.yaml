@@ -4,17 +4,17 @@
 # constructed to show what an inconsistent row looks like.
 comparisons:
   - name: IDP final return (last 100 episodes), R4 vs RbRL
-    a: {label: R4, mean: 1395, sd: 61, n: 5}
-    b: {label: RbRL, mean: 1292, sd: 98, n: 5}
-    p: 0.088
+    a: {label: R4, mean: 1337, sd: 70, n: 5}
+    b: {label: RbRL, mean: 1003, sd: 168, n: 5}
+    p: 0.0081
     test: welch
-    decimals: {mean: 0, sd: 0, p: 3}
+    decimals: {mean: 0, sd: 0, p: 4}
   - name: IDP TAC, R4 vs RbRL
-    a: {label: R4, mean: 0.934, sd: 0.014, n: 5}
-    b: {label: RbRL, mean: 0.862, sd: 0.026, n: 5}
-    t: 5.54
-    df: 6.1
-    p: 0.0014
+    a: {label: R4, mean: 0.938, sd: 0.008, n: 5}
+    b: {label: RbRL, mean: 0.879, sd: 0.023, n: 5}
+    t: 5.33
+    df: 4.9
+    p: 0.0034
     test: welch
     decimals: {mean: 3, sd: 3, t: 2, df: 1, p: 4}
   - name: "constructed: a p from 10 runs per group printed beside n = 5"
