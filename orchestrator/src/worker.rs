@@ -193,6 +193,36 @@ impl EventTail {
     }
 }
 
+/// The last `progress` event in the final `window` bytes of an
+/// `events.jsonl`, for a glance at a running job (`sweep status`): a long
+/// run's file grows by a line a second, so it is not read whole. A line cut
+/// by the window's start, or still being written, is skipped; a bad line
+/// is the runner's to report, not this.
+pub fn last_progress(path: &Path, window: u64) -> Option<(u64, Option<u64>)> {
+    let mut file = File::open(path).ok()?;
+    let len = file.metadata().ok()?.len();
+    let from = len.saturating_sub(window);
+    file.seek(SeekFrom::Start(from)).ok()?;
+    let mut buf = Vec::new();
+    file.read_to_end(&mut buf).ok()?;
+    let mut lines: Vec<&[u8]> = buf.split(|&b| b == b'\n').collect();
+    // After the split the last piece is what follows the final newline:
+    // empty, or a line being written.
+    lines.pop();
+    let whole = if from > 0 {
+        lines.get(1..)?
+    } else {
+        &lines[..]
+    };
+    whole
+        .iter()
+        .rev()
+        .find_map(|line| match parse_event(std::str::from_utf8(line).ok()?) {
+            Ok(Event::Progress { step, total }) => Some((step, total)),
+            _ => None,
+        })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -250,5 +280,31 @@ mod tests {
         assert!(!cut.contains("line 1"), "{cut}");
         let word = parse_event("not json").unwrap_err();
         assert_eq!(word, "column 2: expected ident");
+    }
+
+    #[test]
+    fn last_progress_reads_only_whole_lines_of_the_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("events.jsonl");
+        assert_eq!(last_progress(&path, 4096), None);
+        let mut text = String::from("{\"event\":\"start\"}\n");
+        for step in 1..=500 {
+            text += &format!("{{\"event\":\"progress\",\"step\":{step},\"total\":1000}}\n");
+            text += &format!("{{\"event\":\"episode\",\"step\":{step}}}\n");
+        }
+        // A progress line being written when the file is read.
+        text += "{\"event\":\"progress\",\"step\":501,\"to";
+        std::fs::write(&path, &text).unwrap();
+        assert_eq!(last_progress(&path, 300), Some((500, Some(1000))));
+        assert_eq!(
+            last_progress(&path, text.len() as u64 * 2),
+            Some((500, Some(1000)))
+        );
+        // A window that starts inside the only progress line in it: that
+        // line is cut, so nothing is read from it.
+        let tail = "{\"event\":\"progress\",\"step\":7}\n{\"event\":\"episode\"}\n";
+        std::fs::write(&path, tail).unwrap();
+        assert_eq!(last_progress(&path, 40), None);
+        assert_eq!(last_progress(&path, tail.len() as u64), Some((7, None)));
     }
 }

@@ -604,6 +604,52 @@ fn a_second_sweep_on_the_same_store_is_refused() {
 }
 
 #[test]
+#[cfg(unix)]
+fn status_shows_how_far_each_running_job_is() {
+    let sb = Sandbox::new();
+    // The fixture reports progress 0/3, 1/3, 2/3 (one before each episode),
+    // then sleeps: 2 of 3 is its last word while it runs.
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60}\n{worker}\n");
+    let mut sweep = sb
+        .cmd(&["run", "exp.yaml", "--store", "store", "--progress", "none"])
+        .spawn()
+        .unwrap();
+    let status = || -> Value {
+        serde_json::from_slice(&sb.run(&["status", "store", "--json"]).stdout)
+            .unwrap_or(Value::Null)
+    };
+    wait_until(
+        "the worker's last progress",
+        std::time::Duration::from_secs(20),
+        || status()["progress"][0]["step"] == 2,
+    );
+    let json = status();
+    let id = json["running"][0].as_str().unwrap().to_string();
+    assert_eq!(json["progress"][0]["id"], id.as_str());
+    assert_eq!(json["progress"][0]["total"], 3);
+    assert_eq!(json["progress"][0]["attempt"], 1);
+    let text = stdout(&sb.run(&["status", "store"]));
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("running "))
+        .unwrap_or_else(|| panic!("no running line in {text}"));
+    let expected = format!("running {id}  2/3 steps (66%), attempt 1 for ");
+    assert!(line.starts_with(&expected), "{line}");
+    // Seconds since the attempt started, by humantime ("1s", "12s").
+    let elapsed = &line[expected.len()..];
+    assert!(
+        elapsed.ends_with('s') && elapsed[..elapsed.len() - 1].parse::<u64>().is_ok(),
+        "{line}"
+    );
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(sweep.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .unwrap();
+    assert_eq!(sweep.wait().unwrap().code(), Some(130));
+}
+
+#[test]
 fn changed_spec_supersedes_and_clean_removes() {
     let sb = Sandbox::new();
     sb.experiment(

@@ -49,6 +49,8 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
     let mut counts: BTreeMap<&'static str, usize> = BTreeMap::new();
     let mut failed = Vec::new();
     let mut running = Vec::new();
+    // What each running job's worker last said of its steps.
+    let mut progress_of = Vec::new();
     // Only for what is queued: a damaged record costs that column, not
     // the whole status (run and cancel, which act on it, refuse).
     let submitted = match records::Submitted::read(&store) {
@@ -93,6 +95,18 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
         *counts.entry(word.word()).or_default() += 1;
         if word == Condition::Running {
             running.push(job.id.clone());
+            let attempt = status.as_ref().and_then(|s| s.attempts.last());
+            let progress = crate::worker::last_progress(
+                &store.run_dir(&job.id).join("events.jsonl"),
+                64 << 10,
+            );
+            progress_of.push(json!({
+                "id": job.id,
+                "attempt": attempt.map(|a| a.number),
+                "started": attempt.map(|a| a.started.clone()),
+                "step": progress.map(|p| p.0),
+                "total": progress.and_then(|p| p.1),
+            }));
         }
         if word == Condition::Failed {
             let s = status.as_ref().expect("failed has a status");
@@ -119,6 +133,7 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
             "jobs": plan.jobs.len(),
             "counts": counts,
             "running": running,
+            "progress": progress_of,
             "failed": failed,
             "damaged": damaged,
             "superseded": superseded,
@@ -145,6 +160,12 @@ pub fn status(args: StatusArgs) -> Result<i32, Error> {
     );
     for line in slurm_lines(&submitted, &queue) {
         println!("{line}");
+    }
+    if !progress_of.is_empty() {
+        println!();
+    }
+    for p in &progress_of {
+        println!("running {}", running_line(p));
     }
     for f in &failed {
         println!(
@@ -232,6 +253,34 @@ fn slurm_lines(submitted: &records::Submitted, queue: &Queue) -> Vec<String> {
         lines.push(format!("Slurm job {job_id} ({name}, {tasks} tasks): {now}"));
     }
     lines
+}
+
+/// `ID  STEP/TOTAL steps (P%), attempt N for ELAPSED`, each part only
+/// when known (a worker that has not reported progress yet, a start time
+/// ahead of this clock).
+fn running_line(p: &serde_json::Value) -> String {
+    let mut line = p["id"].as_str().unwrap_or("").to_string();
+    match (p["step"].as_u64(), p["total"].as_u64()) {
+        (Some(step), Some(total)) if total > 0 => {
+            let percent = (100 * step / total).min(100);
+            line += &format!("  {step}/{total} steps ({percent}%)");
+        }
+        (Some(step), _) => line += &format!("  {step} steps"),
+        _ => line += "  no progress reported yet",
+    }
+    if let Some(n) = p["attempt"].as_u64() {
+        line += &format!(", attempt {n}");
+        let since = p["started"]
+            .as_str()
+            .and_then(|t| humantime::parse_rfc3339(t).ok());
+        if let Some(elapsed) =
+            since.and_then(|t| std::time::SystemTime::now().duration_since(t).ok())
+        {
+            let whole = std::time::Duration::from_secs(elapsed.as_secs());
+            line += &format!(" for {}", humantime::format_duration(whole));
+        }
+    }
+    line
 }
 
 fn tail(store: &Store, id: &str, n: usize) -> Vec<String> {
