@@ -226,9 +226,10 @@ pub struct ReportArgs {
     /// The run store (the same as STORE).
     #[arg(long, value_name = "DIR", conflicts_with = "store_pos")]
     pub store: Option<PathBuf>,
-    /// The method every other is tested against.
-    #[arg(long, default_value = "r4", value_name = "METHOD")]
-    pub baseline: String,
+    /// The method every other is tested against [default: r4, or r4_online
+    /// in a stage without r4]
+    #[arg(long, value_name = "METHOD")]
+    pub baseline: Option<String>,
     /// The true-reward method: shown, outside the correction family.
     #[arg(long, default_value = "env_reward", value_name = "METHOD")]
     pub oracle: String,

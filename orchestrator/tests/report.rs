@@ -335,6 +335,31 @@ fn bad_options_are_clear_errors_and_write_nothing() {
 }
 
 #[test]
+fn without_baseline_r4_is_the_baseline_in_its_online_form_too() {
+    let sb = Sandbox::new();
+    sb.experiment("name: on\nseeds: [0, 1]\nenvs: [a]\nmethods: [r4_online, surf]\n{worker}\n");
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let (out, s) = report(&sb, &[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert_eq!(comparison(&s, "final", "surf")["baseline"], "r4_online");
+
+    // Neither form: the error lists the stage's methods and names the flag.
+    let sb = Sandbox::new();
+    sb.experiment("name: pb\nseeds: [0, 1]\nenvs: [a]\nmethods: [pebble, surf]\n{worker}\n");
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let (out, _) = report(&sb, &[]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains(
+            "stage `train` has neither r4 nor r4_online, the default baselines; its methods: pebble, surf\n  hint: name one with --baseline METHOD"
+        ),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!sb.store().join("report").exists());
+}
+
+#[test]
 fn a_sweep_of_variants_gets_its_table_and_figure() {
     let sb = Sandbox::new();
     sb.experiment(

@@ -137,7 +137,7 @@ fn recompute(st: &store::Store, out: &Path) -> Result<store_audit::Check, Error>
     let args = crate::cli::ReportArgs {
         store_pos: Some(st.root.clone()),
         store: None,
-        baseline: o.baseline.clone(),
+        baseline: Some(o.baseline.clone()),
         oracle: o.oracle.clone(),
         oracle_in_family: o.oracle_in_family,
         metric: match o.metrics.as_slice() {

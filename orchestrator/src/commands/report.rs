@@ -43,19 +43,9 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
         None => loaded,
     };
     let methods: Vec<&str> = loaded.runs.iter().map(|r| r.method.as_str()).collect();
-    if !methods.contains(&args.baseline.as_str()) {
-        let mut known: Vec<&str> = methods.clone();
-        known.sort();
-        known.dedup();
-        return Err(Error::Usage(format!(
-            "--baseline {}: no such method in stage `{}`; its methods: {}",
-            args.baseline,
-            loaded.stage,
-            known.join(", ")
-        )));
-    }
+    let baseline = baseline(args.baseline.as_deref(), &methods, &loaded.stage)?;
     let opts = Options {
-        baseline: args.baseline.clone(),
+        baseline,
         oracle: args.oracle.clone(),
         oracle_in_family: args.oracle_in_family,
         metrics: analysis::parse_metrics(&args.metric)
@@ -95,6 +85,30 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
     }
     eprintln!("sweep: wrote {} files under {}", files.len(), out.display());
     Ok(EXIT_OK)
+}
+
+/// `--baseline`, or without it R4 in the stage's form: `r4` offline,
+/// `r4_online` online (the methods catalog's names), so that `sweep report`
+/// on an online store needs no flag.
+fn baseline(given: Option<&str>, methods: &[&str], stage: &str) -> Result<String, Error> {
+    let mut known: Vec<&str> = methods.to_vec();
+    known.sort();
+    known.dedup();
+    let chosen = match given {
+        Some(name) => Some(name),
+        None => ["r4", "r4_online"].into_iter().find(|m| known.contains(m)),
+    };
+    match chosen {
+        Some(name) if known.contains(&name) => Ok(name.to_string()),
+        Some(name) => Err(Error::Usage(format!(
+            "--baseline {name}: no such method in stage `{stage}`; its methods: {}",
+            known.join(", ")
+        ))),
+        None => Err(Error::Usage(format!(
+            "stage `{stage}` has neither r4 nor r4_online, the default baselines; its methods: {}\n  hint: name one with --baseline METHOD",
+            known.join(", ")
+        ))),
+    }
 }
 
 fn parse_formats(list: &str) -> Result<Vec<Format>, Error> {
