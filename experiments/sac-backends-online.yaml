@@ -2,11 +2,12 @@
 # PEBBLE (whose SAC hooks every preference baseline uses: relabelling,
 # state-entropy pre-training, critic reset) with each backend, exactly as
 # online-mini runs it on walker_walk (that file's header says why each
-# setting differs from the paper); only `sac.backend` differs. 16 seeds ×
-# 2 backends = 32 jobs, about 1.5 h on 2 cores (estimated from
-# online-mini's speeds: SB3 ~8 min and lean ~3.5 min per run). The test,
-# its margin and its power were fixed before the run (docs/results.md,
-# "sac-backends-online"):
+# setting differs from the paper); only `sac.backend` (and for the third
+# arm `sac.precision`) differs. 16 seeds × 3 arms = 48 jobs, about 1.5 h
+# on 2 cores of the AVX2 EPYC, 45 min on the AVX-512 EPYC (estimated from
+# the speeds measured there). The test, its margin and its power were
+# fixed before the run (docs/results.md, "sac-backends-online"; the bf16
+# arm added, before any run, on 2026-12-24):
 #
 #   sweep run experiments/sac-backends-online.yaml
 #   sweep report results/sac-backends-online --baseline pebble --last 10 --equivalence 1
@@ -33,6 +34,7 @@ params:
 methods:
   pebble: {}
   pebble-lean: {use: pebble, params: {sac: {backend: lean}}}
+  pebble-lean-bf16: {use: pebble, params: {sac: {backend: lean, precision: bf16}}}
 stages:
   - name: train
 resources:
