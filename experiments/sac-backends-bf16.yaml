@@ -2,7 +2,7 @@
 # again with `sac.precision: bf16` on the lean side: SAC on the true reward,
 # the same settings and seeds, Reacher and InvertedDoublePendulum, 30k
 # steps; 16 seeds × 2 backends × 2 tasks = 64 jobs, about 1.7 h on 2 cores
-# of the AVX-512 EPYC (SB3 ~110 and lean bf16 ~280 env steps/s per job,
+# of the Zen 5 EPYC (SB3 ~110 and lean bf16 ~280 env steps/s per job,
 # measured quiet there). Needs a CPU with bf16 matrix instructions
 # (AVX512-BF16 or AMX): without them bf16 is emulated, under 5 steps/s.
 # The test, its margin and its power were fixed before the run

@@ -4,7 +4,7 @@
 # online-mini runs it on walker_walk (that file's header says why each
 # setting differs from the paper); only `sac.backend` (and for the third
 # arm `sac.precision`) differs. 16 seeds × 3 arms = 48 jobs, about 1.5 h
-# on 2 cores of the AVX2 EPYC, 45 min on the AVX-512 EPYC (estimated from
+# on 2 cores of the AVX2 EPYC, 45 min on the Zen 5 EPYC (estimated from
 # the speeds measured there). The test, its margin and its power were
 # fixed before the run (docs/results.md, "sac-backends-online"; the bf16
 # arm added, before any run, on 2026-12-24):

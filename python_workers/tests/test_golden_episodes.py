@@ -12,8 +12,9 @@ The same seed and thread count give the same run on one kind of CPU, not
 across kinds: torch's matrix multiplies and vector kernels are chosen by
 the CPU (AVX-512 or AVX2, Intel's or AMD's), and a last-bit difference in
 one update grows into another run. So the values are kept per CPU kind
-(`cpu_kind()`: vendor and torch's CPU capability), and a machine of a kind
-with no values skips these tests, naming its kind. The values of the first
+(`cpu_kind()`: vendor, torch's CPU capability and CPU family; kinds
+recorded before the family was part of it are keyed without it), and a
+machine of a kind with no values skips these tests, naming its kind. The values of the first
 kind (the Xeon VM) were recorded at commit 43004e4 (before the baselines
 fixes), SB3 backend, and carry the fixes' history below; a later kind's
 were recorded once, at the commit its `recorded_at` names, with the fixes
@@ -204,27 +205,38 @@ def cpuinfo(key: str) -> str:
 
 
 def cpu_kind() -> str:
-    """What decides this machine's float results: the CPU vendor and the
-    vector instructions torch's kernels use here."""
+    """What decides this machine's float results: the CPU vendor, the
+    vector instructions torch's kernels use here and the CPU family (AMD's
+    Zen 4, family 25, and Zen 5, family 26, both AVX-512, give other bits:
+    see `recorded_for`)."""
     import torch
 
-    return f"{cpuinfo('vendor_id')} {torch.backends.cpu.get_cpu_capability()}"
+    return f"{cpuinfo('vendor_id')} {torch.backends.cpu.get_cpu_capability()} family {cpuinfo('cpu family')}"
+
+
+def recorded_for(table: dict):
+    """This machine's entry of a table keyed by CPU kind: the one of its
+    exact kind, else one keyed by vendor and instructions alone (recorded
+    before the family was part of the kind, and taken for every family of
+    that vendor and instructions, as then); None if neither."""
+    kind = cpu_kind()
+    return table.get(kind, table.get(kind.split(" family ")[0]))
 
 
 def golden_runs_for_shape() -> dict:
     """The golden runs of this CPU's kind, else of the first: for what does
     not depend on the CPU (the episodes' steps and lengths, the queries)."""
     kinds = json.loads(GOLDEN.read_text())["cpus"]
-    return kinds.get(cpu_kind(), kinds[FIRST_KIND])["runs"]
+    return (recorded_for(kinds) or kinds[FIRST_KIND])["runs"]
 
 
 @pytest.fixture(scope="module")
 def golden() -> dict:
     kinds = json.loads(GOLDEN.read_text())["cpus"]
-    kind = cpu_kind()
-    if kind not in kinds:
-        pytest.skip(f"no golden runs recorded on a `{kind}` CPU (recorded: {', '.join(kinds)}); record them with --record")
-    return kinds[kind]
+    mine = recorded_for(kinds)
+    if mine is None:
+        pytest.skip(f"no golden runs recorded on a `{cpu_kind()}` CPU (recorded: {', '.join(kinds)}); record them with --record")
+    return mine
 
 
 @pytest.fixture(scope="module")

@@ -25,7 +25,7 @@ from sweep_workers.replay import OnlineReplayBuffer, StateEntropy
 from sweep_workers.sac import SacParams, make_sac
 from sweep_workers.sac_backend import parameters_sha256, wrap
 from sweep_workers.sac_lean import LeanNets, LeanSAC, Stack
-from test_golden_episodes import JOBS as GOLDEN_JOBS, cpu_kind, golden_runs_for_shape, job_spec, observed, run_worker
+from test_golden_episodes import JOBS as GOLDEN_JOBS, cpu_kind, golden_runs_for_shape, job_spec, observed, recorded_for, run_worker
 
 TINY = {"learning_starts": 30, "batch_size": 8, "buffer_size": 200, "net_arch": [8, 8], "backend": "lean"}
 ENV = "inverted_double_pendulum"  # 9-dim observations, 1-dim actions
@@ -479,7 +479,7 @@ PINNED_SHAPES = {"reacher_256": (10, 2, [256, 256], 256), "half_cheetah_256": (1
 
 @pytest.mark.parametrize("name", list(PINNED_SHAPES))
 def test_updates_keep_their_recorded_bits(name):
-    pinned = PINNED_UPDATES.get(cpu_kind())
+    pinned = recorded_for(PINNED_UPDATES)
     if pinned is None:
         pytest.skip(f"no pinned lean updates for a `{cpu_kind()}` CPU (recorded: {', '.join(PINNED_UPDATES)})")
     obs_dim, act_dim, hidden, size = PINNED_SHAPES[name]
