@@ -275,7 +275,7 @@ fn methods_with_different_budgets_fail_protocol_parity() {
 fn methods_on_different_sac_backends_fail_protocol_parity() {
     let sb = Sandbox::new();
     sb.experiment(
-        "name: t\nseeds: [0]\nenvs: [a]\nmethods:\n  m1: {params: {sac: {backend: lean, precision: bf16}}}\n  m2: {params: {sac: {backend: sb3}}}\n  m3: {}\n{worker}\n",
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods:\n  m1: {params: {sac: {backend: lean, precision: bf16}}}\n  m2: {params: {sac: {backend: sb3}}}\n  m3: {}\n  m4: {params: {sac: {backend: lean, matmul: onednn}}}\n{worker}\n",
     );
     assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
     let (code, checks) = audit(&sb);
@@ -285,7 +285,8 @@ fn methods_on_different_sac_backends_fail_protocol_parity() {
     let e = evidence(c);
     assert!(
         e.contains("SAC backend lean (bf16) for m1")
-            && e.contains("SAC backend sb3 (fp32) for m2, m3"),
+            && e.contains("SAC backend sb3 (fp32) for m2, m3")
+            && e.contains("SAC backend lean (fp32, matmul onednn) for m4"),
         "{e}"
     );
 }

@@ -15,6 +15,7 @@ from typing import Literal
 from dataclasses import asdict, dataclass, field
 
 import gymnasium as gym
+import torch
 from stable_baselines3 import SAC
 
 from .protocol import BadSpec
@@ -73,6 +74,14 @@ class SacParams:
     """Lean backend only: `bf16` runs its hidden-to-hidden matmuls in
     bfloat16 (fast with AMX; gradients 2–5% off fp32's, results CPU
     dependent). `sb3` with `bf16` is a bad spec."""
+    matmul: Literal["torch", "onednn"] = "torch"
+    """Lean backend in fp32 only: the library that multiplies its
+    hidden-to-hidden layers. `torch`: torch's own choice for fp32 (MKL on
+    x86), as every lean run before this setting. `onednn`: oneDNN's fp32
+    kernels, the same IEEE fp32 arithmetic summed in another order (results
+    ~1e-6 relative off `torch`'s after an update). Why: MKL runs its AVX2
+    path on AMD CPUs, oneDNN its AVX-512 one — 2× the multiply rate on the
+    Zen 5 EPYC (docs/benchmarks.md, SAC backends)."""
     checkpoint_seconds: float = 600.0
     """Wall seconds between checkpoints (0: only when asked to stop); see `checkpoint.py`."""
 
@@ -125,11 +134,15 @@ def make_sac(env: gym.Env, params: SacParams, seed: int, device: str, replay_buf
         raise BadSpec(f"params.sac.backend: {params.backend!r}; use sb3 or lean")
     if params.precision not in ("fp32", "bf16"):
         raise BadSpec(f"params.sac.precision: {params.precision!r}; use fp32 or bf16")
+    if params.matmul not in ("torch", "onednn"):
+        raise BadSpec(f"params.sac.matmul: {params.matmul!r}; use torch or onednn")
     by_run = params.target_update_counting == "run"
     if params.backend == "lean":
         return _make_lean(env, params, seed, device, replay_buffer_class, by_run)
     if params.precision != "fp32":
         raise BadSpec(f"params.sac.precision: {params.precision!r} needs backend: lean (SB3's SAC runs in fp32)")
+    if params.matmul != "torch":
+        raise BadSpec(f"params.sac.matmul: {params.matmul!r} needs backend: lean (SB3's SAC multiplies through torch)")
     agent = _SAC(
         "MlpPolicy",
         env,
@@ -164,6 +177,12 @@ def _loop_settings(params: SacParams) -> dict:
 def _make_lean(env: gym.Env, params: SacParams, seed: int, device: str, replay_buffer_class, by_run: bool) -> LeanSAC:
     if device != "cpu":
         raise BadSpec(f"params.sac.backend: lean runs on the CPU, the job asks for {device!r}; use backend: sb3")
+    if params.matmul == "onednn":
+        if params.precision != "fp32":
+            # bf16 layers already multiply in oneDNN; one name per arithmetic.
+            raise BadSpec(f"params.sac.matmul: onednn is for fp32; precision {params.precision} already multiplies through oneDNN")
+        if not torch.backends.mkldnn.is_available():
+            raise BadSpec("params.sac.matmul: onednn, but this torch is built without oneDNN; use matmul: torch")
     return LeanSAC(
         env,
         **_loop_settings(params),
@@ -173,6 +192,7 @@ def _make_lean(env: gym.Env, params: SacParams, seed: int, device: str, replay_b
         target_every=params.target_update_interval,
         target_by_run=by_run,
         bf16=params.precision == "bf16",
+        onednn=params.matmul == "onednn",
         replay_buffer_class=replay_buffer_class,
         seed=seed,
     )

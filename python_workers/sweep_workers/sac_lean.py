@@ -55,6 +55,14 @@ fast on CPUs with AMX); the first and last layer of every network, the
 losses, the fp32 master weights and the Adam state stay fp32. Gradients
 are then 2–5% off fp32's (FINDINGS.md §3); results depend on the CPU.
 
+`matmul: onednn` (fp32) multiplies the hidden-to-hidden layers with
+oneDNN's fp32 kernels instead of torch's default (MKL on x86): the same
+IEEE fp32 products and sums in another order, one network at a time.
+MKL takes its AVX2 path on AMD CPUs; oneDNN uses AVX-512 where the CPU has
+it — a 256³ multiply 160–170 against 78–80 GFLOP/s on the Zen 5 EPYC
+(docs/benchmarks.md, SAC backends). The other layers have a side of a few
+units, where MKL's multiply is as fast, and keep their bits.
+
 Threads: everything here is torch CPU ops (MKL / oneDNN on torch's own
 OpenMP pool), which the worker pins with OMP_NUM_THREADS/MKL_NUM_THREADS
 and `torch.set_num_threads` (`protocol.set_threads`); no other runtime or
@@ -81,6 +89,13 @@ ADAM_BETAS, ADAM_EPS = (0.9, 0.999), 1e-8  # torch.optim.Adam's defaults, as SB3
 _relu_backward = torch.ops.aten.threshold_backward
 
 
+def _linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor | None = None) -> torch.Tensor:
+    """x @ w.T + b (2-D, fp32) through oneDNN. torch sends fp32 matmuls to
+    MKL whatever the CPU; this op (what torch.compile emits for a CPU
+    linear layer) reaches oneDNN's fp32 matmul, and takes strided views."""
+    return torch.ops.mkldnn._linear_pointwise(x, w, b, "none", [], "")
+
+
 def _views(flat: torch.Tensor, shapes: list[tuple[int, ...]]) -> list[torch.Tensor]:
     out, i = [], 0
     for shape in shapes:
@@ -97,7 +112,7 @@ class Stack:
     Adam moments are each one flat fp32 tensor; `p`, `g` are views of them
     per layer (weight, bias, weight, bias, ...)."""
 
-    def __init__(self, count: int, sizes: list[int], gen: torch.Generator, bf16: bool = False):
+    def __init__(self, count: int, sizes: list[int], gen: torch.Generator, bf16: bool = False, onednn: bool = False):
         self.count, self.sizes, self.layers = count, list(sizes), len(sizes) - 1
         self.shapes: list[tuple[int, ...]] = []
         for a, b in zip(sizes[:-1], sizes[1:]):
@@ -109,6 +124,8 @@ class Stack:
         # Only hidden-to-hidden layers in bf16: the input layer sees raw
         # observations and the output layer feeds the losses.
         self.bf16 = [bf16 and 0 < i < self.layers - 1 for i in range(self.layers)]
+        # The same layers through oneDNN in fp32 (`matmul: onednn`).
+        self.dnn = [onednn and not self.bf16[i] and 0 < i < self.layers - 1 for i in range(self.layers)]
         self._bind()
         for i, fan_in in enumerate(sizes[:-1]):
             # torch.nn.Linear.reset_parameters: kaiming_uniform(a=√5) on the
@@ -146,7 +163,10 @@ class Stack:
             if cache is not None:
                 cache.append(h)
             w, b = self._weights(i)
-            h = torch.baddbmm(b.unsqueeze(1), h, w)
+            if self.dnn[i]:
+                h = torch.stack([_linear(h[c], w[c].t(), b[c]) for c in range(self.count)])
+            else:
+                h = torch.baddbmm(b.unsqueeze(1), h, w)
             if i < self.layers - 1:
                 h = torch.relu_(h)
         return h if h.dtype == F32 else h.float()
@@ -172,6 +192,10 @@ class Stack:
                     for c in range(self.count):
                         torch.mm(x[c].t(), d[c], out=gw[c])
                     torch.sum(d, 1, out=gb)
+                elif self.dnn[i]:
+                    for c in range(self.count):
+                        gw[c].copy_(_linear(x[c].t(), d[c].t()))
+                    torch.sum(d, 1, out=gb)
                 elif x.dtype == F32:
                     torch.bmm(x.transpose(1, 2), d, out=gw)
                     torch.sum(d, 1, out=gb)
@@ -180,7 +204,12 @@ class Stack:
                     torch.sum(d, 1, dtype=F32, out=gb)
             if i > 0 or input_grad:
                 w, _ = self._weights(i)
-                d = d * w.transpose(1, 2) if single else torch.bmm(d, w.transpose(1, 2))
+                if single:
+                    d = d * w.transpose(1, 2)
+                elif self.dnn[i]:
+                    d = torch.stack([_linear(d[c], w[c]) for c in range(self.count)])
+                else:
+                    d = torch.bmm(d, w.transpose(1, 2))
                 if i > 0:
                     # ReLU's gradient: this layer's input is the previous
                     # layer's ReLU output, positive exactly where it passed.
@@ -215,6 +244,7 @@ class Stack:
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
+        self.__dict__.setdefault("dnn", [False] * self.layers)  # checkpoints from before `matmul`
         self._bind()
         self.refresh()
 
@@ -223,13 +253,16 @@ class LeanNets:
     """Actor, twin critics, target critics and log α, with their Adam
     states and the Generator every random draw comes from."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: list[int], seed: int, target_entropy: float, init_alpha: float, bf16: bool = False):
-        self.obs_dim, self.act_dim, self.bf16 = obs_dim, act_dim, bf16
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden: list[int], seed: int, target_entropy: float, init_alpha: float,
+        bf16: bool = False, onednn: bool = False,
+    ):
+        self.obs_dim, self.act_dim, self.bf16, self.onednn = obs_dim, act_dim, bf16, onednn
         self.target_entropy = target_entropy
         self.gen = torch.Generator().manual_seed(seed)
-        self.actor = Stack(1, [obs_dim, *hidden, 2 * act_dim], self.gen, bf16)
-        self.critic = Stack(2, [obs_dim + act_dim, *hidden, 1], self.gen, bf16)
-        self.target = Stack(2, [obs_dim + act_dim, *hidden, 1], self.gen, bf16)
+        self.actor = Stack(1, [obs_dim, *hidden, 2 * act_dim], self.gen, bf16, onednn)
+        self.critic = Stack(2, [obs_dim + act_dim, *hidden, 1], self.gen, bf16, onednn)
+        self.target = Stack(2, [obs_dim + act_dim, *hidden, 1], self.gen, bf16, onednn)
         self.target.copy_from(self.critic)  # SB3 loads the critic's state into its target
         self.log_alpha = torch.log(torch.ones(1) * init_alpha)  # as SB3's _setup_model
         self.alpha_m, self.alpha_v, self.alpha_t = torch.zeros(1), torch.zeros(1), 0
@@ -309,7 +342,7 @@ class LeanNets:
         """Fresh critic weights (drawn from this agent's Generator), target
         equal to them, fresh Adam state; actor and α untouched — what
         `online.reset_critic` does to SB3's agent."""
-        self.critic = Stack(2, self.critic.sizes, self.gen, self.bf16)
+        self.critic = Stack(2, self.critic.sizes, self.gen, self.bf16, self.onednn)
         self.target.copy_from(self.critic)
 
     def sha256(self) -> str:
@@ -326,6 +359,7 @@ class LeanNets:
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
+        self.__dict__.setdefault("onednn", False)  # checkpoints from before `matmul`
         self.gen = torch.Generator()
         self.gen.set_state(state["gen"])
 
@@ -365,6 +399,7 @@ class LeanSAC(OffPolicyAlgorithm):
         target_every: int = 1,
         target_by_run: bool = True,
         bf16: bool = False,
+        onednn: bool = False,
         replay_buffer_class=None,
         seed: int | None = None,
     ):
@@ -390,7 +425,7 @@ class LeanSAC(OffPolicyAlgorithm):
         self.init_temperature = init_temperature
         self.alpha_learning_rate = alpha_learning_rate
         self.target_every, self.target_by_run = target_every, target_by_run
-        self.bf16 = bf16
+        self.bf16, self.onednn = bf16, onednn
         self._setup_model()
 
     def _setup_model(self) -> None:
@@ -405,6 +440,7 @@ class LeanSAC(OffPolicyAlgorithm):
             target_entropy=float(-act_dim),  # SB3's "auto"
             init_alpha=self.init_temperature,
             bf16=self.bf16,
+            onednn=self.onednn,
         )
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):

@@ -49,6 +49,7 @@ JOBS = {
     ),
     "env_reward-lean": ("env_reward", "inverted_double_pendulum", {"sac": LEAN}),
     "env_reward-lean-bf16": ("env_reward", "inverted_double_pendulum", {"sac": {**LEAN, "precision": "bf16"}}),
+    "env_reward-lean-onednn": ("env_reward", "inverted_double_pendulum", {"sac": {**LEAN, "matmul": "onednn"}}),
     # State entropy from step 200; queries once the first 1000-step episode
     # is in, at 1000 (then the critic reset and its 20 updates), 1400, 1800.
     "pebble-lean": (

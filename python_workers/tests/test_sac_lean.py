@@ -193,8 +193,8 @@ def test_each_update_is_sb3s_sac_step(case):
 # --- hand-written gradients against autograd ---------------------------------
 
 
-def tiny_nets(bf16: bool = False, hidden: tuple[int, ...] = (6, 5)) -> LeanNets:
-    nets = LeanNets(obs_dim=3, act_dim=2, hidden=list(hidden), seed=3, target_entropy=-2.0, init_alpha=0.7, bf16=bf16)
+def tiny_nets(bf16: bool = False, hidden: tuple[int, ...] = (6, 5), onednn: bool = False) -> LeanNets:
+    nets = LeanNets(obs_dim=3, act_dim=2, hidden=list(hidden), seed=3, target_entropy=-2.0, init_alpha=0.7, bf16=bf16, onednn=onednn)
     # The second action's log σ at 3, above its clamp (2) for every state
     # and well clear of it, so the clamp's zero gradient is exercised too.
     nets.actor.p[-2][0, :, 3] = 0.0
@@ -217,8 +217,10 @@ def batch(n: int = 7, seed: int = 0):
 GRAD_TOLERANCE = 1e-5
 
 
-def test_critic_gradients_match_autograd():
-    nets = tiny_nets()
+@pytest.mark.parametrize("onednn", [False, True])
+def test_critic_gradients_match_autograd(onednn):
+    nets = tiny_nets(onednn=onednn)
+    assert nets.critic.dnn == [False, onednn, False]  # only hidden to hidden
     obs, act, y = batch()
     nets.critic_gradients(obs, act, y)
     params = [p.clone().requires_grad_() for p in nets.critic.p]
@@ -244,8 +246,10 @@ def test_a_one_unit_layer_between_wider_ones_has_autograds_gradients():
     assert relative_error(grads[1], grads[0]) < 0.05
 
 
-def test_actor_gradients_match_autograd():
-    nets = tiny_nets()
+@pytest.mark.parametrize("onednn", [False, True])
+def test_actor_gradients_match_autograd(onednn):
+    nets = tiny_nets(onednn=onednn)
+    assert nets.actor.dnn == [False, onednn, False]
     obs, _, _ = batch()
     state = nets.gen.get_state()
     logp = nets.actor_gradients(obs, alpha=0.7)
@@ -274,6 +278,24 @@ def test_bf16_gradients_are_close_to_fp32s():
         grads.append(nets.critic.grad.clone())
     assert not torch.equal(grads[0], grads[1])
     assert relative_error(grads[1], grads[0]) < 0.05
+
+
+def test_onednn_multiplies_in_fp32_in_another_order():
+    """`matmul: onednn` changes the order of fp32 sums, not their precision:
+    30 updates at Reacher's sizes end within 1e-5 (relative) of torch's
+    default path, and not equal to it (else the setting would do nothing)."""
+    ends = []
+    for onednn in (False, True):
+        nets = LeanNets(10, 2, [256, 256], seed=3, target_entropy=-2.0, init_alpha=1.0, onednn=onednn)
+        gen = torch.Generator().manual_seed(4)
+        for _ in range(30):
+            obs, next_obs = torch.randn(256, 10, generator=gen), torch.randn(256, 10, generator=gen)
+            act = torch.rand(256, 2, generator=gen) * 2 - 1
+            rew, done = torch.randn(256, 1, generator=gen), torch.zeros(256, 1)
+            nets.update(obs, act, next_obs, rew, done, 0.99, 3e-4, 3e-4, 0.005, move_target=True)
+        ends.append(torch.cat([nets.actor.flat, nets.critic.flat, nets.target.flat]))
+    assert not torch.equal(ends[0], ends[1])
+    assert relative_error(ends[1], ends[0]) < 1e-5
 
 
 def test_adam_is_torchs_adam():
@@ -387,7 +409,7 @@ def test_every_sac_setting_is_wired_into_the_lean_backend():
     wired = {
         "learning_starts", "batch_size", "buffer_size", "learning_rate", "gamma", "tau", "train_freq",
         "gradient_steps", "net_arch", "init_temperature", "alpha_learning_rate", "target_update_interval",
-        "target_update_counting", "backend", "precision",
+        "target_update_counting", "backend", "precision", "matmul",
     }
     loop = {"total_steps", "total_episodes", "checkpoint_seconds"}  # read by the stages' loops, not by SAC
     assert {f.name for f in fields(SacParams)} == wired | loop
@@ -401,6 +423,12 @@ def test_bad_specs():
         make_sac(env, SacParams(backend="lean"), seed=0, device="cuda")
     with pytest.raises(BadSpec, match="backend"):
         make_sac(env, SacParams(backend="jax"), seed=0, device="cpu")
+    with pytest.raises(BadSpec, match="matmul.*needs backend: lean"):
+        make_sac(env, SacParams(matmul="onednn"), seed=0, device="cpu")
+    with pytest.raises(BadSpec, match="matmul: onednn is for fp32"):
+        make_sac(env, SacParams(backend="lean", matmul="onednn", precision="bf16"), seed=0, device="cpu")
+    with pytest.raises(BadSpec, match="use torch or onednn"):
+        make_sac(env, SacParams(backend="lean", matmul="mkl"), seed=0, device="cpu")
 
 
 def test_bf16_runs_the_hidden_layers_in_bf16():
@@ -408,6 +436,14 @@ def test_bf16_runs_the_hidden_layers_in_bf16():
     assert agent.nets.actor.bf16 == agent.nets.critic.bf16 == [False, True, False]
     agent32, _ = lean(net_arch=[8, 8])
     assert agent32.nets.critic.bf16 == [False, False, False]
+
+
+def test_onednn_runs_the_hidden_layers_through_onednn():
+    agent, _ = lean(net_arch=[8, 8, 8], matmul="onednn")
+    assert agent.nets.actor.dnn == agent.nets.critic.dnn == agent.nets.target.dnn == [False, True, True, False]
+    wrap(agent).reset_critic()  # a fresh critic keeps the setting
+    assert agent.nets.critic.dnn == [False, True, True, False]
+    assert lean(net_arch=[8, 8])[0].nets.critic.dnn == [False, False, False]
 
 
 # --- hooks --------------------------------------------------------------------
@@ -517,9 +553,9 @@ def worker_run(tmp_path, seed: int, **params) -> list[dict]:
     return [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
 
 
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])
-def test_same_seed_one_thread_gives_the_same_run(tmp_path, precision):
-    runs = [worker_run(tmp_path / name, seed, precision=precision) for name, seed in (("a", 1), ("b", 1), ("c", 2))]
+@pytest.mark.parametrize("setting", [{"precision": "fp32"}, {"precision": "bf16"}, {"matmul": "onednn"}], ids=["fp32", "bf16", "onednn"])
+def test_same_seed_one_thread_gives_the_same_run(tmp_path, setting):
+    runs = [worker_run(tmp_path / name, seed, **setting) for name, seed in (("a", 1), ("b", 1), ("c", 2))]
     episodes = [[(e["step"], e["env_return"]) for e in run if e["event"] == "episode"] for run in runs]
     shas = [run[-1]["summary"]["policy_sha256"] for run in runs]
     assert episodes[0] and episodes[0] == episodes[1] and shas[0] == shas[1]

@@ -419,8 +419,9 @@ fn integrity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
 /// (`sac.total_steps`, `sac.total_episodes`: every stage and method takes
 /// its SAC settings under `sac`; a store written before that change has
 /// `collect`'s and `env_reward`'s at the top of `params`, read there too),
-/// else the steps their `done` summary reports; and the same SAC backend and precision (`sac.backend`,
-/// `sac.precision`; the workers' defaults `sb3`, `fp32` where unset), since
+/// else the steps their `done` summary reports; and the same SAC backend, precision and matmul
+/// library (`sac.backend`, `sac.precision`, `sac.matmul`; the workers' defaults `sb3`, `fp32`,
+/// `torch` where unset), since
 /// a comparison across SAC implementations measures the implementations
 /// too — unless the backend is what the store compares: every worker
 /// method of the stage and environment ran on every backend there, as
@@ -479,11 +480,17 @@ fn parity(store: &Store, plan: &PlanFile) -> Result<Check, StoreError> {
         // Only runs that train SAC have a backend: a `collect` or
         // non-SAC job carries neither key and counts as the default.
         let text = |v: Json, default: &str| v.as_str().unwrap_or(default).to_string();
-        let backend = format!(
-            "SAC backend {} ({})",
+        let mut backend = format!(
+            "SAC backend {} ({}",
             text(setting("backend"), "sb3"),
             text(setting("precision"), "fp32")
         );
+        // Named only where set to another library, so older stores'
+        // evidence reads as before.
+        match text(setting("matmul"), "torch").as_str() {
+            "torch" => backend.push(')'),
+            other => backend.push_str(&format!(", matmul {other})")),
+        }
         add(&mut backends_of, &at, worker_method, backend.clone());
         add(&mut backends, &at, backend, method.clone());
     }

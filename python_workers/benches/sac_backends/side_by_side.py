@@ -5,7 +5,7 @@ timed after learning_starts + `--warm` updates; rates are taken over the
 overlap of the two timed windows only, so both saw the same load.
 
     cd python_workers && python benches/sac_backends/side_by_side.py \\
-        --env reacher --net 256,256 --timed 1500 [--precision bf16]
+        --env reacher --net 256,256 --timed 1500 [--precision bf16 | --matmul onednn]
 
 Prints env steps per second of wall time and per second of process CPU
 time for each, the lean/SB3 ratios, the OS threads of each process and
@@ -49,6 +49,7 @@ def child(args) -> None:
         net_arch=[int(x) for x in args.net.split(",")],
         backend=args.child,
         precision=args.precision if args.child == "lean" else "fp32",
+        matmul=args.matmul if args.child == "lean" else "torch",
     )
     agent = make_sac(Monitor(make_env(args.env)), params, seed=args.seed, device="cpu")
 
@@ -88,6 +89,7 @@ def main() -> None:
     ap.add_argument("--timed", type=int, default=1500, help="timed steps of the SB3 run")
     ap.add_argument("--timed-lean", type=int, default=0, help="timed steps of the lean run (default 2 × --timed, so it outlasts SB3's window)")
     ap.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    ap.add_argument("--matmul", default="torch", choices=["torch", "onednn"])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="")
     ap.add_argument("--child", choices=["sb3", "lean"], help=argparse.SUPPRESS)
@@ -110,7 +112,7 @@ def main() -> None:
     load_after = os.getloadavg()
     t0 = max(r["trace"][0][0] for r in runs.values())
     t1 = min(r["trace"][-1][0] for r in runs.values())
-    result = {"env": args.env, "net": args.net, "batch": args.batch, "precision": args.precision, "started": started, "overlap_s": round(t1 - t0, 1)}
+    result = {"env": args.env, "net": args.net, "batch": args.batch, "precision": args.precision, "matmul": args.matmul, "started": started, "overlap_s": round(t1 - t0, 1)}
     for b, r in runs.items():
         wall, cpu, steps = window(r["trace"], t0, t1)
         result[b] = {
@@ -124,7 +126,7 @@ def main() -> None:
     result["ratio_per_cpu_s"] = round(result["lean"]["steps_per_cpu_s"] / result["sb3"]["steps_per_cpu_s"], 2)
     result["ratio_wall"] = round(result["lean"]["steps_per_s"] / result["sb3"]["steps_per_s"], 2)
     result["load1_before_after"] = [round(load_before[0], 2), round(load_after[0], 2)]
-    print(f"{args.env} {args.net} batch {args.batch}, lean {args.precision}; started {started}; overlap {result['overlap_s']} s")
+    print(f"{args.env} {args.net} batch {args.batch}, lean {args.precision}, matmul {args.matmul}; started {started}; overlap {result['overlap_s']} s")
     for b in ("sb3", "lean"):
         r = result[b]
         print(f"  {b:5} {r['steps_per_cpu_s']:7.1f} steps/CPU-s  {r['steps_per_s']:7.1f} steps/s  cpu/wall {r['cpu_per_wall']}  ({r['steps']} steps; {r['os_threads']} OS threads, torch {r['torch_threads']})")
