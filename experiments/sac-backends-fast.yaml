@@ -1,19 +1,22 @@
-# Does the lean SAC backend in bf16 learn what SB3's does? sac-backends.yaml
-# again with `sac.precision: bf16` on the lean side: SAC on the true reward,
-# the same settings and seeds, Reacher and InvertedDoublePendulum, 30k
-# steps; 16 seeds × 2 backends × 2 tasks = 64 jobs, about 1.7 h on 2 cores
-# of the Zen 5 EPYC (SB3 ~110 and lean bf16 ~280 env steps/s per job,
-# measured quiet there). Needs a CPU with bf16 matrix instructions
-# (AVX512-BF16 or AMX): without them bf16 is emulated, under 5 steps/s.
-# The test, its margin and its power were fixed before the run
-# (docs/results.md, "sac-backends-bf16"):
+# Do the lean SAC backend's two fast settings learn what SB3's does?
+# sac-backends.yaml again with bf16 (`sac.precision: bf16`) and with fp32
+# multiplied through oneDNN (`sac.matmul: onednn`) on the lean side, each
+# ≥ 2× SB3 per core on the Zen 5 EPYC at 256 × 256 (docs/benchmarks.md,
+# SAC backends): SAC on the true reward, the same settings and seeds,
+# Reacher and InvertedDoublePendulum, 30k steps; 16 seeds × 3 arms × 2
+# tasks = 96 jobs, about 3–5 h on 2 cores of the Zen 5 EPYC (SB3's runs
+# took 8–12 min each there, the lean ones 3–4). Needs a CPU with bf16
+# matrix instructions (AVX512-BF16 or AMX) for the bf16 arm: without them
+# bf16 is emulated, under 5 steps/s. The test, its margin and its power
+# were fixed before the run (docs/results.md, "sac-backends-fast"; first
+# stated as sac-backends-bf16, with the bf16 arm only):
 #
-#   sweep run experiments/sac-backends-bf16.yaml
-#   sweep report results/sac-backends-bf16 --baseline env_reward --last 10 --equivalence 1
+#   sweep run experiments/sac-backends-fast.yaml
+#   sweep report results/sac-backends-fast --baseline env_reward --last 10 --equivalence 1
 #
-# SAC at SB3's defaults as in sac-backends.yaml; only `sac.backend` and
-# `sac.precision` differ.
-name: sac-backends-bf16
+# SAC at SB3's defaults as in sac-backends.yaml; only `sac.backend`,
+# `sac.precision` and `sac.matmul` differ.
+name: sac-backends-fast
 seeds: {count: 16}
 envs: [reacher, inverted_double_pendulum]
 params:
@@ -23,6 +26,7 @@ params:
 methods:
   env_reward: {}
   env_reward-lean-bf16: {use: env_reward, params: {sac: {backend: lean, precision: bf16}}}
+  env_reward-lean-onednn: {use: env_reward, params: {sac: {backend: lean, matmul: onednn}}}
 stages:
   - name: train
 resources:

@@ -1,18 +1,23 @@
-# Does the lean SAC backend in bf16 learn what SB3's does under PEBBLE?
-# sac-backends-online asked it with 16 seeds and could not tell (its bf16
-# arm neither equivalent nor different; its 90% intervals ~60 wide against
-# a margin of ±40). This is that comparison again with 32 fresh seeds
-# (16–47, none of them run before) and only the two arms it needs: SB3 and
-# the lean backend in bf16, exactly as sac-backends-online runs them.
-# 32 seeds × 2 arms = 64 jobs, about 1.5 h on 2 cores of the Zen 5 EPYC
-# (from sac-backends-online's 48 runs in 65.7 min there). Needs a CPU with
-# bf16 matrix instructions (AVX512-BF16 or AMX): without them bf16 is
-# emulated, under 5 steps/s. The test, its margin and its power were fixed
-# before the run (docs/results.md, "sac-backends-online-bf16"):
+# Do the lean SAC backend's fast settings at walker_walk's 128 × 128 learn
+# what SB3's does under PEBBLE? There the lean backend in fp32 (torch's
+# own matmuls; `sac.matmul: onednn` is slower at this width) and in bf16
+# (`sac.precision: bf16`) both run at about 2× SB3 per core or more on the
+# Zen 5 EPYC (docs/benchmarks.md, SAC backends). sac-backends-online asked
+# it with 16 seeds and could not tell (neither arm equivalent nor
+# different; its 90% intervals ~60 wide against a margin of ±40). This is
+# the comparison again with 32 fresh seeds (16–47, none of them run
+# before), exactly as sac-backends-online runs PEBBLE: 32 seeds × 3 arms =
+# 96 jobs, about 2.5 h on 2 cores of the Zen 5 EPYC (from
+# sac-backends-online's 48 runs in 65.7 min there; longer when the host is
+# busy). Needs a CPU with bf16 matrix instructions (AVX512-BF16 or AMX)
+# for the bf16 arm: without them bf16 is emulated, under 5 steps/s. The
+# test, its margin and its power were fixed before the run
+# (docs/results.md, "sac-backends-online-fast"; first stated as
+# sac-backends-online-bf16, with the bf16 arm only):
 #
-#   sweep run experiments/sac-backends-online-bf16.yaml
-#   sweep report results/sac-backends-online-bf16 --baseline pebble --last 10 --equivalence 1
-name: sac-backends-online-bf16
+#   sweep run experiments/sac-backends-online-fast.yaml
+#   sweep report results/sac-backends-online-fast --baseline pebble --last 10 --equivalence 1
+name: sac-backends-online-fast
 seeds: {start: 16, count: 32}
 envs: [walker_walk]
 params:
@@ -34,6 +39,7 @@ params:
   reward_net: {hidden: [64, 64, 64]}
 methods:
   pebble: {}
+  pebble-lean: {use: pebble, params: {sac: {backend: lean}}}
   pebble-lean-bf16: {use: pebble, params: {sac: {backend: lean, precision: bf16}}}
 stages:
   - name: train
