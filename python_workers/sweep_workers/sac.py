@@ -78,10 +78,10 @@ class SacParams:
     """Lean backend in fp32 only: the library that multiplies its
     hidden-to-hidden layers. `torch`: torch's own choice for fp32 (MKL on
     x86), as every lean run before this setting. `onednn`: oneDNN's fp32
-    kernels, the same IEEE fp32 arithmetic summed in another order (results
-    ~1e-6 relative off `torch`'s after an update). Why: MKL runs its AVX2
-    path on AMD CPUs, oneDNN its AVX-512 one — 2× the multiply rate on the
-    Zen 5 EPYC (docs/benchmarks.md, SAC backends)."""
+    kernels, the same IEEE fp32 arithmetic summed in another order (within
+    1e-5, relative, of `torch`'s after 30 updates). Why: MKL runs its AVX2
+    path on AMD CPUs, oneDNN its AVX-512 one — about twice the multiply
+    rate on the Zen 5 EPYC (docs/benchmarks.md, SAC backends)."""
     checkpoint_seconds: float = 600.0
     """Wall seconds between checkpoints (0: only when asked to stop); see `checkpoint.py`."""
 
