@@ -283,7 +283,8 @@ impl EndReason {
     /// are the node's fault, yet a job can take its node down (local disk
     /// or memory outside its cgroup filled), and the budget keeps such a
     /// job from taking down one node after another. OOM and timeout spend
-    /// it as any failure does.
+    /// it as any failure does (a time limit the worker checkpointed at is
+    /// recorded as a preemption: `exec::runner`).
     pub fn counts_as_failure(self) -> bool {
         !matches!(
             self,

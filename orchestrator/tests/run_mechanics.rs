@@ -455,6 +455,37 @@ fn timeout_kills_the_whole_process_group() {
     assert!(!alive(child), "grandchild {child} survived");
 }
 
+/// A worker that checkpoints at its time limit resumes in the next
+/// attempt without spending the retry budget, as at Slurm's warning
+/// before its own limit; one that does not checkpoint times out (above).
+#[test]
+fn a_time_limit_the_worker_checkpoints_at_keeps_the_retry_budget() {
+    let sb = Sandbox::new();
+    // Attempt 1 sleeps past its 3 s; the resumed attempt 2 does not.
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep_first: 30, checkpoint: true}\nresources: {time_limit: 3s}\nretry: {retries: 0}\n{worker}\n",
+    );
+    let out = sb.sweep_run(&["--grace", "5"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let d = &sb.run_dirs()[0];
+    let status = sb.status(d);
+    assert_eq!(status["state"], "succeeded", "{status}");
+    let attempts = status["attempts"].as_array().unwrap();
+    assert_eq!(attempts.len(), 2, "{status}");
+    assert_eq!(attempts[0]["reason"], "preempted");
+    assert_eq!(attempts[0]["exit_code"], 85);
+    let message = attempts[0]["message"].as_str().unwrap();
+    assert!(
+        message.starts_with("time limit of 3s reached; the worker checkpointed"),
+        "{message}"
+    );
+    let events = std::fs::read_to_string(d.join("events.jsonl")).unwrap();
+    assert!(
+        events.contains(r#""event": "resumed", "checkpoint_of_attempt": 1"#),
+        "{events}"
+    );
+}
+
 /// Many jobs that end at once: the run loop used to stop when every
 /// runner had ended before it took back their slots, leaving the rest of
 /// the queue "not started" with exit 1 and no reason (6 sweeps in 10 of

@@ -480,6 +480,21 @@ async fn attempt(
             tail,
         ));
     }
+    // A time limit the worker checkpointed at is an end of allocation, as
+    // Slurm's warning before its own limit is: the next attempt resumes,
+    // and the budget is kept for failures (MAX_REQUEUES bounds the loop of
+    // a job that cannot finish). A worker that does not checkpoint, or
+    // hangs past the grace, times out below.
+    if stopped_for == Some(EndReason::Timeout) && exit == Some(Exit::Code(exit::REQUEUE)) {
+        return Ok((
+            EndReason::Preempted,
+            Some(format!(
+                "time limit of {} reached; the worker checkpointed (exit 85) and resumes from it",
+                humantime::format_duration(job.resources.time_limit.unwrap_or_default())
+            )),
+            tail,
+        ));
+    }
     if let Some(reason) = stopped_for {
         let msg = match reason {
             EndReason::Timeout => format!(
