@@ -4,8 +4,9 @@
 # ≥ 2× SB3 per core on the Zen 5 EPYC at 256 × 256 (docs/benchmarks.md,
 # SAC backends): SAC on the true reward, the same settings and seeds,
 # Reacher and InvertedDoublePendulum, 30k steps; 16 seeds × 3 arms × 2
-# tasks = 96 jobs, about 3–5 h on 2 cores of the Zen 5 EPYC (SB3's runs
-# took 8–12 min each there, the lean ones 3–4). Needs a CPU with bf16
+# tasks = 96 jobs, about 4–6 h on 2 cores of the Zen 5 EPYC (SB3's runs
+# took 8–12 min each there, the bf16 ones 3–4; oneDNN's, at 2.04–2.26×
+# SB3's speed, should take 4–6). Needs a CPU with bf16
 # matrix instructions (AVX512-BF16 or AMX) for the bf16 arm: without them
 # bf16 is emulated, under 5 steps/s. The test, its margin and its power
 # were fixed before the run (docs/results.md, "sac-backends-fast"; first

@@ -311,6 +311,20 @@ fn a_method_run_on_each_backend_as_variants_passes_protocol_parity() {
         "{e}"
     );
 
+    // Two lean variants that differ in the matmul library alone are two
+    // backends too.
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods:\n  m: {}\n  m-lean: {use: m, params: {sac: {backend: lean}}}\n  m-dnn: {use: m, params: {sac: {backend: lean, matmul: onednn}}}\n{worker}\n",
+    );
+    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(0), "{checks:#}");
+    let e = evidence(check(&checks, "protocol parity"));
+    assert!(
+        e.contains("m each ran on SAC backend lean (fp32) and SAC backend lean (fp32, matmul onednn) and SAC backend sb3 (fp32)"),
+        "{e}"
+    );
+
     sb.experiment(
         "name: t\nseeds: [0]\nenvs: [a]\nmethods:\n  m: {}\n  m-lean: {use: m, params: {sac: {backend: lean}}}\n  other: {}\n{worker}\n",
     );

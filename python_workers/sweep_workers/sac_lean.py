@@ -59,7 +59,7 @@ are then 2–5% off fp32's (FINDINGS.md §3); results depend on the CPU.
 oneDNN's fp32 kernels instead of torch's default (MKL on x86): the same
 IEEE fp32 products and sums in another order, one network at a time.
 MKL takes its AVX2 path on AMD CPUs; oneDNN uses AVX-512 where the CPU has
-it — a 256³ multiply 160–170 against 78–80 GFLOP/s on the Zen 5 EPYC
+it — a 256³ multiply 128–160 against 76–77 GFLOP/s on the Zen 5 EPYC
 (docs/benchmarks.md, SAC backends). The other layers have a side of a few
 units, where MKL's multiply is as fast, and keep their bits.
 

@@ -446,6 +446,28 @@ def test_onednn_runs_the_hidden_layers_through_onednn():
     assert lean(net_arch=[8, 8])[0].nets.critic.dnn == [False, False, False]
 
 
+def test_onednn_survives_a_checkpoint_and_older_checkpoints_load_without_it():
+    """The resume tests run nets too narrow for oneDNN's bits to differ
+    from MKL's on every CPU, so the setting's own round trip is tested
+    here: a pickled agent keeps it; a state pickled before `matmul`
+    existed loads with it off."""
+    import pickle
+
+    agent, _ = lean(net_arch=[8, 8], matmul="onednn")
+    loaded = pickle.loads(pickle.dumps(agent.nets))
+    assert loaded.onednn and loaded.critic.dnn == loaded.actor.dnn == [False, True, False]
+    old = agent.nets.__getstate__()
+    del old["onednn"]
+    nets = LeanNets.__new__(LeanNets)
+    nets.__setstate__(old)
+    assert nets.onednn is False
+    stack_state = agent.nets.critic.__getstate__()
+    del stack_state["dnn"]
+    stack = Stack.__new__(Stack)
+    stack.__setstate__(stack_state)
+    assert stack.dnn == [False, False, False]
+
+
 # --- hooks --------------------------------------------------------------------
 
 

@@ -482,10 +482,14 @@ async fn attempt(
     }
     // A time limit the worker checkpointed at is an end of allocation, as
     // Slurm's warning before its own limit is: the next attempt resumes,
-    // and the budget is kept for failures (MAX_REQUEUES bounds the loop of
-    // a job that cannot finish). A worker that does not checkpoint, or
-    // hangs past the grace, times out below.
-    if stopped_for == Some(EndReason::Timeout) && exit == Some(Exit::Code(exit::REQUEUE)) {
+    // and the budget is kept for failures. Past MAX_REQUEUES such
+    // attempts, a job that cannot finish times out like any other, so it
+    // ends failed rather than interrupted for good. A worker that does not
+    // checkpoint, or hangs past the grace, times out below.
+    if stopped_for == Some(EndReason::Timeout)
+        && exit == Some(Exit::Code(exit::REQUEUE))
+        && preemptions(status) < MAX_REQUEUES
+    {
         return Ok((
             EndReason::Preempted,
             Some(format!(
@@ -496,11 +500,14 @@ async fn attempt(
         ));
     }
     if let Some(reason) = stopped_for {
+        let limit = humantime::format_duration(job.resources.time_limit.unwrap_or_default());
         let msg = match reason {
-            EndReason::Timeout => format!(
-                "time limit of {} reached; the process group was stopped",
-                humantime::format_duration(job.resources.time_limit.unwrap_or_default())
+            EndReason::Timeout if exit == Some(Exit::Code(exit::REQUEUE)) => format!(
+                "time limit of {limit} reached; the worker checkpointed (exit 85), but its {MAX_REQUEUES} requeues are spent, so this counts as a timeout"
             ),
+            EndReason::Timeout => {
+                format!("time limit of {limit} reached; the process group was stopped")
+            }
             _ => "interrupted by sweep's shutdown".to_string(),
         };
         return Ok((reason, Some(msg), tail));

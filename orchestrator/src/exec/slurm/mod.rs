@@ -358,8 +358,14 @@ fn report_changes(
         if let (Some(reason), true) = (a.reason, n > seen.ended) {
             seen.ended = n;
             let last = n == status.attempts.len();
+            // A checkpointed attempt (the allocation's warning, a time
+            // limit) is requeued by Slurm: its run goes on, as the local
+            // runner counts it.
+            let requeued = reason == EndReason::Preempted
+                && super::runner::preemptions(status) <= super::runner::MAX_REQUEUES;
             let retrying = !last
                 || status.state == State::Running
+                || requeued
                 || status.state == State::Failed
                     && reason.counts_as_failure()
                     && status.retry(retries.unwrap_or(job.retry.retries)) == Retry::Again;
@@ -393,6 +399,41 @@ mod tests {
             message: None,
             seconds: None,
         }
+    }
+
+    /// A task's checkpointed attempt (Slurm's warning, or the job's time
+    /// limit) is requeued: the follower reports it as retrying, as the
+    /// local runner does, until the requeues that keep the budget are spent.
+    #[test]
+    fn a_requeued_attempt_is_reported_as_retrying() {
+        let job: Job = serde_json::from_value(serde_json::json!({
+            "id": "j", "stage": "train", "env": null, "method": null, "worker_env": null,
+            "worker_method": null, "seed": 0, "params": {}, "needs": [], "shared": false, "spec": {},
+            "resources": {"threads": 1, "memory_mb": null, "time_limit": 60, "gpus": 0},
+            "retry": {"retries": 0, "backoff": 1},
+        }))
+        .unwrap();
+        let retrying = |preempted: usize| {
+            let mut status = Status::new("j");
+            status.state = State::Interrupted;
+            for n in 1..=preempted {
+                let mut a = attempt(Some(EndReason::Preempted), None);
+                a.number = n as u32;
+                status.attempts.push(a);
+            }
+            let (tx, mut rx) = mpsc::unbounded_channel();
+            report_changes("j", 0, &job, None, &status, &mut Seen::default(), &tx);
+            let mut last = None;
+            while let Ok(event) = rx.try_recv() {
+                if let RunEvent::Finished { retrying, .. } = event {
+                    last = Some(retrying);
+                }
+            }
+            last.expect("a finished attempt")
+        };
+        assert!(retrying(1));
+        assert!(retrying(super::super::runner::MAX_REQUEUES));
+        assert!(!retrying(super::super::runner::MAX_REQUEUES + 1));
     }
 
     /// The recorded sacct output of tests/fixtures/slurm/sacct.txt
