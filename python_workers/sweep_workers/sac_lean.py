@@ -60,8 +60,8 @@ oneDNN's fp32 kernels instead of torch's default (MKL on x86): the same
 IEEE fp32 products and sums in another order, one network at a time.
 MKL takes its AVX2 path on AMD CPUs; oneDNN uses AVX-512 where the CPU has
 it — a 256³ multiply 128–160 against 76–77 GFLOP/s on the Zen 5 EPYC
-(docs/benchmarks.md, SAC backends). The other layers have a side of a few
-units, where MKL's multiply is as fast, and keep their bits.
+(docs/benchmarks.md, SAC backends). The first and last layers, with a
+side of a few to a few dozen units, stay on torch's default.
 
 Threads: everything here is torch CPU ops (MKL / oneDNN on torch's own
 OpenMP pool), which the worker pins with OMP_NUM_THREADS/MKL_NUM_THREADS
@@ -90,8 +90,8 @@ _relu_backward = torch.ops.aten.threshold_backward
 
 
 def _linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor | None = None) -> torch.Tensor:
-    """x @ w.T + b (2-D, fp32) through oneDNN. torch sends fp32 matmuls to
-    MKL whatever the CPU; this op (what torch.compile emits for a CPU
+    """x @ w.T + b (2-D, fp32) through oneDNN. torch's x86 builds send fp32
+    matmuls to MKL whatever the CPU; this op (what torch.compile emits for a CPU
     linear layer) reaches oneDNN's fp32 matmul, and takes strided views."""
     return torch.ops.mkldnn._linear_pointwise(x, w, b, "none", [], "")
 
