@@ -280,11 +280,18 @@ def test_bf16_gradients_are_close_to_fp32s():
     assert relative_error(grads[1], grads[0]) < 0.05
 
 
-def test_onednn_multiplies_in_fp32_in_another_order():
+def test_onednn_multiplies_in_fp32_in_another_order(monkeypatch):
     """`matmul: onednn` changes the order of fp32 sums, not their precision:
     30 updates at Reacher's sizes end within 1e-5 (relative) of torch's
-    default path, and not equal to it (else the setting would do nothing)."""
-    ends = []
+    default path. Whether the bits differ depends on the CPU's kernels
+    (they do at 256 on the Zen 5 EPYC, not at 128), so what is asserted
+    is that the multiplies went through oneDNN, and only with the setting."""
+    import sweep_workers.sac_lean as sac_lean
+
+    calls = []
+    linear = sac_lean._linear
+    monkeypatch.setattr(sac_lean, "_linear", lambda *a: calls.append(1) or linear(*a))
+    ends, counts = [], []
     for onednn in (False, True):
         nets = LeanNets(10, 2, [256, 256], seed=3, target_entropy=-2.0, init_alpha=1.0, onednn=onednn)
         gen = torch.Generator().manual_seed(4)
@@ -294,7 +301,8 @@ def test_onednn_multiplies_in_fp32_in_another_order():
             rew, done = torch.randn(256, 1, generator=gen), torch.zeros(256, 1)
             nets.update(obs, act, next_obs, rew, done, 0.99, 3e-4, 3e-4, 0.005, move_target=True)
         ends.append(torch.cat([nets.actor.flat, nets.critic.flat, nets.target.flat]))
-    assert not torch.equal(ends[0], ends[1])
+        counts.append(len(calls))
+    assert counts[0] == 0 and counts[1] > 0
     assert relative_error(ends[1], ends[0]) < 1e-5
 
 
