@@ -314,7 +314,7 @@ async fn attempts(
         *uncommitted = true;
         claim.clear_attempt()?;
 
-        let requeue = reason == EndReason::Preempted && preemptions(status) <= MAX_REQUEUES;
+        let requeue = requeued(reason, status);
         let retrying =
             status.state == State::Failed && status.retry(retries) == Retry::Again || requeue;
         let _ = events.send(RunEvent::Finished {
@@ -349,6 +349,13 @@ async fn attempts(
 
 /// Requeues of a checkpointing worker that don't spend the retry budget.
 pub const MAX_REQUEUES: usize = 20;
+
+/// Whether an attempt that ended for `reason`, recorded last in `status`,
+/// goes on in a requeued attempt (the local runner's and the Slurm
+/// follower's one answer).
+pub fn requeued(reason: EndReason, status: &Status) -> bool {
+    reason == EndReason::Preempted && preemptions(status) <= MAX_REQUEUES
+}
 
 pub fn preemptions(status: &Status) -> usize {
     status
@@ -480,6 +487,7 @@ async fn attempt(
             tail,
         ));
     }
+    let limit = humantime::format_duration(job.resources.time_limit.unwrap_or_default());
     // A time limit the worker checkpointed at is an end of allocation, as
     // Slurm's warning before its own limit is: the next attempt resumes,
     // and the budget is kept for failures. Past MAX_REQUEUES such
@@ -493,14 +501,12 @@ async fn attempt(
         return Ok((
             EndReason::Preempted,
             Some(format!(
-                "time limit of {} reached; the worker checkpointed (exit 85) and resumes from it",
-                humantime::format_duration(job.resources.time_limit.unwrap_or_default())
+                "time limit of {limit} reached; the worker checkpointed (exit 85) and resumes from it"
             )),
             tail,
         ));
     }
     if let Some(reason) = stopped_for {
-        let limit = humantime::format_duration(job.resources.time_limit.unwrap_or_default());
         let msg = match reason {
             EndReason::Timeout if exit == Some(Exit::Code(exit::REQUEUE)) => format!(
                 "time limit of {limit} reached; the worker checkpointed (exit 85), but its {MAX_REQUEUES} requeues are spent, so this counts as a timeout"

@@ -361,11 +361,9 @@ fn report_changes(
             // A checkpointed attempt (the allocation's warning, a time
             // limit) is requeued by Slurm: its run goes on, as the local
             // runner counts it.
-            let requeued = reason == EndReason::Preempted
-                && super::runner::preemptions(status) <= super::runner::MAX_REQUEUES;
             let retrying = !last
                 || status.state == State::Running
-                || requeued
+                || super::runner::requeued(reason, status)
                 || status.state == State::Failed
                     && reason.counts_as_failure()
                     && status.retry(retries.unwrap_or(job.retry.retries)) == Retry::Again;
