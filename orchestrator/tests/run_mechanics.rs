@@ -486,6 +486,33 @@ fn a_time_limit_the_worker_checkpoints_at_keeps_the_retry_budget() {
     );
 }
 
+/// A worker that checkpoints at every time limit but never finishes would
+/// be requeued for good; past the requeue bound its time limit counts as a
+/// timeout, which spends the budget (none here), so the job ends failed.
+#[test]
+fn past_its_requeues_a_checkpointed_time_limit_is_a_timeout() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60, checkpoint: true}\nresources: {time_limit: 1s}\nretry: {retries: 0}\n{worker}\n",
+    );
+    let out = sb.sweep_run(&["--grace", "5"]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let status = sb.status(&sb.run_dirs()[0]);
+    assert_eq!(status["state"], "failed", "{status}");
+    let attempts = status["attempts"].as_array().unwrap();
+    // The bound is sweep's documented 20 requeues, written out rather than
+    // read from the code under test.
+    assert_eq!(attempts.len(), 21, "{status}");
+    for a in &attempts[..20] {
+        assert_eq!(a["reason"], "preempted", "{status}");
+    }
+    let last = &attempts[20];
+    assert_eq!(last["reason"], "timeout", "{status}");
+    assert_eq!(last["exit_code"], 85, "{status}");
+    let message = last["message"].as_str().unwrap();
+    assert!(message.contains("requeues are spent"), "{message}");
+}
+
 /// Many jobs that end at once: the run loop used to stop when every
 /// runner had ended before it took back their slots, leaving the rest of
 /// the queue "not started" with exit 1 and no reason (6 sweeps in 10 of
