@@ -238,6 +238,19 @@ fn bad_set_and_only() {
         "{}",
         stderr(&out)
     );
+    // A value that is not YAML says where in the value it broke.
+    for (set, place) in [
+        ("seeds=[0, 1]]", "(at column 7 of the value)"),
+        ("seeds=[0, 1", "(at the end of the value)"),
+        ("params.x={a: 1}}", "(at column 7 of the value)"),
+    ] {
+        let out = sb.run(&["run", "exp.yaml", "--store", "store", "--set", set]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains("invalid value: "), "{err}");
+        assert!(err.contains(place), "{set}: {err}");
+    }
+    assert!(!sb.path().join("store").exists());
     let out = sb.run(&["run", "exp.yaml", "--store", "store", "--only", "env=b"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(

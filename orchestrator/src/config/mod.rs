@@ -421,6 +421,20 @@ pub fn load(
     }
 }
 
+/// A `--set` value that is not YAML, with where in the value it broke: a
+/// command line has no file position, but the value's own column has.
+fn invalid_value(e: &yaml::SyntaxError, value: &str) -> String {
+    let lines = value.lines().count();
+    let at = match e.pos {
+        Pos { line: 0, .. } => String::new(),
+        // The parser places an unclosed bracket past the text.
+        Pos { line, .. } if line > lines => " (at the end of the value)".into(),
+        Pos { col, .. } if lines == 1 => format!(" (at column {col} of the value)"),
+        Pos { line, col } => format!(" (at line {line}, column {col} of the value)"),
+    };
+    format!("invalid value: {}{at}", e.message)
+}
+
 /// `--set params.a.b=VALUE` as a patch `{a: {b: VALUE}}`.
 fn param_set(key: &str, value: &str, set: &str, index: usize) -> Result<Params, ConfigError> {
     let error = |message: String| ConfigError {
@@ -435,7 +449,7 @@ fn param_set(key: &str, value: &str, set: &str, index: usize) -> Result<Params, 
         return Err(error("empty key segment".into()));
     }
     let node = yaml::parse_value(value, Pos { line: 0, col: 0 })
-        .map_err(|e| error(format!("invalid value: {}", e.message)))?;
+        .map_err(|e| error(invalid_value(&e, value)))?;
     let mut value = to_json(&node).map_err(|(_, m)| error(m))?;
     for part in parts.iter().rev() {
         let mut map = Params::new();
@@ -465,8 +479,7 @@ fn apply_set(root: &mut Node, set: &str, index: usize) -> Result<(), ConfigError
         ));
     };
     let pos = Pos { line: 0, col: 0 };
-    let value = yaml::parse_value(value, pos)
-        .map_err(|e| error(format!("invalid value: {}", e.message), None))?;
+    let value = yaml::parse_value(value, pos).map_err(|e| error(invalid_value(&e, value), None))?;
     let parts: Vec<&str> = key.split('.').collect();
     if parts.iter().any(|p| p.is_empty()) {
         return Err(error("empty key segment".into(), None));
