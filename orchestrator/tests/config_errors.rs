@@ -514,3 +514,29 @@ fn exclude_drops_exactly_the_jobs_it_matches() {
     assert!(!jobs.iter().any(|j| j.starts_with("train.reacher.p1.s1-")));
     assert!(jobs.iter().any(|j| j.starts_with("train.reacher.p3.s1-")));
 }
+
+/// A store that is not one says why: missing, a file (most often the
+/// experiment file given where its store belongs), or a directory sweep
+/// did not make. Each command that reads a store exits 2.
+#[test]
+fn a_store_that_is_not_one_says_why() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    std::fs::create_dir(sb.path().join("empty")).unwrap();
+    for (store, problem) in [
+        ("nowhere", "nowhere does not exist"),
+        ("exp.yaml", "exp.yaml is a file, not a store directory"),
+        ("empty", "empty is not a sweep store (no plan.json)"),
+    ] {
+        for command in ["status", "report", "audit"] {
+            let out = sb.run(&[command, store]);
+            let err = stderr(&out);
+            assert_eq!(out.status.code(), Some(2), "{command} {store}: {err}");
+            assert!(err.contains(problem), "{command} {store}: {err}");
+            assert!(
+                err.contains("hint: stores are made by `sweep run`"),
+                "{err}"
+            );
+        }
+    }
+}

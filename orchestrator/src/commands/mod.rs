@@ -211,13 +211,22 @@ pub(crate) fn existing_store(pos: Option<&Path>, flag: Option<&Path>) -> Result<
         .or(flag)
         .ok_or_else(|| Error::Usage("name the store: sweep status results/<experiment>".into()))?;
     let store = Store::new(dir);
-    if !store.exists() {
-        return Err(Error::Usage(format!(
-            "{} is not a sweep store (no plan.json)\n  hint: stores are made by `sweep run`; the default is results/<experiment name>",
-            dir.display()
-        )));
+    if store.exists() {
+        return Ok(store);
     }
-    Ok(store)
+    let hint = "stores are made by `sweep run`; the default is results/<experiment name>";
+    let problem = if !dir.exists() {
+        "does not exist"
+    } else if dir.is_file() {
+        // Most often the experiment file, given where its store belongs.
+        "is a file, not a store directory"
+    } else {
+        "is not a sweep store (no plan.json)"
+    };
+    Err(Error::Usage(format!(
+        "{} {problem}\n  hint: {hint}",
+        dir.display()
+    )))
 }
 
 /// `sweep setup`: build the workers' environment now and print its python.
