@@ -39,8 +39,45 @@ pub fn explain(
     protocol: Option<&ProtocolTable>,
 ) -> Vec<Line> {
     let tree = yaml::parse(&exp.text).ok();
+    let mut lines = layers(exp, tree.as_ref(), job);
+    let picked = job
+        .params
+        .get("protocol")
+        .and_then(Json::as_str)
+        .filter(|p| !p.is_empty());
+    if let Some(fields) = schema {
+        for (path, value) in defaults(fields, "") {
+            // The worker resolves these from `protocol` when no layer sets them.
+            let from_protocol = picked.and_then(|p| {
+                let value = protocol?.get(&path)?.get(p)?.clone();
+                Some((value, format!("protocol `{p}`")))
+            });
+            let (value, layer) = from_protocol.unwrap_or((value, "worker default".into()));
+            let shadowed = lines.iter().any(|l| {
+                l.path == path
+                    || path.starts_with(&format!("{}.", l.path))
+                    || l.path.starts_with(&format!("{path}."))
+            });
+            if !shadowed {
+                lines.push(Line {
+                    path,
+                    value,
+                    layer,
+                    pos: None,
+                });
+            }
+        }
+    }
+    lines.sort_by(|a, b| a.path.cmp(&b.path));
+    lines
+}
+
+/// The parameters the layers set for `job`, in the order they apply (the
+/// last line of a path is the one that reached the job); `tree` is the
+/// experiment file parsed, for positions.
+pub fn layers(exp: &Experiment, tree: Option<&Node>, job: &Job) -> Vec<Line> {
     let at = |steps: &[&str], path: &str| -> Option<Pos> {
-        let mut node: &Node = tree.as_ref()?;
+        let mut node: &Node = tree?;
         for s in steps {
             node = match s.parse::<usize>() {
                 Ok(i) => match &node.value {
@@ -122,45 +159,14 @@ pub fn explain(
     }
     apply("--set", &exp.param_sets, None);
 
-    let mut lines: Vec<Line> = set
-        .into_iter()
+    set.into_iter()
         .map(|(path, value, layer, pos)| Line {
             path,
             value,
             layer,
             pos,
         })
-        .collect();
-    let picked = job
-        .params
-        .get("protocol")
-        .and_then(Json::as_str)
-        .filter(|p| !p.is_empty());
-    if let Some(fields) = schema {
-        for (path, value) in defaults(fields, "") {
-            // The worker resolves these from `protocol` when no layer sets them.
-            let from_protocol = picked.and_then(|p| {
-                let value = protocol?.get(&path)?.get(p)?.clone();
-                Some((value, format!("protocol `{p}`")))
-            });
-            let (value, layer) = from_protocol.unwrap_or((value, "worker default".into()));
-            let shadowed = lines.iter().any(|l| {
-                l.path == path
-                    || path.starts_with(&format!("{}.", l.path))
-                    || l.path.starts_with(&format!("{path}."))
-            });
-            if !shadowed {
-                lines.push(Line {
-                    path,
-                    value,
-                    layer,
-                    pos: None,
-                });
-            }
-        }
-    }
-    lines.sort_by(|a, b| a.path.cmp(&b.path));
-    lines
+        .collect()
 }
 
 /// The non-mapping values of `params` by dotted path (an empty mapping

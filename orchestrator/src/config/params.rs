@@ -194,15 +194,20 @@ fn describe(value: &Json) -> &'static str {
 }
 
 /// Every job of `jobs` checked against `schemas`; each problem reported
-/// once, at the first place in the file that sets that key, with the jobs
-/// it affects.
+/// once per place in the file that gave it to jobs (the layer that reached
+/// them, as `sweep plan --explain` shows it: a key two overrides set for
+/// two methods is two places), with the jobs it affects.
 pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<(), ConfigErrors> {
-    // (kind, path, message) → (hint, the jobs it reaches).
-    type Found = BTreeMap<(String, Vec<String>, String), (Option<String>, Vec<String>)>;
+    // (kind, path, message, where) → (hint, the jobs it reaches).
+    type Found = BTreeMap<
+        (String, Vec<String>, String, Option<(usize, usize)>),
+        (Option<String>, Vec<String>),
+    >;
     let mut found = Found::new();
     // Jobs that differ only in seed or env share their params: check once.
     let mut checked: std::collections::HashMap<(String, String), Vec<Problem>> =
         std::collections::HashMap::new();
+    let tree = yaml::parse(&exp.text).ok();
     for job in jobs {
         let kind = kind_of(&job.stage, job.worker_method.as_deref());
         let Some(fields) = schemas.get(&kind) else {
@@ -212,9 +217,14 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
         let problems = checked
             .entry(fingerprint)
             .or_insert_with(|| check(&job.params, fields));
+        if problems.is_empty() {
+            continue;
+        }
+        let layers = crate::explain::layers(exp, tree.as_ref(), job);
         for p in problems.iter() {
+            let at = origin(&layers, &p.path).map(|pos| (pos.line, pos.col));
             found
-                .entry((kind.clone(), p.path.clone(), p.message.clone()))
+                .entry((kind.clone(), p.path.clone(), p.message.clone(), at))
                 .or_insert_with(|| (p.hint.clone(), Vec::new()))
                 .1
                 .push(job.id.clone());
@@ -224,10 +234,9 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
         return Ok(());
     }
     let source = exp.path.display().to_string();
-    let tree = yaml::parse(&exp.text).ok();
     let errors = found
         .into_iter()
-        .map(|((kind, path, message), (hint, jobs))| {
+        .map(|((kind, path, message, at), (hint, jobs))| {
             // A `--set params.…` wins over the file, so it is the culprit.
             let from_set = holds(&exp.param_sets, &path)
                 .then(|| {
@@ -238,16 +247,17 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
                         .find(|(_, s)| set_names(s, &path))
                 })
                 .flatten();
-            let (source, pos, key) = match (from_set, tree.as_ref().and_then(|t| locate(t, &path)))
-            {
-                (Some((i, set)), _) => (
-                    format!("--set #{} ({set})", i + 1),
-                    None,
-                    format!("params.{}", path.join(".")),
-                ),
-                (None, Some((pos, key))) => (source.clone(), Some(pos), key),
-                (None, None) => (source.clone(), None, format!("params.{}", path.join("."))),
-            };
+            let at = at.map(|(line, col)| Pos { line, col });
+            let (source, pos, key) =
+                match (from_set, tree.as_ref().and_then(|t| locate(t, &path, at))) {
+                    (Some((i, set)), _) => (
+                        format!("--set #{} ({set})", i + 1),
+                        None,
+                        format!("params.{}", path.join(".")),
+                    ),
+                    (None, Some((pos, key))) => (source.clone(), Some(pos), key),
+                    (None, None) => (source.clone(), None, format!("params.{}", path.join("."))),
+                };
             let (stage, method) = kind.split_once('/').unwrap_or((&kind, ""));
             let whose = if method.is_empty() {
                 format!("stage `{stage}`")
@@ -297,15 +307,36 @@ fn set_names(set: &str, path: &[String]) -> bool {
     full == key || full.starts_with(&format!("{key}."))
 }
 
-/// The first place in the file, in reading order, where a `params` mapping
-/// holds `path`: its position and its key as the file spells it.
-fn locate(root: &Node, path: &[String]) -> Option<(Pos, String)> {
+/// Where the last layer that reached a job set the parameter at `path`
+/// (a problem's path may end inside a list, `net_arch[1]`, or name a
+/// mapping whose keys the layers set one by one).
+fn origin(layers: &[crate::explain::Line], path: &[String]) -> Option<Pos> {
+    let bare: Vec<&str> = path
+        .iter()
+        .map(|p| p.split('[').next().unwrap_or(p))
+        .collect();
+    let bare = bare.join(".");
+    let under = format!("{bare}.");
+    layers
+        .iter()
+        .rev()
+        .find(|l| l.path == bare || l.path.starts_with(&under))
+        .and_then(|l| l.pos)
+}
+
+/// The place in the file where a `params` mapping holds `path`, and its
+/// key as the file spells it: the one at `at` (where the layer that
+/// reached the jobs sets it), else the first in reading order.
+fn locate(root: &Node, path: &[String], at: Option<Pos>) -> Option<(Pos, String)> {
     let bare: Vec<String> = path
         .iter()
         .map(|p| p.split('[').next().unwrap_or(p).to_string())
         .collect();
     let mut hits = Vec::new();
     search(root, &mut Vec::new(), &bare, &mut hits);
+    if let Some(hit) = hits.iter().find(|(pos, _)| Some(*pos) == at) {
+        return Some(hit.clone());
+    }
     hits.into_iter().min_by_key(|(pos, _)| (pos.line, pos.col))
 }
 
