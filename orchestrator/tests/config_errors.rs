@@ -413,8 +413,10 @@ fn worker_parameters_are_checked_against_the_workers_schema_at_plan_time() {
 #[test]
 fn a_bad_parameter_is_named_where_it_reached_its_jobs() {
     rejects(
-        "name: t\nenvs: [reacher]\nmethods: [r4, env_reward]\nseeds: [0, 1]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\noverrides:\n  - when: {method: r4}\n    params: {sac: {totl_steps: 10}}\n  - when: {method: env_reward}\n    params: {sac: {totl_steps: 20}}\n  - when: {method: env_reward, seed: 1}\n    params: {sac: {totl_steps: 30}}\n",
+        "name: t\nenvs: [reacher]\nmethods: [r4, env_reward]\nseeds: [0, 1]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\noverrides:\n  - when: {method: r4}\n    params: {sac: {totl_steps: 10}}\n  - when: {method: env_reward}\n    params: {sac: {totl_steps: 20}}\n  - when: {method: env_reward, seed: 1}\n    params: {sac: {totl_steps: 30}}\nparams: {sac: {net_arch: [64, x]}}\n",
         &[
+            // A list's element is named down to its index.
+            "exp.yaml:15:16: key `params.sac.net_arch[1]`: expected an integer, found a string for method `r4`",
             "exp.yaml:10:20: key `overrides[0].params.sac.totl_steps`: unknown parameter for method `r4` (stage `train`), in 2 jobs",
             "exp.yaml:12:20: key `overrides[1].params.sac.totl_steps`: unknown parameter for method `env_reward` (stage `train`), in job train.reacher.env_reward.s0-",
             "exp.yaml:14:20: key `overrides[2].params.sac.totl_steps`: unknown parameter for method `env_reward` (stage `train`), in job train.reacher.env_reward.s1-",

@@ -334,10 +334,19 @@ fn locate(root: &Node, path: &[String], at: Option<Pos>) -> Option<(Pos, String)
         .collect();
     let mut hits = Vec::new();
     search(root, &mut Vec::new(), &bare, &mut hits);
-    if let Some(hit) = hits.iter().find(|(pos, _)| Some(*pos) == at) {
-        return Some(hit.clone());
-    }
-    hits.into_iter().min_by_key(|(pos, _)| (pos.line, pos.col))
+    let hit = match hits.iter().position(|(pos, _)| Some(*pos) == at) {
+        Some(i) => hits.swap_remove(i),
+        None => hits
+            .into_iter()
+            .min_by_key(|(pos, _)| (pos.line, pos.col))?,
+    };
+    // The key as the problem names it, down to the list element.
+    let (pos, key) = hit;
+    let key = match key.strip_suffix(&bare.join(".")) {
+        Some(above) => format!("{above}{}", path.join(".")),
+        None => key,
+    };
+    Some((pos, key))
 }
 
 fn search(node: &Node, at: &mut Vec<String>, path: &[String], hits: &mut Vec<(Pos, String)>) {
