@@ -38,8 +38,7 @@ pub fn explain(
     schema: Option<&std::collections::BTreeMap<String, Field>>,
     protocol: Option<&ProtocolTable>,
 ) -> Vec<Line> {
-    let tree = yaml::parse(&exp.text).ok();
-    let mut lines = layers(exp, tree.as_ref(), job);
+    let mut lines = layers(exp, job);
     let picked = job
         .params
         .get("protocol")
@@ -53,9 +52,10 @@ pub fn explain(
                 Some((value, format!("protocol `{p}`")))
             });
             let (value, layer) = from_protocol.unwrap_or((value, "worker default".into()));
+            // An empty mapping hides no default under it: the worker fills it.
             let shadowed = lines.iter().any(|l| {
                 l.path == path
-                    || path.starts_with(&format!("{}.", l.path))
+                    || path.starts_with(&format!("{}.", l.path)) && !is_empty_map(&l.value)
                     || l.path.starts_with(&format!("{path}."))
             });
             if !shadowed {
@@ -72,38 +72,50 @@ pub fn explain(
     lines
 }
 
-/// The parameters the layers set for `job`, in the order they apply (the
-/// last line of a path is the one that reached the job); `tree` is the
-/// experiment file parsed, for positions.
-pub fn layers(exp: &Experiment, tree: Option<&Node>, job: &Job) -> Vec<Line> {
-    let at = |steps: &[&str], path: &str| -> Option<Pos> {
-        let mut node: &Node = tree?;
-        for s in steps {
-            node = match s.parse::<usize>() {
-                Ok(i) => match &node.value {
-                    yaml::Value::Seq(items) => items.get(i)?,
-                    _ => return None,
-                },
-                Err(_) => node.get(s)?,
-            };
-        }
-        let parts: Vec<String> = path.split('.').map(str::to_string).collect();
-        crate::config::params::descend(node, &parts)
-    };
+/// One layer of the file that reaches a job: its name as `--explain`
+/// prints it, its params, and the steps from the file's root to them.
+pub struct Layer<'e> {
+    pub name: String,
+    pub params: &'e Params,
+    pub steps: Vec<String>,
+}
 
-    let mut layers: Vec<(String, &Params, Vec<String>)> =
-        vec![("params".into(), &exp.params, vec!["params".into()])];
+impl Layer<'_> {
+    /// The key path as error messages spell it: `overrides[1].params`,
+    /// `methods.a.params`.
+    pub fn key(&self) -> String {
+        let listed = matches!(self.steps[0].as_str(), "stages" | "overrides");
+        let mut key = self.steps[0].clone();
+        for (i, s) in self.steps.iter().enumerate().skip(1) {
+            if i == 1 && listed {
+                key.push_str(&format!("[{s}]"));
+            } else {
+                key.push_str(&format!(".{s}"));
+            }
+        }
+        key
+    }
+}
+
+/// The file's layers that reach `job`, in the order `plan::make_job`
+/// merges them (`--set params.…` comes after all of them).
+pub fn stack<'e>(exp: &'e Experiment, job: &Job) -> Vec<Layer<'e>> {
+    let mut layers = vec![Layer {
+        name: "params".into(),
+        params: &exp.params,
+        steps: vec!["params".into()],
+    }];
     if let Some((i, stage)) = exp
         .stages
         .iter()
         .enumerate()
         .find(|(_, s)| s.name == job.stage)
     {
-        layers.push((
-            format!("stage `{}`", stage.name),
-            &stage.params,
-            vec!["stages".into(), i.to_string(), "params".into()],
-        ));
+        layers.push(Layer {
+            name: format!("stage `{}`", stage.name),
+            params: &stage.params,
+            steps: vec!["stages".into(), i.to_string(), "params".into()],
+        });
     }
     for (axis, name, entries) in [
         ("envs", &job.env, &exp.envs),
@@ -117,11 +129,11 @@ pub fn layers(exp: &Experiment, tree: Option<&Node>, job: &Job) -> Vec<Line> {
                 .as_ref()
                 .map(|u| format!(" (use `{u}`)"))
                 .unwrap_or_default();
-            layers.push((
-                format!("{kind} `{name}`{uses}"),
-                &entry.params,
-                vec![axis.into(), name.clone(), "params".into()],
-            ));
+            layers.push(Layer {
+                name: format!("{kind} `{name}`{uses}"),
+                params: &entry.params,
+                steps: vec![axis.into(), name.clone(), "params".into()],
+            });
         }
     }
     for (i, o) in exp.overrides.iter().enumerate() {
@@ -131,31 +143,60 @@ pub fn layers(exp: &Experiment, tree: Option<&Node>, job: &Job) -> Vec<Line> {
             job.method.as_deref(),
             job.seed,
         ) {
-            layers.push((
-                format!("overrides[{i}]"),
-                &o.params,
-                vec!["overrides".into(), i.to_string(), "params".into()],
-            ));
+            layers.push(Layer {
+                name: format!("overrides[{i}]"),
+                params: &o.params,
+                steps: vec!["overrides".into(), i.to_string(), "params".into()],
+            });
         }
     }
+    layers
+}
 
+/// The node at `steps` below `root`: a mapping by key (a method may be
+/// named `1`), a list by index.
+pub fn node_at<'t>(root: &'t Node, steps: &[String]) -> Option<&'t Node> {
+    let mut node = root;
+    for s in steps {
+        node = match &node.value {
+            yaml::Value::Seq(items) => items.get(s.parse::<usize>().ok()?)?,
+            _ => node.get(s)?,
+        };
+    }
+    Some(node)
+}
+
+/// The parameters the layers set for `job`, in the order they apply (the
+/// last line of a path is the one that reached the job). Positions are
+/// those in `exp.tree`, where a `--set` outside `params` sits at line 0:
+/// such a line is the `--set`'s.
+pub fn layers(exp: &Experiment, job: &Job) -> Vec<Line> {
     // Leaf path → (value, layer, position), in the order layers apply.
     let mut set: Vec<(String, Json, String, Option<Pos>)> = Vec::new();
     let mut apply = |layer: &str, params: &Params, steps: Option<&[String]>| {
         for (path, value) in leaves(params, "") {
+            let under = format!("{path}.");
+            let above = |p: &String| path.starts_with(&format!("{p}."));
+            // An empty mapping merges nothing into a mapping already there;
+            // anywhere else it is a value like any other.
+            if is_empty_map(&value) && set.iter().any(|(p, ..)| p.starts_with(&under)) {
+                continue;
+            }
             // A value replaces whatever an earlier layer had at or under it.
-            set.retain(|(p, ..)| {
-                p != &path
-                    && !p.starts_with(&format!("{path}."))
-                    && !path.starts_with(&format!("{p}."))
-            });
-            let pos =
-                steps.and_then(|s| at(&s.iter().map(String::as_str).collect::<Vec<_>>(), &path));
+            set.retain(|(p, ..)| p != &path && !p.starts_with(&under) && !above(p));
+            let parts: Vec<String> = path.split('.').map(str::to_string).collect();
+            let pos = steps
+                .and_then(|s| node_at(&exp.tree, s))
+                .and_then(|node| crate::config::params::descend(node, &parts));
+            let (layer, pos) = match pos {
+                Some(Pos { line: 0, .. }) => ("--set", None),
+                _ => (layer, pos),
+            };
             set.push((path, value, layer.to_string(), pos));
         }
     };
-    for (layer, params, steps) in &layers {
-        apply(layer, params, Some(steps));
+    for layer in stack(exp, job) {
+        apply(&layer.name, layer.params, Some(&layer.steps));
     }
     apply("--set", &exp.param_sets, None);
 
@@ -169,8 +210,12 @@ pub fn layers(exp: &Experiment, tree: Option<&Node>, job: &Job) -> Vec<Line> {
         .collect()
 }
 
-/// The non-mapping values of `params` by dotted path (an empty mapping
-/// merges nothing, so it has none).
+fn is_empty_map(value: &Json) -> bool {
+    value.as_object().is_some_and(|m| m.is_empty())
+}
+
+/// The non-mapping values of `params` by dotted path, and its empty
+/// mappings (which still replace a value an earlier layer set there).
 fn leaves(params: &Params, prefix: &str) -> Vec<(String, Json)> {
     let mut out = Vec::new();
     for (k, v) in params {
@@ -180,7 +225,7 @@ fn leaves(params: &Params, prefix: &str) -> Vec<(String, Json)> {
             format!("{prefix}.{k}")
         };
         match v {
-            Json::Object(inner) => out.extend(leaves(inner, &path)),
+            Json::Object(inner) if !inner.is_empty() => out.extend(leaves(inner, &path)),
             other => out.push((path, other.clone())),
         }
     }

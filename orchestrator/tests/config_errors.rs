@@ -240,14 +240,13 @@ fn bad_set_and_only() {
     );
     // A value that is not YAML says where in the value it broke.
     for (set, place) in [
-        ("seeds=[0, 1]]", "(at column 7 of the value)"),
-        ("seeds=[0, 1", "(at the end of the value)"),
-        ("params.x={a: 1}}", "(at column 7 of the value)"),
+        ("seeds=[0, 1]]", "invalid value (column 7): "),
+        ("seeds=[0, 1", "invalid value (at its end): "),
+        ("params.x={a: 1}}", "invalid value (column 7): "),
     ] {
         let out = sb.run(&["run", "exp.yaml", "--store", "store", "--set", set]);
         let err = stderr(&out);
         assert_eq!(out.status.code(), Some(2), "{err}");
-        assert!(err.contains("invalid value: "), "{err}");
         assert!(err.contains(place), "{set}: {err}");
     }
     assert!(!sb.path().join("store").exists());
@@ -409,19 +408,57 @@ fn worker_parameters_are_checked_against_the_workers_schema_at_plan_time() {
 
 /// The same typo in three overrides reaches different jobs from each: each
 /// error names the override that reached its jobs (all three used to point
-/// at the first, which does not apply to env_reward at all).
+/// at the first, which does not apply to env_reward at all). So does a bad
+/// mapping, whose keys sit one level below the problem.
 #[test]
 fn a_bad_parameter_is_named_where_it_reached_its_jobs() {
-    rejects(
-        "name: t\nenvs: [reacher]\nmethods: [r4, env_reward]\nseeds: [0, 1]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\noverrides:\n  - when: {method: r4}\n    params: {sac: {totl_steps: 10}}\n  - when: {method: env_reward}\n    params: {sac: {totl_steps: 20}}\n  - when: {method: env_reward, seed: 1}\n    params: {sac: {totl_steps: 30}}\nparams: {sac: {net_arch: [64, x]}}\n",
-        &[
-            // A list's element is named down to its index.
-            "exp.yaml:15:16: key `params.sac.net_arch[1]`: expected an integer, found a string for method `r4`",
-            "exp.yaml:10:20: key `overrides[0].params.sac.totl_steps`: unknown parameter for method `r4` (stage `train`), in 2 jobs",
-            "exp.yaml:12:20: key `overrides[1].params.sac.totl_steps`: unknown parameter for method `env_reward` (stage `train`), in job train.reacher.env_reward.s0-",
-            "exp.yaml:14:20: key `overrides[2].params.sac.totl_steps`: unknown parameter for method `env_reward` (stage `train`), in job train.reacher.env_reward.s1-",
-        ],
+    let yaml = "name: t\nenvs: [reacher]\nmethods: [r4, env_reward]\nseeds: [0, 1]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\noverrides:\n  - when: {method: r4}\n    params: {sac: {totl_steps: 10, bogus: {x: 1}}}\n  - when: {method: env_reward}\n    params: {sac: {totl_steps: 20, bogus: {x: 2}}}\n  - when: {method: env_reward, seed: 1}\n    params: {sac: {totl_steps: 30}}\nparams: {sac: {net_arch: [64, x]}}\n";
+    let expected = [
+        "exp.yaml:10:20: key `overrides[0].params.sac.totl_steps`: unknown parameter for method `r4` (stage `train`), in 2 jobs",
+        "exp.yaml:10:36: key `overrides[0].params.sac.bogus`: unknown parameter for method `r4` (stage `train`), in 2 jobs",
+        "exp.yaml:12:20: key `overrides[1].params.sac.totl_steps`: unknown parameter for method `env_reward` (stage `train`), in job train.reacher.env_reward.s0-",
+        "exp.yaml:12:36: key `overrides[1].params.sac.bogus`: unknown parameter for method `env_reward` (stage `train`), in 2 jobs",
+        "exp.yaml:14:20: key `overrides[2].params.sac.totl_steps`: unknown parameter for method `env_reward` (stage `train`), in job train.reacher.env_reward.s1-",
+        // A list's element is named down to its index, once per job kind.
+        "exp.yaml:15:16: key `params.sac.net_arch[1]`: expected an integer, found a string for stage `collect`",
+        "exp.yaml:15:16: key `params.sac.net_arch[1]`: expected an integer, found a string for method `r4`",
+        "exp.yaml:15:16: key `params.sac.net_arch[1]`: expected an integer, found a string for method `env_reward`",
+    ];
+    rejects(yaml, &expected);
+    let sb = Sandbox::new();
+    sb.experiment(yaml);
+    let err = stderr(&sb.run(&["plan", "exp.yaml"]));
+    assert_eq!(err.matches("error:").count(), expected.len(), "{err}");
+}
+
+/// A `--set` outside `params` (into a method's own params) is named as
+/// the `--set`, not as the file's value it replaced or the file's layer.
+#[test]
+fn a_bad_parameter_from_a_set_into_a_layer_is_named_as_the_set() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nparams: {sac: {total_steps: 3}}\nenvs: [reacher]\nmethods:\n  r4: {}\n",
     );
+    for (set, key) in [
+        (
+            "methods.r4.params.sac.total_steps=x",
+            "methods.r4.params.sac.total_steps",
+        ),
+        (
+            "methods.r4.params.sac={totl_steps: 1}",
+            "methods.r4.params.sac.totl_steps",
+        ),
+        ("params.sac.total_steps.x=1", "params.sac.total_steps"),
+    ] {
+        let out = sb.run(&["plan", "exp.yaml", "--set", set]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains(&format!("error: --set #1 ({set}): key `{key}`: ")),
+            "{set}: {err}"
+        );
+        assert!(!err.contains("exp.yaml"), "{set}: {err}");
+    }
 }
 
 #[test]
@@ -533,27 +570,45 @@ fn exclude_drops_exactly_the_jobs_it_matches() {
 }
 
 /// A store that is not one says why: missing, a file (most often the
-/// experiment file given where its store belongs), or a directory sweep
-/// did not make. Each command that reads a store exits 2.
+/// experiment file given where its store belongs), a directory sweep did
+/// not make, or one whose plan.json is gone. `report` and `audit` exit 2
+/// for each (`status` shows the runs of a store without its plan).
 #[test]
 fn a_store_that_is_not_one_says_why() {
     let sb = Sandbox::new();
     sb.experiment("name: t\nenvs: [a]\nmethods: [m]\n{worker}\n");
     std::fs::create_dir(sb.path().join("empty")).unwrap();
-    for (store, problem) in [
-        ("nowhere", "nowhere does not exist"),
-        ("exp.yaml", "exp.yaml is a file, not a store directory"),
-        ("empty", "empty is not a sweep store (no plan.json)"),
+    std::fs::create_dir_all(sb.path().join("planless/runs")).unwrap();
+    let made = "hint: stores are made by `sweep run`";
+    for (store, problem, hint) in [
+        ("nowhere", "nowhere does not exist", made),
+        (
+            "exp.yaml",
+            "exp.yaml is a file, not a store directory",
+            made,
+        ),
+        ("empty", "empty is not a sweep store (no plan.json)", made),
+        (
+            "planless",
+            "planless has runs but no plan.json",
+            "hint: `sweep run` or `sweep plan`",
+        ),
     ] {
-        for command in ["status", "report", "audit"] {
+        for command in ["report", "audit"] {
             let out = sb.run(&[command, store]);
             let err = stderr(&out);
             assert_eq!(out.status.code(), Some(2), "{command} {store}: {err}");
             assert!(err.contains(problem), "{command} {store}: {err}");
-            assert!(
-                err.contains("hint: stores are made by `sweep run`"),
-                "{err}"
-            );
+            assert!(err.contains(hint), "{command} {store}: {err}");
         }
+    }
+    for store in ["nowhere", "exp.yaml", "empty"] {
+        let out = sb.run(&["status", store]);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "status {store}: {}",
+            stderr(&out)
+        );
     }
 }

@@ -489,11 +489,13 @@ fn a_time_limit_the_worker_checkpoints_at_keeps_the_retry_budget() {
 /// A worker that checkpoints at every time limit but never finishes would
 /// be requeued for good; past the requeue bound its time limit counts as a
 /// timeout, which spends the budget (none here), so the job ends failed.
+/// (2 s a limit: time for a busy machine to start the worker and install
+/// its SIGTERM handler, 21 times.)
 #[test]
 fn past_its_requeues_a_checkpointed_time_limit_is_a_timeout() {
     let sb = Sandbox::new();
     sb.experiment(
-        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60, checkpoint: true}\nresources: {time_limit: 1s}\nretry: {retries: 0}\n{worker}\n",
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {sleep: 60, checkpoint: true}\nresources: {time_limit: 2s}\nretry: {retries: 0}\n{worker}\n",
     );
     let out = sb.sweep_run(&["--grace", "5"]);
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
@@ -1205,6 +1207,45 @@ fn explain_shows_what_the_protocol_picks_and_what_beats_it() {
     assert_eq!(line("train.batch")["value"], 32);
     assert_eq!(line("train.batch")["layer"], "params");
     assert_eq!(line("sac.batch_size")["layer"], "worker default");
+}
+
+/// A `--set` into a method's own params is the `--set`'s line, not the
+/// method's. An empty mapping merges nothing into a mapping an earlier
+/// layer set, and where there was none it hides no default under it.
+#[test]
+fn explain_names_a_set_into_a_layer_and_an_emptied_value() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nenvs: [walker_walk]\nmethods:\n  r4_online: {params: {sac: {learning_rate: 0.1}}}\nparams: {train: {batch: 32}}\noverrides:\n  - when: {method: r4_online}\n    params: {train: {}, selection: {}}\n");
+    let out = sb.run(&[
+        "plan",
+        "exp.yaml",
+        "--store",
+        "store",
+        "--explain",
+        "--json",
+        "--set",
+        "methods.r4_online.params.sac.tau=0.01",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let jobs: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let line = |path: &str| {
+        jobs[0]["params"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|l| l["path"] == path)
+            .cloned()
+            .unwrap_or_else(|| panic!("no {path}"))
+    };
+    assert_eq!(line("sac.tau")["value"], 0.01);
+    assert_eq!(line("sac.tau")["layer"], "--set");
+    assert_eq!(line("sac.tau")["line"], Value::Null);
+    assert_eq!(line("sac.learning_rate")["layer"], "method `r4_online`");
+    assert_eq!(line("sac.learning_rate")["line"], 4);
+    assert_eq!(line("train.batch")["layer"], "params");
+    assert_eq!(line("selection")["value"], serde_json::json!({}));
+    assert_eq!(line("selection")["layer"], "overrides[0]");
+    assert_eq!(line("selection.stratum")["layer"], "worker default");
 }
 
 /// A flag that cannot apply is bad input: refused before the store exists.

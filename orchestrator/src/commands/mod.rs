@@ -214,14 +214,17 @@ pub(crate) fn existing_store(pos: Option<&Path>, flag: Option<&Path>) -> Result<
     if store.exists() {
         return Ok(store);
     }
-    let hint = "stores are made by `sweep run`; the default is results/<experiment name>";
-    let problem = if !dir.exists() {
-        "does not exist"
-    } else if dir.is_file() {
+    let made = "stores are made by `sweep run`; the default is results/<experiment name>";
+    let (problem, hint) = match dir.try_exists() {
+        Err(e) => (format!("cannot be read: {e}"), made),
+        Ok(false) => ("does not exist".into(), made),
         // Most often the experiment file, given where its store belongs.
-        "is a file, not a store directory"
-    } else {
-        "is not a sweep store (no plan.json)"
+        Ok(true) if dir.is_file() => ("is a file, not a store directory".into(), made),
+        Ok(true) if store.runs_dir().is_dir() => (
+            "has runs but no plan.json".into(),
+            "`sweep run` or `sweep plan` with the experiment file rewrites it",
+        ),
+        Ok(true) => ("is not a sweep store (no plan.json)".into(), made),
     };
     Err(Error::Usage(format!(
         "{} {problem}\n  hint: {hint}",

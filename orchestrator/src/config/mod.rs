@@ -77,6 +77,9 @@ pub struct Experiment {
     pub path: PathBuf,
     /// The file's text, copied into the store as `experiment.yaml`.
     pub text: String,
+    /// The file parsed, with the `--set`s outside `params` applied (their
+    /// nodes at line 0): where each key of a job's layers was written.
+    pub tree: Node,
     /// `--set` overrides as given, recorded in manifests.
     pub sets: Vec<String>,
     /// The `--set params.…` among them: applied to every job's resolved
@@ -427,12 +430,13 @@ fn invalid_value(e: &yaml::SyntaxError, value: &str) -> String {
     let lines = value.lines().count();
     let at = match e.pos {
         Pos { line: 0, .. } => String::new(),
-        // The parser places an unclosed bracket past the text.
-        Pos { line, .. } if line > lines => " (at the end of the value)".into(),
-        Pos { col, .. } if lines == 1 => format!(" (at column {col} of the value)"),
-        Pos { line, col } => format!(" (at line {line}, column {col} of the value)"),
+        // The parser places an unclosed bracket past the text (and an
+        // unclosed quote at its opening).
+        Pos { line, .. } if line > lines => " (at its end)".into(),
+        Pos { col, .. } if lines == 1 => format!(" (column {col})"),
+        Pos { line, col } => format!(" (line {line}, column {col})"),
     };
-    format!("invalid value: {}{at}", e.message)
+    format!("invalid value{at}: {}", e.message)
 }
 
 /// `--set params.a.b=VALUE` as a patch `{a: {b: VALUE}}`.
@@ -743,6 +747,7 @@ impl<'s> Reader<'s> {
             description,
             path: path.to_path_buf(),
             text,
+            tree: root.clone(),
             sets: sets.to_vec(),
             param_sets: Params::new(),
             seeds,

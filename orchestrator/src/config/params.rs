@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 use serde::Deserialize;
 use serde_json::Value as Json;
 
-use super::yaml::{self, Node, Pos, Value};
+use super::yaml::{Node, Pos, Value};
 use super::{ConfigError, ConfigErrors, Experiment, did_you_mean};
 use crate::plan::Job;
 
@@ -194,20 +194,16 @@ fn describe(value: &Json) -> &'static str {
 }
 
 /// Every job of `jobs` checked against `schemas`; each problem reported
-/// once per place in the file that gave it to jobs (the layer that reached
-/// them, as `sweep plan --explain` shows it: a key two overrides set for
-/// two methods is two places), with the jobs it affects.
+/// once per place that gave it to jobs — the layer that reached them, as
+/// `sweep plan --explain` names it (a key two overrides set for two
+/// methods is two places), or the `--set` — with the jobs it affects.
 pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<(), ConfigErrors> {
-    // (kind, path, message, where) → (hint, the jobs it reaches).
-    type Found = BTreeMap<
-        (String, Vec<String>, String, Option<(usize, usize)>),
-        (Option<String>, Vec<String>),
-    >;
+    // (kind, path, message, place) → (hint, the jobs it reaches).
+    type Found = BTreeMap<(String, Vec<String>, String, Place), (Option<String>, Vec<String>)>;
     let mut found = Found::new();
     // Jobs that differ only in seed or env share their params: check once.
     let mut checked: std::collections::HashMap<(String, String), Vec<Problem>> =
         std::collections::HashMap::new();
-    let tree = yaml::parse(&exp.text).ok();
     for job in jobs {
         let kind = kind_of(&job.stage, job.worker_method.as_deref());
         let Some(fields) = schemas.get(&kind) else {
@@ -217,14 +213,10 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
         let problems = checked
             .entry(fingerprint)
             .or_insert_with(|| check(&job.params, fields));
-        if problems.is_empty() {
-            continue;
-        }
-        let layers = crate::explain::layers(exp, tree.as_ref(), job);
         for p in problems.iter() {
-            let at = origin(&layers, &p.path).map(|pos| (pos.line, pos.col));
+            let place = place(exp, job, &p.path);
             found
-                .entry((kind.clone(), p.path.clone(), p.message.clone(), at))
+                .entry((kind.clone(), p.path.clone(), p.message.clone(), place))
                 .or_insert_with(|| (p.hint.clone(), Vec::new()))
                 .1
                 .push(job.id.clone());
@@ -233,31 +225,9 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
     if found.is_empty() {
         return Ok(());
     }
-    let source = exp.path.display().to_string();
     let errors = found
         .into_iter()
-        .map(|((kind, path, message, at), (hint, jobs))| {
-            // A `--set params.…` wins over the file, so it is the culprit.
-            let from_set = holds(&exp.param_sets, &path)
-                .then(|| {
-                    exp.sets
-                        .iter()
-                        .enumerate()
-                        .rev()
-                        .find(|(_, s)| set_names(s, &path))
-                })
-                .flatten();
-            let at = at.map(|(line, col)| Pos { line, col });
-            let (source, pos, key) =
-                match (from_set, tree.as_ref().and_then(|t| locate(t, &path, at))) {
-                    (Some((i, set)), _) => (
-                        format!("--set #{} ({set})", i + 1),
-                        None,
-                        format!("params.{}", path.join(".")),
-                    ),
-                    (None, Some((pos, key))) => (source.clone(), Some(pos), key),
-                    (None, None) => (source.clone(), None, format!("params.{}", path.join("."))),
-                };
+        .map(|((kind, _, message, place), (hint, jobs))| {
             let (stage, method) = kind.split_once('/').unwrap_or((&kind, ""));
             let whose = if method.is_empty() {
                 format!("stage `{stage}`")
@@ -270,9 +240,9 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
                 format!("{} jobs, e.g. {}", jobs.len(), jobs[0])
             };
             ConfigError {
-                source,
-                pos,
-                key,
+                source: place.source,
+                pos: place.at.map(|(line, col)| Pos { line, col }),
+                key: place.key,
                 message: format!("{message} for {whose}, in {of}"),
                 hint,
             }
@@ -281,12 +251,89 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
     Err(ConfigErrors(errors))
 }
 
-/// Whether the `--set` parameters hold `path`.
+/// Where a problem's parameter reached a job from, as the error prints it.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+struct Place {
+    /// The file, or `--set #i (…)`.
+    source: String,
+    at: Option<(usize, usize)>,
+    /// The key as the file (or the `--set`) spells it, down to the list
+    /// element the problem names.
+    key: String,
+}
+
+/// The place the parameter at `path` of `job` was last set: a `--set
+/// params.…` (applied after every layer), else the last layer of the file
+/// that holds it, at its key there — or the `--set` outside `params` that
+/// put it into that layer.
+fn place(exp: &Experiment, job: &Job, path: &[String]) -> Place {
+    let bare: Vec<String> = path
+        .iter()
+        .map(|p| p.split('[').next().unwrap_or(p).to_string())
+        .collect();
+    let full = path.join(".");
+    let file = exp.path.display().to_string();
+    let from_set = |prefix: &str| {
+        exp.sets
+            .iter()
+            .enumerate()
+            .rev()
+            .find(|(_, s)| set_names(s, prefix, &bare))
+            .map(|(i, set)| format!("--set #{} ({set})", i + 1))
+    };
+    if holds(&exp.param_sets, &bare) {
+        return Place {
+            source: from_set("params").unwrap_or(file),
+            at: None,
+            key: format!("params.{full}"),
+        };
+    }
+    let stack = crate::explain::stack(exp, job);
+    let Some(layer) = stack.iter().rev().find(|l| contains(l.params, &bare)) else {
+        return Place {
+            source: file,
+            at: None,
+            key: format!("params.{full}"),
+        };
+    };
+    let key = format!("{}.{full}", layer.key());
+    let pos = crate::explain::node_at(&exp.tree, &layer.steps).and_then(|n| descend(n, &bare));
+    match pos {
+        // A `--set` outside `params` wrote it into the layer.
+        Some(Pos { line: 0, .. }) => Place {
+            source: from_set(&layer.steps.join(".")).unwrap_or(file),
+            at: None,
+            key,
+        },
+        pos => Place {
+            source: file,
+            at: pos.map(|p| (p.line, p.col)),
+            key,
+        },
+    }
+}
+
+/// Whether `params` holds `path` itself (a value, or a mapping, empty or
+/// not).
+fn contains(params: &serde_json::Map<String, Json>, path: &[String]) -> bool {
+    let Some((last, above)) = path.split_last() else {
+        return false;
+    };
+    let mut here = params;
+    for part in above {
+        match here.get(part) {
+            Some(Json::Object(inner)) => here = inner,
+            _ => return false,
+        }
+    }
+    here.contains_key(last)
+}
+
+/// Whether the `--set` parameters hold `path` or something under it.
 fn holds(sets: &serde_json::Map<String, Json>, path: &[String]) -> bool {
     let mut here = sets;
     for (i, part) in path.iter().enumerate() {
-        let bare = part.split('[').next().unwrap_or(part);
-        match here.get(bare) {
+        match here.get(part) {
             Some(Json::Object(inner)) if i + 1 < path.len() => here = inner,
             Some(_) => return true,
             None => return false,
@@ -295,85 +342,12 @@ fn holds(sets: &serde_json::Map<String, Json>, path: &[String]) -> bool {
     true
 }
 
-/// Whether `--set KEY=VALUE` sets the parameter at `path`.
-fn set_names(set: &str, path: &[String]) -> bool {
+/// Whether `--set KEY=VALUE` sets the parameter at `prefix.path`: names
+/// it, a mapping above it, or a key under it.
+fn set_names(set: &str, prefix: &str, path: &[String]) -> bool {
     let key = set.split_once('=').map_or(set, |(k, _)| k);
-    let bare: Vec<&str> = path
-        .iter()
-        .map(|p| p.split('[').next().unwrap_or(p))
-        .collect();
-    // The set names the parameter or a mapping above it.
-    let full = format!("params.{}", bare.join("."));
-    full == key || full.starts_with(&format!("{key}."))
-}
-
-/// Where the last layer that reached a job set the parameter at `path`
-/// (a problem's path may end inside a list, `net_arch[1]`, or name a
-/// mapping whose keys the layers set one by one).
-fn origin(layers: &[crate::explain::Line], path: &[String]) -> Option<Pos> {
-    let bare: Vec<&str> = path
-        .iter()
-        .map(|p| p.split('[').next().unwrap_or(p))
-        .collect();
-    let bare = bare.join(".");
-    let under = format!("{bare}.");
-    layers
-        .iter()
-        .rev()
-        .find(|l| l.path == bare || l.path.starts_with(&under))
-        .and_then(|l| l.pos)
-}
-
-/// The place in the file where a `params` mapping holds `path`, and its
-/// key as the file spells it: the one at `at` (where the layer that
-/// reached the jobs sets it), else the first in reading order.
-fn locate(root: &Node, path: &[String], at: Option<Pos>) -> Option<(Pos, String)> {
-    let bare: Vec<String> = path
-        .iter()
-        .map(|p| p.split('[').next().unwrap_or(p).to_string())
-        .collect();
-    let mut hits = Vec::new();
-    search(root, &mut Vec::new(), &bare, &mut hits);
-    let hit = match hits.iter().position(|(pos, _)| Some(*pos) == at) {
-        Some(i) => hits.swap_remove(i),
-        None => hits
-            .into_iter()
-            .min_by_key(|(pos, _)| (pos.line, pos.col))?,
-    };
-    // The key as the problem names it, down to the list element.
-    let (pos, key) = hit;
-    let key = match key.strip_suffix(&bare.join(".")) {
-        Some(above) => format!("{above}{}", path.join(".")),
-        None => key,
-    };
-    Some((pos, key))
-}
-
-fn search(node: &Node, at: &mut Vec<String>, path: &[String], hits: &mut Vec<(Pos, String)>) {
-    match &node.value {
-        Value::Map(entries) => {
-            for (key, value) in entries {
-                at.push(key.name.clone());
-                if key.name == "params"
-                    && let Some(pos) = descend(value, path)
-                {
-                    hits.push((pos, format!("{}.{}", at.join("."), path.join("."))));
-                }
-                search(value, at, path, hits);
-                at.pop();
-            }
-        }
-        Value::Seq(items) => {
-            for (i, item) in items.iter().enumerate() {
-                let last = at.pop().unwrap_or_default();
-                at.push(format!("{last}[{i}]"));
-                search(item, at, path, hits);
-                at.pop();
-                at.push(last);
-            }
-        }
-        _ => {}
-    }
+    let full = format!("{prefix}.{}", path.join("."));
+    full == key || full.starts_with(&format!("{key}.")) || key.starts_with(&format!("{full}."))
 }
 
 /// The position of the key at `path` under `node`, if it is there.
