@@ -84,10 +84,13 @@ impl Layer<'_> {
     /// The key path as error messages spell it: `overrides[1].params`,
     /// `methods.a.params`.
     pub fn key(&self) -> String {
-        let listed = matches!(self.steps[0].as_str(), "stages" | "overrides");
-        let mut key = self.steps[0].clone();
-        for (i, s) in self.steps.iter().enumerate().skip(1) {
-            if i == 1 && listed {
+        let Some((first, rest)) = self.steps.split_first() else {
+            return String::new();
+        };
+        let listed = matches!(first.as_str(), "stages" | "overrides");
+        let mut key = first.clone();
+        for (i, s) in rest.iter().enumerate() {
+            if i == 0 && listed {
                 key.push_str(&format!("[{s}]"));
             } else {
                 key.push_str(&format!(".{s}"));
@@ -179,7 +182,11 @@ pub fn layers(exp: &Experiment, job: &Job) -> Vec<Line> {
             let above = |p: &String| path.starts_with(&format!("{p}."));
             // An empty mapping merges nothing into a mapping already there;
             // anywhere else it is a value like any other.
-            if is_empty_map(&value) && set.iter().any(|(p, ..)| p.starts_with(&under)) {
+            if is_empty_map(&value)
+                && set
+                    .iter()
+                    .any(|(p, v, ..)| p.starts_with(&under) || p == &path && is_empty_map(v))
+            {
                 continue;
             }
             // A value replaces whatever an earlier layer had at or under it.

@@ -4,6 +4,13 @@ use sweep::commands::{self, Error};
 
 fn main() {
     let cli = Cli::parse();
+    #[cfg(unix)]
+    if matches!(
+        cli.command,
+        Cmd::Plan(_) | Cmd::Status(_) | Cmd::Completions(_)
+    ) {
+        sweep::exec::signals::end_quietly_on_closed_stdout();
+    }
     let result: Result<i32, Error> = match cli.command {
         Cmd::Run(args) => commands::run(args),
         Cmd::Plan(args) => commands::plan(args),

@@ -431,34 +431,99 @@ fn a_bad_parameter_is_named_where_it_reached_its_jobs() {
     assert_eq!(err.matches("error:").count(), expected.len(), "{err}");
 }
 
-/// A `--set` outside `params` (into a method's own params) is named as
-/// the `--set`, not as the file's value it replaced or the file's layer.
+/// A parameter named `a.b` could not be told from `a: {b: …}` by `--set`,
+/// `--explain` or a message: refused where it is written.
 #[test]
-fn a_bad_parameter_from_a_set_into_a_layer_is_named_as_the_set() {
+fn a_parameter_name_with_a_dot_is_refused() {
+    rejects(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nparams: {x: {\"a.b\": 1}}\noverrides:\n  - when: {seed: 0}\n    params: {\"y[0]\": 2}\n{worker}\n",
+        &[
+            "exp.yaml:5:14: key `params.x.a.b`: the parameter name `a.b` holds `.` or `[`",
+            "exp.yaml:8:14: key `overrides[0].params.y[0]`: the parameter name `y[0]` holds",
+        ],
+    );
+}
+
+/// A bad value a `--set` wrote is named as that `--set`: into a method's
+/// own params (a key the file has or not), the last of two for one key,
+/// and not a later `--set` that merged beside it or one into the file's
+/// `params` layer, which every `--set params.…` comes after.
+#[test]
+fn a_bad_parameter_from_a_set_is_named_as_the_set_that_wrote_it() {
     let sb = Sandbox::new();
     sb.experiment(
-        "name: t\nparams: {sac: {total_steps: 3}}\nenvs: [reacher]\nmethods:\n  r4: {}\n",
+        "name: t\nparams: {sac: {total_steps: 3}}\nenvs: [reacher]\nmethods:\n  r4: {params: {sac: {gamma: 0.9}}}\n",
     );
-    for (set, key) in [
+    let cases: &[(&[&str], usize, &str)] = &[
         (
-            "methods.r4.params.sac.total_steps=x",
+            &["methods.r4.params.sac.total_steps=x"],
+            1,
             "methods.r4.params.sac.total_steps",
         ),
         (
-            "methods.r4.params.sac={totl_steps: 1}",
+            &["methods.r4.params.sac.gamma=x"],
+            1,
+            "methods.r4.params.sac.gamma",
+        ),
+        (
+            &["methods.r4.params.sac={totl_steps: 1}"],
+            1,
             "methods.r4.params.sac.totl_steps",
         ),
-        ("params.sac.total_steps.x=1", "params.sac.total_steps"),
-    ] {
-        let out = sb.run(&["plan", "exp.yaml", "--set", set]);
+        (
+            &[
+                "methods.r4.params.sac.gamma=x",
+                "methods.r4.params.sac.gamma=y",
+            ],
+            2,
+            "methods.r4.params.sac.gamma",
+        ),
+        (&["params.sac.total_steps.x=1"], 1, "params.sac.total_steps"),
+        (
+            &["params.sac.total_steps=x", "params.sac={gamma: 0.5}"],
+            1,
+            "params.sac.total_steps",
+        ),
+        (
+            &["params.sac.total_steps=x", "params={sac: {gamma: 0.1}}"],
+            1,
+            "params.sac.total_steps",
+        ),
+        (
+            &["params={sac: {totl_steps: 1}}", "params.sac={gamma: 0.5}"],
+            1,
+            "params.sac.totl_steps",
+        ),
+    ];
+    for (sets, which, key) in cases {
+        let mut args = vec!["plan", "exp.yaml"];
+        for set in sets.iter() {
+            args.extend(["--set", set]);
+        }
+        let out = sb.run(&args);
         let err = stderr(&out);
         assert_eq!(out.status.code(), Some(2), "{err}");
+        let set = sets[which - 1];
         assert!(
-            err.contains(&format!("error: --set #1 ({set}): key `{key}`: ")),
-            "{set}: {err}"
+            err.contains(&format!("error: --set #{which} ({set}): key `{key}`: ")),
+            "{sets:?}: {err}"
         );
-        assert!(!err.contains("exp.yaml"), "{set}: {err}");
+        assert!(!err.contains("exp.yaml"), "{sets:?}: {err}");
+        assert_eq!(err.matches("error:").count(), 1, "{sets:?}: {err}");
     }
+}
+
+/// An empty mapping merges nothing into a mapping (as the plan merges
+/// params), so a bad mapping under it is named where it was written.
+#[test]
+fn an_empty_mapping_does_not_take_the_blame() {
+    rejects(
+        "name: t\nenvs: [reacher]\nmethods:\n  r4:\n    params: {sac: {total_steps: {}}, bogus: {}}\nparams: {sac: {total_steps: {a: 1}}, bogus: {x: 1}}\n",
+        &[
+            "exp.yaml:6:16: key `params.sac.total_steps`: expected an integer, found a mapping",
+            "exp.yaml:6:38: key `params.bogus`: unknown parameter",
+        ],
+    );
 }
 
 #[test]

@@ -1344,3 +1344,36 @@ fn the_next_sweep_records_how_slurm_ended_a_detached_task() {
     assert_eq!(attempts[0]["reason"], "timeout");
     assert_eq!(status["state"], "succeeded");
 }
+
+/// `sweep plan | head`: a listing whose reader goes ends quietly (as a
+/// Unix tool, by SIGPIPE), not with a panic about printing to stdout.
+#[test]
+fn a_listing_whose_reader_goes_ends_quietly() {
+    use std::io::Read;
+    use std::os::unix::process::ExitStatusExt;
+    let sb = Sandbox::new();
+    // Enough jobs that the listing outgrows the pipe's buffer.
+    sb.experiment("name: t\nseeds: {count: 5000}\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    for args in [
+        &["plan", "exp.yaml", "--json"][..],
+        &["plan", "exp.yaml"][..],
+    ] {
+        let mut child = sb
+            .cmd(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut head = [0u8; 100];
+        child.stdout.take().unwrap().read_exact(&mut head).unwrap();
+        // The pipe's read end is dropped here.
+        let out = child.wait_with_output().unwrap();
+        let err = stderr(&out);
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert!(
+            out.status.success() || out.status.signal() == Some(13),
+            "{args:?}: {:?} {err}",
+            out.status
+        );
+    }
+}

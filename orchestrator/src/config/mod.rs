@@ -513,10 +513,30 @@ fn apply_set(root: &mut Node, set: &str, index: usize) -> Result<(), ConfigError
                 entries.len() - 1
             }
         };
+        // The key the set writes is the set's, even where the file had
+        // it: what it holds comes from the command line (line 0).
+        if i + 1 == parts.len() {
+            entries[idx].0.pos = pos;
+        }
         node = &mut entries[idx].1;
     }
     *node = value;
     Ok(())
+}
+
+/// The `--set params.…` among `sets`, each with its patch, in the order
+/// they merge (after every layer of the file): `(index from 1, set, patch)`.
+pub(crate) fn param_patches(sets: &[String]) -> Vec<(usize, &str, Params)> {
+    sets.iter()
+        .enumerate()
+        .filter_map(|(i, set)| {
+            let (key, value) = set.split_once('=')?;
+            key.starts_with("params.")
+                .then(|| param_set(key, value, set, i + 1).ok())
+                .flatten()
+                .map(|patch| (i + 1, set.as_str(), patch))
+        })
+        .collect()
 }
 
 /// Converts the tree to typed config, collecting errors instead of stopping
@@ -662,6 +682,7 @@ impl<'s> Reader<'s> {
     }
 
     fn params(&mut self, node: &Node, key: &str) -> Params {
+        self.param_names(node, key);
         match to_json(node) {
             Ok(Json::Object(map)) => map,
             Ok(Json::Null) => Params::new(),
@@ -672,6 +693,27 @@ impl<'s> Reader<'s> {
             Err((pos, message)) => {
                 self.err(pos, key, message, None);
                 Params::new()
+            }
+        }
+    }
+
+    /// A parameter's name may not hold `.` or `[`: they are how `--set`,
+    /// `--explain` and every message address a nested key or an element.
+    fn param_names(&mut self, node: &Node, key: &str) {
+        let Value::Map(entries) = &node.value else {
+            return;
+        };
+        for (k, v) in entries {
+            let at = format!("{key}.{}", k.name);
+            if k.name.contains(['.', '[']) {
+                self.err(
+                    k.pos,
+                    &at,
+                    format!("the parameter name `{}` holds `.` or `[`, which address nested keys and list elements", k.name),
+                    None,
+                );
+            } else {
+                self.param_names(v, &at);
             }
         }
     }

@@ -17,7 +17,7 @@ use serde::Deserialize;
 use serde_json::Value as Json;
 
 use super::yaml::{Node, Pos, Value};
-use super::{ConfigError, ConfigErrors, Experiment, did_you_mean};
+use super::{ConfigError, ConfigErrors, Experiment, Params, did_you_mean};
 use crate::plan::Job;
 
 /// One parameter of a job kind.
@@ -204,6 +204,7 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
     // Jobs that differ only in seed or env share their params: check once.
     let mut checked: std::collections::HashMap<(String, String), Vec<Problem>> =
         std::collections::HashMap::new();
+    let patches = super::param_patches(&exp.sets);
     for job in jobs {
         let kind = kind_of(&job.stage, job.worker_method.as_deref());
         let Some(fields) = schemas.get(&kind) else {
@@ -214,7 +215,7 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
             .entry(fingerprint)
             .or_insert_with(|| check(&job.params, fields));
         for p in problems.iter() {
-            let place = place(exp, job, &p.path);
+            let place = place(exp, job, &patches, &p.path);
             found
                 .entry((kind.clone(), p.path.clone(), p.message.clone(), place))
                 .or_insert_with(|| (p.hint.clone(), Vec::new()))
@@ -262,49 +263,75 @@ struct Place {
     key: String,
 }
 
-/// The place the parameter at `path` of `job` was last set: a `--set
-/// params.…` (applied after every layer), else the last layer of the file
-/// that holds it, at its key there — or the `--set` outside `params` that
-/// put it into that layer.
-fn place(exp: &Experiment, job: &Job, path: &[String]) -> Place {
+/// The place the parameter at `path` of `job` was last written, merging
+/// as `plan::make_job` does: the file's layers, then each `--set params.…`
+/// in turn (`patches`). A layer's line at line 0 is the `--set` outside
+/// `params` that wrote it into that layer.
+fn place(exp: &Experiment, job: &Job, patches: &[(usize, &str, Params)], path: &[String]) -> Place {
     let bare: Vec<String> = path
         .iter()
         .map(|p| p.split('[').next().unwrap_or(p).to_string())
         .collect();
     let full = path.join(".");
     let file = exp.path.display().to_string();
-    let from_set = |prefix: &str| {
-        exp.sets
-            .iter()
-            .enumerate()
-            .rev()
-            .find(|(_, s)| set_names(s, prefix, &bare))
-            .map(|(i, set)| format!("--set #{} ({set})", i + 1))
-    };
-    if holds(&exp.param_sets, &bare) {
-        return Place {
-            source: from_set("params").unwrap_or(file),
-            at: None,
-            key: format!("params.{full}"),
-        };
-    }
     let stack = crate::explain::stack(exp, job);
-    let Some(layer) = stack.iter().rev().find(|l| contains(l.params, &bare)) else {
-        return Place {
-            source: file,
-            at: None,
-            key: format!("params.{full}"),
+    let layers = stack.iter().map(|l| (Writer::Layer(l), l.params)).chain(
+        patches
+            .iter()
+            .map(|(i, set, patch)| (Writer::Set(*i, set), patch)),
+    );
+    let (mut last, mut is_map) = (None, None);
+    for (writer, params) in layers {
+        match effect(params, &bare) {
+            Effect::Untouched => {}
+            Effect::Removed => (last, is_map) = (None, None),
+            Effect::Wrote(value) => {
+                // An empty mapping merges nothing into a mapping.
+                let empty = value.as_object().is_some_and(|m| m.is_empty());
+                if !(empty && is_map == Some(true)) {
+                    last = Some(writer);
+                }
+                is_map = Some(value.is_object());
+            }
+        }
+    }
+    let set_place = |i: usize, set: &str, key: String| Place {
+        source: format!("--set #{i} ({set})"),
+        at: None,
+        key,
+    };
+    let Some(Writer::Layer(layer)) = last else {
+        return match last {
+            Some(Writer::Set(i, set)) => set_place(i, set, format!("params.{full}")),
+            _ => Place {
+                source: file,
+                at: None,
+                key: format!("params.{full}"),
+            },
         };
     };
     let key = format!("{}.{full}", layer.key());
     let pos = crate::explain::node_at(&exp.tree, &layer.steps).and_then(|n| descend(n, &bare));
     match pos {
-        // A `--set` outside `params` wrote it into the layer.
-        Some(Pos { line: 0, .. }) => Place {
-            source: from_set(&layer.steps.join(".")).unwrap_or(file),
-            at: None,
-            key,
-        },
+        // A `--set` outside `params` wrote it into the layer: the last one
+        // naming it, a mapping above it or a key under it (each replaces).
+        Some(Pos { line: 0, .. }) => {
+            let prefix = layer.steps.join(".");
+            let set = exp
+                .sets
+                .iter()
+                .enumerate()
+                .rev()
+                .find(|(_, s)| !s.starts_with("params.") && set_names(s, &prefix, &bare));
+            match set {
+                Some((i, set)) => set_place(i + 1, set, key),
+                None => Place {
+                    source: file,
+                    at: None,
+                    key,
+                },
+            }
+        }
         pos => Place {
             source: file,
             at: pos.map(|p| (p.line, p.col)),
@@ -313,36 +340,36 @@ fn place(exp: &Experiment, job: &Job, path: &[String]) -> Place {
     }
 }
 
-/// Whether `params` holds `path` itself (a value, or a mapping, empty or
-/// not).
-fn contains(params: &serde_json::Map<String, Json>, path: &[String]) -> bool {
+/// Who wrote a parameter: a layer of the file, or a `--set params.…`.
+enum Writer<'a, 'e> {
+    Layer(&'a crate::explain::Layer<'e>),
+    Set(usize, &'a str),
+}
+
+/// What merging one layer's params does to the value at `path`.
+enum Effect<'a> {
+    Untouched,
+    /// A value replaces a mapping above `path`.
+    Removed,
+    Wrote(&'a Json),
+}
+
+fn effect<'a>(params: &'a serde_json::Map<String, Json>, path: &[String]) -> Effect<'a> {
     let Some((last, above)) = path.split_last() else {
-        return false;
+        return Effect::Untouched;
     };
     let mut here = params;
     for part in above {
         match here.get(part) {
+            None => return Effect::Untouched,
             Some(Json::Object(inner)) => here = inner,
-            _ => return false,
+            Some(_) => return Effect::Removed,
         }
     }
-    here.contains_key(last)
+    here.get(last).map_or(Effect::Untouched, Effect::Wrote)
 }
 
-/// Whether the `--set` parameters hold `path` or something under it.
-fn holds(sets: &serde_json::Map<String, Json>, path: &[String]) -> bool {
-    let mut here = sets;
-    for (i, part) in path.iter().enumerate() {
-        match here.get(part) {
-            Some(Json::Object(inner)) if i + 1 < path.len() => here = inner,
-            Some(_) => return true,
-            None => return false,
-        }
-    }
-    true
-}
-
-/// Whether `--set KEY=VALUE` sets the parameter at `prefix.path`: names
+/// Whether `--set KEY=VALUE` writes the parameter at `prefix.path`: names
 /// it, a mapping above it, or a key under it.
 fn set_names(set: &str, prefix: &str, path: &[String]) -> bool {
     let key = set.split_once('=').map_or(set, |(k, _)| k);

@@ -21,6 +21,19 @@ use super::{Cancel, RunEvent, process};
 /// last statuses before the deadline ends it.
 pub const DEADLINE_MARGIN: Duration = Duration::from_secs(5);
 
+/// For the commands that only print (`plan`, `status`, `completions`):
+/// end quietly when the reader of stdout goes, as `sweep plan | head`
+/// expects of a Unix tool. Rust's runtime ignores SIGPIPE, so a write to
+/// the closed pipe would panic ("failed printing to stdout"). Not for
+/// `run` or `audit`, which stop their workers before they end; the
+/// workers get SIGPIPE's default either way (see `vfork`).
+#[cfg(unix)]
+pub fn end_quietly_on_closed_stdout() {
+    use nix::sys::signal::{SigHandler, Signal, signal};
+    // SAFETY: set once at startup, before any thread or handler exists.
+    let _ = unsafe { signal(Signal::SIGPIPE, SigHandler::SigDfl) };
+}
+
 pub struct Options {
     /// The workers' grace period between SIGTERM and SIGKILL.
     pub grace: Duration,
