@@ -75,12 +75,27 @@ fn a_variant_must_use_a_method_the_workers_implement() {
 #[test]
 fn wrong_types() {
     rejects(
-        "name: t\nseeds: five\nenvs: [a]\nmethods: [m]\nresources: {threads: two, time_limit: soon}\n{worker}\n",
+        "name: t\nseeds: five\nenvs: [a]\nmethods: [m]\nresources: {threads: two, time_limit: soon}\nretry: {backoff: later}\n{worker}\n",
         &[
             "exp.yaml:2:8: key `seeds`: expected a list of seeds",
             "key `resources.threads`: expected a non-negative integer, found a string",
             "key `resources.time_limit`: cannot read `soon` as a duration",
+            "key `retry.backoff`: cannot read `later` as a duration",
         ],
+    );
+}
+
+/// Both durations of a file say what one looks like.
+#[test]
+fn a_bad_duration_gets_an_example() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nenvs: [a]\nmethods: [m]\nresources: {time_limit: soon}\nretry: {backoff: later}\n{worker}\n");
+    let err = stderr(&sb.run(&["plan", "exp.yaml"]));
+    assert_eq!(
+        err.matches("hint: for example 90s, 30m, 2h or 1h30m")
+            .count(),
+        2,
+        "{err}"
     );
 }
 

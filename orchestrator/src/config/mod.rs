@@ -982,12 +982,7 @@ impl<'s> Reader<'s> {
                 },
                 "time_limit" => match parse_duration(v) {
                     Ok(d) => r.time_limit = Some(d),
-                    Err(m) => self.err(
-                        v.pos,
-                        &path,
-                        m,
-                        Some("for example 90s, 30m, 2h or 1h30m".into()),
-                    ),
+                    Err(m) => self.err(v.pos, &path, m, Some(DURATION_HINT.into())),
                 },
                 _ => {}
             }
@@ -1008,7 +1003,7 @@ impl<'s> Reader<'s> {
                 }
                 "backoff" => match parse_duration(v) {
                     Ok(d) => policy.backoff = d,
-                    Err(m) => self.err(v.pos, &path, m, None),
+                    Err(m) => self.err(v.pos, &path, m, Some(DURATION_HINT.into())),
                 },
                 _ => {}
             }
@@ -1669,6 +1664,8 @@ fn parse_memory_mb(node: &Node) -> Result<u64, String> {
         )),
     }
 }
+
+const DURATION_HINT: &str = "for example 90s, 30m, 2h or 1h30m";
 
 /// Durations: plain seconds, or humantime strings such as `30m` or `1h30m`.
 pub fn parse_duration(node: &Node) -> Result<Duration, String> {
