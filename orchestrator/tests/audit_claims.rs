@@ -103,3 +103,31 @@ fn a_typo_in_a_claims_key_is_an_error_with_a_suggestion() {
     );
     assert!(err.contains("comparisons[0].decimals.dof"), "{err}");
 }
+
+/// A number no printed statistic can be (a negative SD, a p above 1, df
+/// of 0 or less, a bound `< 0`) is bad input at its key, not a row found
+/// "inconsistent"; a missing `decimals` is one error, not one per number.
+#[test]
+fn an_impossible_statistic_is_bad_input() {
+    let sb = Sandbox::new();
+    let file = sb.path().join("claims.yaml");
+    std::fs::write(
+        &file,
+        "comparisons:\n  - a: {mean: 1, sd: -1, n: 5}\n    b: {mean: 2, sd: 1, n: 5}\n    t: 1\n    df: 0\n    p: 1.5\n    decimals: {mean: 0, sd: 0, t: 0, df: 0, p: 1}\n  - a: {mean: 1, sd: 1, n: 5}\n    b: {mean: 2, sd: 1, n: 5}\n    p: \"< 0\"\n  - a: {mean: 1, sd: 1, n: 5}\n    b: {mean: 2, sd: 1, n: 5}\n    t: 2\n",
+    )
+    .unwrap();
+    let out = sb.run(&["audit", "claims", file.to_str().unwrap()]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    for expected in [
+        "claims.yaml:2:22: key `comparisons[0].a.sd`: -1 is not a standard deviation",
+        "claims.yaml:5:9: key `comparisons[0].df`: 0 is not degrees of freedom",
+        "claims.yaml:6:8: key `comparisons[0].p`: 1.5 is not a p-value",
+        "claims.yaml:10:8: key `comparisons[1].p`: `< 0`: give a number",
+    ] {
+        assert!(err.contains(expected), "expected {expected:?} in:\n{err}");
+    }
+    // Rows 2 and 3 lack `decimals`: once each.
+    assert_eq!(err.matches("missing `decimals`").count(), 2, "{err}");
+    assert!(!err.contains("inconsistent"), "{err}");
+}

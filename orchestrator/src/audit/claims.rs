@@ -64,13 +64,39 @@ struct Reader<'a> {
 
 impl Reader<'_> {
     fn error(&mut self, node: &Node, key: &str, message: String) {
-        self.errors.push(ConfigError {
+        let e = ConfigError {
             source: self.source.to_string(),
             pos: Some(node.pos),
             key: key.to_string(),
             message,
             hint: None,
-        });
+        };
+        // Both groups read the row's `decimals`: a problem there is one.
+        if !self.errors.contains(&e) {
+            self.errors.push(e);
+        }
+    }
+
+    /// A number read, then held to the range such a number can have.
+    fn number_in(
+        &mut self,
+        parent: &Node,
+        key: &str,
+        path: &str,
+        ok: impl Fn(f64) -> bool,
+        range: &str,
+    ) -> Option<f64> {
+        let value = self.number(parent, key, path)?;
+        if ok(value) {
+            return Some(value);
+        }
+        let node = parent.get(key).expect("read above");
+        self.error(
+            node,
+            &format!("{path}.{key}"),
+            format!("{value} is not {range}"),
+        );
+        None
     }
 
     /// A typo'd key is an error, not a silently dropped number.
@@ -144,8 +170,14 @@ impl Reader<'_> {
         let node = self.required(row, key, path)?;
         let here = format!("{path}.{key}");
         self.only(node, &["label", "mean", "sd", "n"], &here);
-        let mean = self.number(node, "mean", &here);
-        let sd = self.number(node, "sd", &here);
+        let mean = self.number_in(node, "mean", &here, f64::is_finite, "a finite number");
+        let sd = self.number_in(
+            node,
+            "sd",
+            &here,
+            |v| v.is_finite() && v >= 0.0,
+            "a standard deviation (≥ 0)",
+        );
         let n = match self.required(node, "n", &here) {
             Some(Node {
                 value: Value::Int(n),
@@ -189,7 +221,23 @@ impl Reader<'_> {
         if row.get(key).is_none() {
             return Some(None);
         }
-        let value = self.number(row, key, path)?;
+        let value = match key {
+            "p" => self.number_in(
+                row,
+                key,
+                path,
+                |v| (0.0..=1.0).contains(&v),
+                "a p-value (0 to 1)",
+            ),
+            "df" => self.number_in(
+                row,
+                key,
+                path,
+                |v| v.is_finite() && v > 0.0,
+                "degrees of freedom (> 0)",
+            ),
+            _ => self.number_in(row, key, path, f64::is_finite, "a finite number"),
+        }?;
         Some(Some(Printed {
             value,
             decimals: self.decimals(row, key, path)?,
@@ -206,12 +254,12 @@ impl Reader<'_> {
                 .strip_prefix('<')
                 .and_then(|b| b.trim().parse::<f64>().ok());
             return match bound {
-                Some(b) => Some(Some(PrintedP::Below(b))),
-                None => {
+                Some(b) if b > 0.0 && b <= 1.0 => Some(Some(PrintedP::Below(b))),
+                _ => {
                     self.error(
                         node,
                         &format!("{path}.p"),
-                        format!("`{s}`: give a number, or \"< BOUND\""),
+                        format!("`{s}`: give a number, or \"< BOUND\" with a bound above 0 and at most 1"),
                     );
                     None
                 }
