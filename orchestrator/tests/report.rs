@@ -504,3 +504,33 @@ methods:
         stderr(&out)
     );
 }
+
+/// `--last` larger than the runs: the table says "mean of last K
+/// episodes", so the report notes that each final return is the mean of
+/// all the run has (the default 100 against online runs of 30 episodes).
+#[test]
+fn a_last_longer_than_the_runs_is_noted() {
+    let sb = store_with("");
+    let store = sb.store();
+    let notes = |last: &str| {
+        let out = sb.run(&["report", store.to_str().unwrap(), "--last", last, "--quiet"]);
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+        let summary: Value =
+            serde_json::from_slice(&std::fs::read(store.join("report/summary.json")).unwrap())
+                .unwrap();
+        summary["envs"][0]["notes"].clone()
+    };
+    assert_eq!(
+        notes("9"),
+        serde_json::json!([
+            "runs have 4 episodes, fewer than --last 9: each final return is the mean of all 4"
+        ])
+    );
+    let md = std::fs::read_to_string(store.join("report/report.md")).unwrap();
+    assert!(
+        md.contains("> runs have 4 episodes, fewer than --last 9"),
+        "{md}"
+    );
+    // As many as the runs have: nothing to note.
+    assert_eq!(notes("4"), serde_json::json!([]));
+}

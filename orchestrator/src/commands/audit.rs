@@ -213,9 +213,13 @@ fn compare(
     out: &mut Vec<String>,
 ) {
     use serde_json::Value;
-    // Whether a sweep ran then, and the version of the sweep recomputing:
+    // Whether a sweep ran then, the version of the sweep recomputing, and
+    // the notes it words beside the tables (a later sweep may say more):
     // not numbers of the report.
-    let skipped = |k: &str| at.is_empty() && ["sweep_active", "report_version"].contains(&k);
+    let skipped = |k: &str| {
+        at.is_empty() && ["sweep_active", "report_version"].contains(&k)
+            || k == "notes" && at.starts_with(".envs[")
+    };
     match (a, b) {
         (Value::Object(x), Value::Object(y)) => {
             for (k, va) in x {

@@ -402,6 +402,24 @@ fn analyze_env(env: &str, runs: &[&Run], opts: &Options) -> EnvReport {
             "episode"
         }
     };
+    // `--last` is a request; a run shorter than it gives its whole curve,
+    // which the table's "mean of last K episodes" would not say.
+    if let Some(&shortest) = lengths.iter().min()
+        && shortest < opts.last
+    {
+        let longest = *lengths.iter().max().expect("not empty");
+        notes.push(if shortest == longest {
+            format!(
+                "runs have {shortest} episodes, fewer than --last {}: each final return is the mean of all {shortest}",
+                opts.last
+            )
+        } else {
+            format!(
+                "runs have {shortest}–{longest} episodes: a run with fewer than --last {} gives the mean of all its episodes as its final return",
+                opts.last
+            )
+        });
+    }
     if axis == "episode" && !same_length {
         notes.push(format!(
             "runs have {}–{} episodes: AUC on the episode axis compares unequal lengths",
