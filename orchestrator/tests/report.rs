@@ -321,6 +321,8 @@ fn bad_options_are_clear_errors_and_write_nothing() {
             vec!["--metric", "mean"],
             "--metric `mean` is not one of: final, auc, both",
         ),
+        (vec!["--smooth", "0"], "--smooth 0: a moving average needs"),
+        (vec!["--bootstrap", "0"], "--bootstrap 0: an interval needs"),
     ] {
         let (out, _) = report(&sb, &args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");

@@ -28,6 +28,17 @@ pub fn report(args: ReportArgs) -> Result<i32, Error> {
     if args.last == 0 {
         return Err(Error::Usage("--last 0: need at least one episode".into()));
     }
+    if args.smooth == 0 {
+        return Err(Error::Usage(
+            "--smooth 0: a moving average needs at least one episode (1 draws the raw curves)"
+                .into(),
+        ));
+    }
+    if args.bootstrap == 0 {
+        return Err(Error::Usage(
+            "--bootstrap 0: an interval needs resamples (the default is 10000)".into(),
+        ));
+    }
     let formats = parse_formats(&args.format)?;
     let loaded = load::load(&store, args.stage.as_deref()).map_err(|e| match e {
         load::LoadError::Store(s) => Error::Store(s),
