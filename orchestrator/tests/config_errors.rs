@@ -649,6 +649,40 @@ fn exclude_drops_exactly_the_jobs_it_matches() {
     assert!(jobs.iter().any(|j| j.starts_with("train.reacher.p3.s1-")));
 }
 
+/// Each `--only` value is known, but together they select nothing (the
+/// collect stage has no method): an error, not an empty sweep and a store.
+#[test]
+fn an_only_that_selects_nothing_is_an_error() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\n{worker}\n");
+    for cmd in ["run", "plan"] {
+        let out = sb.run(&[
+            cmd,
+            "exp.yaml",
+            "--store",
+            "store",
+            "--only",
+            "method=m",
+            "--only",
+            "stage=collect",
+        ]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{cmd}: {err}");
+        assert!(
+            err.contains(
+                "error: --only: key `method=m stage=collect`: no job matches all of these"
+            ),
+            "{cmd}: {err}"
+        );
+        assert!(!sb.store().exists(), "{cmd} wrote the store");
+    }
+    // Either alone selects jobs (method=m brings the collect job it needs).
+    for only in ["method=m", "stage=collect"] {
+        let out = sb.run(&["plan", "exp.yaml", "--store", "store", "--only", only]);
+        assert_eq!(out.status.code(), Some(0), "{only}: {}", stderr(&out));
+    }
+}
+
 /// A store that is not one says why: missing, a file (most often the
 /// experiment file given where its store belongs), a directory sweep did
 /// not make, or one whose plan.json is gone. `report` and `audit` exit 2

@@ -98,6 +98,17 @@ pub(crate) fn load(args: &ExperimentArgs) -> Result<Loaded, Error> {
     })?;
     let only = parse_only(&args.only, &exp)?;
     let plan = Plan::expand(&exp);
+    // Each value is known, yet together they may match nothing: say so
+    // rather than run (and write a store for) an empty selection.
+    if !args.only.is_empty() && plan.select(&only).is_empty() {
+        return Err(Error::Config(ConfigErrors(vec![ConfigError {
+            source: "--only".into(),
+            pos: None,
+            key: args.only.join(" "),
+            message: "no job matches all of these".into(),
+            hint: Some("the axes narrow each other, and a stage not over an axis (e.g. one over env only) has no job with a value of it; its jobs come in as what matching jobs need".into()),
+        }])));
+    }
     // Every job's resolved params against its worker's schema, before
     // anything runs (custom worker commands bring no schema).
     if exp.worker == config::Worker::Default
