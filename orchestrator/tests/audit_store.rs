@@ -349,10 +349,19 @@ fn a_report_number_that_is_not_what_the_runs_give_fails_recompute() {
     assert_eq!(code, Some(0), "{checks:#}");
     assert!(evidence(check(&checks, "recompute")).contains("recomputed to 1e-12"));
 
-    // A mean nudged in its 10th digit.
+    // The notes beside the tables are prose a later sweep may word or add
+    // to (the one on runs shorter than --last, here the default 100
+    // against 5 episodes, came later): not numbers, so not compared.
     let path = store.join("report/summary.json");
     let text = std::fs::read_to_string(&path).unwrap();
     let mut v: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["envs"][0]["notes"].as_array().unwrap().len(), 1, "{v:#}");
+    v["envs"][0]["notes"] = Value::Array(Vec::new());
+    std::fs::write(&path, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+    let (code, checks) = audit(&sb);
+    assert_eq!(code, Some(0), "{checks:#}");
+
+    // A mean nudged in its 10th digit.
     let mean = &mut v["envs"][0]["methods"][0]["final_return"]["mean"];
     let nudged = mean.as_f64().unwrap() * (1.0 + 1e-10);
     *mean = Value::from(nudged);
@@ -365,30 +374,6 @@ fn a_report_number_that_is_not_what_the_runs_give_fails_recompute() {
         evidence(c).contains(".envs[0].methods[0].final_return.mean: reported"),
         "{c:#}"
     );
-}
-
-/// The notes beside the tables are prose a later sweep may word or add
-/// to (the one on runs shorter than `--last` came later): not numbers, so
-/// not compared; a report from before them still recomputes.
-#[test]
-fn a_report_with_other_notes_still_recomputes() {
-    let sb = Sandbox::new();
-    sb.experiment(
-        "name: t\nseeds: [0, 1, 2]\nenvs: [a]\nmethods: [r4, env_reward]\nparams: {episodes: 5}\n{worker}\n",
-    );
-    assert_eq!(sb.sweep_run(&[]).status.code(), Some(0));
-    let store = sb.store();
-    // The default --last 100 against runs of 5 episodes: a note.
-    let out = sb.run(&["report", store.to_str().unwrap(), "--quiet", "--no-figures"]);
-    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    let path = store.join("report/summary.json");
-    let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    assert_eq!(v["envs"][0]["notes"].as_array().unwrap().len(), 1, "{v:#}");
-    v["envs"][0]["notes"] = Value::Array(Vec::new());
-    std::fs::write(&path, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
-    let (code, checks) = audit(&sb);
-    assert_eq!(code, Some(0), "{checks:#}");
-    assert!(evidence(check(&checks, "recompute")).contains("recomputed to 1e-12"));
 }
 
 /// A report made with `--equivalence` is recomputed with it: the option

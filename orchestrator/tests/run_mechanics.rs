@@ -1183,25 +1183,7 @@ fn a_descendant_that_left_the_process_group_dies_with_its_job() {
 fn explain_shows_what_the_protocol_picks_and_what_beats_it() {
     let sb = Sandbox::new();
     sb.experiment("name: t\nenvs: [walker_walk]\nmethods: [r4_online]\nparams: {protocol: reference, train: {batch: 32}}\n");
-    let out = sb.run(&[
-        "plan",
-        "exp.yaml",
-        "--store",
-        "store",
-        "--explain",
-        "--json",
-    ]);
-    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    let jobs: Value = serde_json::from_slice(&out.stdout).unwrap();
-    let line = |path: &str| {
-        jobs[0]["params"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|l| l["path"] == path)
-            .cloned()
-            .unwrap_or_else(|| panic!("no {path}"))
-    };
+    let line = explained(&sb, &[]);
     assert_eq!(line("selection.stratum")["value"], "bottom");
     assert_eq!(line("selection.stratum")["layer"], "protocol `reference`");
     assert_eq!(line("train.batch")["value"], 32);
@@ -1216,27 +1198,7 @@ fn explain_shows_what_the_protocol_picks_and_what_beats_it() {
 fn explain_names_a_set_into_a_layer_and_an_emptied_value() {
     let sb = Sandbox::new();
     sb.experiment("name: t\nenvs: [walker_walk]\nmethods:\n  r4_online: {params: {sac: {learning_rate: 0.1}}}\nparams: {train: {batch: 32}}\noverrides:\n  - when: {method: r4_online}\n    params: {train: {}, selection: {}}\n");
-    let out = sb.run(&[
-        "plan",
-        "exp.yaml",
-        "--store",
-        "store",
-        "--explain",
-        "--json",
-        "--set",
-        "methods.r4_online.params.sac.tau=0.01",
-    ]);
-    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    let jobs: Value = serde_json::from_slice(&out.stdout).unwrap();
-    let line = |path: &str| {
-        jobs[0]["params"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|l| l["path"] == path)
-            .cloned()
-            .unwrap_or_else(|| panic!("no {path}"))
-    };
+    let line = explained(&sb, &["--set", "methods.r4_online.params.sac.tau=0.01"]);
     assert_eq!(line("sac.tau")["value"], 0.01);
     assert_eq!(line("sac.tau")["layer"], "--set");
     assert_eq!(line("sac.tau")["line"], Value::Null);
@@ -1246,6 +1208,32 @@ fn explain_names_a_set_into_a_layer_and_an_emptied_value() {
     assert_eq!(line("selection")["value"], serde_json::json!({}));
     assert_eq!(line("selection")["layer"], "overrides[0]");
     assert_eq!(line("selection.stratum")["layer"], "worker default");
+}
+
+/// `sweep plan --explain --json` of the sandbox's one job: its line of a
+/// parameter path.
+fn explained(sb: &Sandbox, extra: &[&str]) -> impl Fn(&str) -> Value {
+    let mut args = vec![
+        "plan",
+        "exp.yaml",
+        "--store",
+        "store",
+        "--explain",
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let out = sb.run(&args);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let jobs: Value = serde_json::from_slice(&out.stdout).unwrap();
+    move |path: &str| {
+        jobs[0]["params"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|l| l["path"] == path)
+            .cloned()
+            .unwrap_or_else(|| panic!("no {path}"))
+    }
 }
 
 /// A flag that cannot apply is bad input: refused before the store exists.
