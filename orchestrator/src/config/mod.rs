@@ -85,6 +85,9 @@ pub struct Experiment {
     /// The `--set params.…` among them: applied to every job's resolved
     /// params after all of the file's layers, so they win over each.
     pub param_sets: Params,
+    /// Those sets one by one, `(index from 1, patch)`, merged in this order
+    /// into `param_sets`: which of them wrote a parameter.
+    pub param_patches: Vec<(usize, Params)>,
     pub seeds: Vec<u64>,
     pub envs: Vec<Entry>,
     pub methods: Vec<Entry>,
@@ -373,12 +376,16 @@ pub fn load(
     })?;
     let mut reader = Reader::new(&source);
     let mut param_sets = Params::new();
+    let mut param_patches = Vec::new();
     for (i, set) in sets.iter().enumerate() {
         let result = match set.split_once('=') {
             // A parameter wins over every layer of the file (docs/guide.md:
             // params < stage < env < method < overrides < --set).
             Some((key, value)) if key.starts_with("params.") => param_set(key, value, set, i + 1)
-                .map(|patch| crate::plan::merge(&mut param_sets, &patch)),
+                .map(|patch| {
+                    crate::plan::merge(&mut param_sets, &patch);
+                    param_patches.push((i + 1, patch));
+                }),
             _ => apply_set(&mut root, set, i + 1),
         };
         if let Err(e) = result {
@@ -387,6 +394,7 @@ pub fn load(
     }
     let experiment = reader.experiment(&root, path, text, sets).map(|mut e| {
         e.param_sets = param_sets;
+        e.param_patches = param_patches;
         e
     });
     // A `worker` key that did not parse (e.g. an empty command) is its own
@@ -522,21 +530,6 @@ fn apply_set(root: &mut Node, set: &str, index: usize) -> Result<(), ConfigError
     }
     *node = value;
     Ok(())
-}
-
-/// The `--set params.…` among `sets`, each with its patch, in the order
-/// they merge (after every layer of the file): `(index from 1, set, patch)`.
-pub(crate) fn param_patches(sets: &[String]) -> Vec<(usize, &str, Params)> {
-    sets.iter()
-        .enumerate()
-        .filter_map(|(i, set)| {
-            let (key, value) = set.split_once('=')?;
-            key.starts_with("params.")
-                .then(|| param_set(key, value, set, i + 1).ok())
-                .flatten()
-                .map(|patch| (i + 1, set.as_str(), patch))
-        })
-        .collect()
 }
 
 /// Converts the tree to typed config, collecting errors instead of stopping
@@ -792,6 +785,7 @@ impl<'s> Reader<'s> {
             tree: root.clone(),
             sets: sets.to_vec(),
             param_sets: Params::new(),
+            param_patches: Vec::new(),
             seeds,
             envs,
             methods,

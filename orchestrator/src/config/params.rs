@@ -17,7 +17,7 @@ use serde::Deserialize;
 use serde_json::Value as Json;
 
 use super::yaml::{Node, Pos, Value};
-use super::{ConfigError, ConfigErrors, Experiment, Params, did_you_mean};
+use super::{ConfigError, ConfigErrors, Experiment, did_you_mean};
 use crate::plan::Job;
 
 /// One parameter of a job kind.
@@ -204,7 +204,6 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
     // Jobs that differ only in seed or env share their params: check once.
     let mut checked: std::collections::HashMap<(String, String), Vec<Problem>> =
         std::collections::HashMap::new();
-    let patches = super::param_patches(&exp.sets);
     for job in jobs {
         let kind = kind_of(&job.stage, job.worker_method.as_deref());
         let Some(fields) = schemas.get(&kind) else {
@@ -215,7 +214,7 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
             .entry(fingerprint)
             .or_insert_with(|| check(&job.params, fields));
         for p in problems.iter() {
-            let place = place(exp, job, &patches, &p.path);
+            let place = place(exp, job, &p.path);
             found
                 .entry((kind.clone(), p.path.clone(), p.message.clone(), place))
                 .or_insert_with(|| (p.hint.clone(), Vec::new()))
@@ -264,49 +263,41 @@ struct Place {
 }
 
 /// The place the parameter at `path` of `job` was last written, merging
-/// as `plan::make_job` does: the file's layers, then each `--set params.…`
-/// in turn (`patches`). A layer's line at line 0 is the `--set` outside
-/// `params` that wrote it into that layer.
-fn place(exp: &Experiment, job: &Job, patches: &[(usize, &str, Params)], path: &[String]) -> Place {
+/// as `plan::make_job` does: the file's layers, then the `--set params.…`
+/// merged together (and within them, the one that wrote it). A layer's
+/// line at line 0 is the `--set` outside `params` that wrote it there.
+fn place(exp: &Experiment, job: &Job, path: &[String]) -> Place {
     let bare: Vec<String> = path
         .iter()
         .map(|p| p.split('[').next().unwrap_or(p).to_string())
         .collect();
     let full = path.join(".");
     let file = exp.path.display().to_string();
-    let stack = crate::explain::stack(exp, job);
-    let layers = stack.iter().map(|l| (Writer::Layer(l), l.params)).chain(
-        patches
-            .iter()
-            .map(|(i, set, patch)| (Writer::Set(*i, set), patch)),
-    );
-    let (mut last, mut is_map) = (None, None);
-    for (writer, params) in layers {
-        match effect(params, &bare) {
-            Effect::Untouched => {}
-            Effect::Removed => (last, is_map) = (None, None),
-            Effect::Wrote(value) => {
-                // An empty mapping merges nothing into a mapping.
-                let empty = value.as_object().is_some_and(|m| m.is_empty());
-                if !(empty && is_map == Some(true)) {
-                    last = Some(writer);
-                }
-                is_map = Some(value.is_object());
-            }
-        }
-    }
-    let set_place = |i: usize, set: &str, key: String| Place {
-        source: format!("--set #{i} ({set})"),
+    let set_place = |i: usize, key: String| Place {
+        source: format!("--set #{i} ({})", exp.sets[i - 1]),
         at: None,
         key,
     };
-    let Some(Writer::Layer(layer)) = last else {
-        return match last {
-            Some(Writer::Set(i, set)) => set_place(i, set, format!("params.{full}")),
-            _ => Place {
-                source: file,
+    let stack = crate::explain::stack(exp, job);
+    let layers = stack.iter().map(|l| (Some(l), l.params));
+    let sets = std::iter::once((None, &exp.param_sets));
+    let Some(writer) = last_writer(layers.chain(sets), &bare) else {
+        return Place {
+            source: file,
+            at: None,
+            key: format!("params.{full}"),
+        };
+    };
+    let Some(layer) = writer else {
+        // The `--set params.…` merge into one another as into this layer.
+        let patches = exp.param_patches.iter().map(|(i, p)| (*i, p));
+        let key = format!("params.{full}");
+        return match last_writer(patches, &bare) {
+            Some(i) => set_place(i, key),
+            None => Place {
+                source: "--set".into(),
                 at: None,
-                key: format!("params.{full}"),
+                key,
             },
         };
     };
@@ -324,7 +315,7 @@ fn place(exp: &Experiment, job: &Job, patches: &[(usize, &str, Params)], path: &
                 .rev()
                 .find(|(_, s)| !s.starts_with("params.") && set_names(s, &prefix, &bare));
             match set {
-                Some((i, set)) => set_place(i + 1, set, key),
+                Some((i, _)) => set_place(i + 1, key),
                 None => Place {
                     source: file,
                     at: None,
@@ -340,10 +331,28 @@ fn place(exp: &Experiment, job: &Job, patches: &[(usize, &str, Params)], path: &
     }
 }
 
-/// Who wrote a parameter: a layer of the file, or a `--set params.…`.
-enum Writer<'a, 'e> {
-    Layer(&'a crate::explain::Layer<'e>),
-    Set(usize, &'a str),
+/// Of `layers` merged in order (`plan::merge`), the last that wrote the
+/// value at `path`: an empty mapping merges nothing into a mapping, and a
+/// value over a mapping above `path` removes what was written.
+fn last_writer<'a, W>(
+    layers: impl Iterator<Item = (W, &'a serde_json::Map<String, Json>)>,
+    path: &[String],
+) -> Option<W> {
+    let (mut last, mut is_map) = (None, None);
+    for (writer, params) in layers {
+        match effect(params, path) {
+            Effect::Untouched => {}
+            Effect::Removed => (last, is_map) = (None, None),
+            Effect::Wrote(value) => {
+                let empty = value.as_object().is_some_and(|m| m.is_empty());
+                if !(empty && is_map == Some(true)) {
+                    last = Some(writer);
+                }
+                is_map = Some(value.is_object());
+            }
+        }
+    }
+    last
 }
 
 /// What merging one layer's params does to the value at `path`.
