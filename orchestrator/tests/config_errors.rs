@@ -446,6 +446,26 @@ fn a_bad_parameter_is_named_where_it_reached_its_jobs() {
     assert_eq!(err.matches("error:").count(), expected.len(), "{err}");
 }
 
+/// A typo in a mapping other methods take by a YAML merge key (`<<: *a`)
+/// is named where it is written, the anchor's line, once per method it
+/// reached.
+#[test]
+fn a_bad_parameter_merged_in_is_named_at_its_anchor() {
+    rejects(
+        "name: t\nenvs: [reacher]\nmethods:\n  r4: &common\n    params: {sac: {learning_rat: 0.1}}\n  rbrl:\n    <<: *common\n",
+        &[
+            "exp.yaml:5:20: key `methods.r4.params.sac.learning_rat`: unknown parameter for method `r4`",
+            "exp.yaml:5:20: key `methods.rbrl.params.sac.learning_rat`: unknown parameter for method `rbrl`",
+        ],
+    );
+    rejects(
+        "name: t\nenvs: [reacher]\nmethods:\n  r4: {}\n  rbrl:\n    <<: [{}, 3]\n",
+        &[
+            "exp.yaml:6:14: invalid YAML: a merge key `<<` takes a mapping or a list of mappings (e.g. `<<: *base`), found an integer",
+        ],
+    );
+}
+
 /// A parameter named `a.b` could not be told from `a: {b: …}` by `--set`,
 /// `--explain` or a message: refused where it is written.
 #[test]

@@ -366,3 +366,36 @@ fn the_online_ablations_full_variant_is_online_minis_r4() {
         }
     }
 }
+
+/// YAML's merge key is syntax only: a file that shares a method's mapping
+/// with `<<: *anchor` plans the very jobs (ids, params) of the file that
+/// writes each mapping out. A key written beside `<<` replaces the merged
+/// one whole (`params` is not merged deeper, as in every YAML reader), so
+/// `r4-short` has no `gamma: 0.9`.
+#[test]
+fn a_merge_key_plans_what_the_written_out_file_plans() {
+    let head = "name: t\nenvs: [reacher]\nseeds: [0]\nmethods:\n";
+    let merged = "  r4: &common\n    params: {sac: {total_steps: 500, gamma: 0.9}}\n  rbrl:\n    <<: *common\n  r4-short:\n    params: {sac: {total_steps: 200}}\n    <<: *common\n    use: r4\n";
+    let written = "  r4:\n    params: {sac: {total_steps: 500, gamma: 0.9}}\n  rbrl:\n    params: {sac: {total_steps: 500, gamma: 0.9}}\n  r4-short:\n    params: {sac: {total_steps: 200}}\n    use: r4\n";
+    let jobs = |methods: &str| {
+        let sb = Sandbox::new();
+        sb.experiment(&format!("{head}{methods}"));
+        let out = sb.run(&["plan", "exp.yaml", "--json"]);
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+        let plan: Value = serde_json::from_slice(&out.stdout).unwrap();
+        plan["jobs"].clone()
+    };
+    let (merged, written) = (jobs(merged), jobs(written));
+    assert_eq!(merged, written);
+    let short = merged
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|j| j["method"] == "r4-short")
+        .unwrap();
+    assert_eq!(short["uses"]["method"], "r4");
+    assert_eq!(
+        short["params"],
+        serde_json::json!({"sac": {"total_steps": 200}})
+    );
+}

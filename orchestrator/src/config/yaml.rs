@@ -6,7 +6,11 @@
 //! small tree from `saphyr-parser`'s event stream and convert it to typed
 //! config by hand (see `config::load`). Scalars are resolved with the YAML 1.2
 //! core schema: `null`/`~`, `true`/`false`, integers, floats; quoted scalars
-//! are always strings.
+//! are always strings. Anchors and aliases copy nodes, and the merge key
+//! `<<` of YAML 1.1 is read as PyYAML (what most experiment configs in the
+//! field are written for) reads it: `<<: *base` or `<<: [*a, *b]` gives the
+//! mapping every key of those mappings it does not write itself, an earlier
+//! one's over a later one's.
 
 use std::fmt;
 
@@ -154,7 +158,24 @@ fn relocate(node: &mut Node, pos: Pos) {
 
 enum Open {
     Seq(Vec<Node>, Pos, usize),
-    Map(Vec<(Key, Node)>, Option<Key>, Pos, usize),
+    Map(OpenMap),
+}
+
+struct OpenMap {
+    entries: Vec<(Key, Node)>,
+    /// The key whose value comes next.
+    pending: Option<Pending>,
+    pos: Pos,
+    anchor: usize,
+    /// A merge key's value with the number of entries written before it,
+    /// where its keys go (file order decides the order of methods and jobs).
+    merge: Option<(usize, Node)>,
+}
+
+enum Pending {
+    Key(Key),
+    /// A plain `<<` (a quoted one is an ordinary key).
+    Merge,
 }
 
 /// The most values a document may hold once aliases are expanded: far
@@ -198,6 +219,20 @@ impl Builder {
             }
             Event::Scalar(text, style, anchor, _tag) => {
                 self.grow(1, pos)?;
+                if style == ScalarStyle::Plain
+                    && text == "<<"
+                    && let Some(Open::Map(map)) = self.stack.last_mut()
+                    && map.pending.is_none()
+                {
+                    if map.merge.is_some() {
+                        return Err(SyntaxError {
+                            pos,
+                            message: "a second merge key `<<` in one mapping; give one a list: `<<: [*a, *b]`".into(),
+                        });
+                    }
+                    map.pending = Some(Pending::Merge);
+                    return Ok(false);
+                }
                 let value = if style == ScalarStyle::Plain {
                     resolve_plain(&text)
                 } else {
@@ -225,15 +260,22 @@ impl Builder {
             }
             Event::MappingStart(anchor, _) => {
                 self.grow(1, pos)?;
-                self.stack.push(Open::Map(Vec::new(), None, pos, anchor))
+                self.stack.push(Open::Map(OpenMap {
+                    entries: Vec::new(),
+                    pending: None,
+                    pos,
+                    anchor,
+                    merge: None,
+                }))
             }
             Event::SequenceEnd | Event::MappingEnd => {
                 let (node, anchor) = match self.stack.pop() {
                     Some(Open::Seq(items, pos, anchor)) => {
                         (Node::new(Value::Seq(items), pos), anchor)
                     }
-                    Some(Open::Map(entries, _, pos, anchor)) => {
-                        (Node::new(Value::Map(entries), pos), anchor)
+                    Some(Open::Map(map)) => {
+                        let (pos, anchor) = (map.pos, map.anchor);
+                        (Node::new(Value::Map(merged(map)?), pos), anchor)
                     }
                     None => unreachable!("the parser balances collection events"),
                 };
@@ -266,7 +308,12 @@ impl Builder {
         match self.stack.last_mut() {
             None => self.root = Some(node),
             Some(Open::Seq(items, ..)) => items.push(node),
-            Some(Open::Map(entries, pending, ..)) => match pending.take() {
+            Some(Open::Map(OpenMap {
+                entries,
+                pending,
+                merge,
+                ..
+            })) => match pending.take() {
                 None => {
                     let name = match node.value {
                         Value::Str(s) => s,
@@ -291,16 +338,54 @@ impl Builder {
                             ),
                         });
                     }
-                    *pending = Some(Key {
+                    *pending = Some(Pending::Key(Key {
                         name,
                         pos: node.pos,
-                    });
+                    }));
                 }
-                Some(key) => entries.push((key, node)),
+                Some(Pending::Key(key)) => entries.push((key, node)),
+                Some(Pending::Merge) => *merge = Some((entries.len(), node)),
             },
         }
         Ok(())
     }
+}
+
+/// A finished mapping's entries with its merge key's mappings in the merge
+/// key's place: each of their keys the mapping does not write itself, the
+/// first mapping's over a later one's (PyYAML's reading of YAML 1.1's merge
+/// key; it is not in YAML 1.2, whose parsers leave `<<` an ordinary key).
+fn merged(map: OpenMap) -> Result<Vec<(Key, Node)>, SyntaxError> {
+    let OpenMap {
+        mut entries, merge, ..
+    } = map;
+    let Some((at, value)) = merge else {
+        return Ok(entries);
+    };
+    let sources = match value.value {
+        Value::Seq(items) => items,
+        one => vec![Node::new(one, value.pos)],
+    };
+    let mut taken: Vec<(Key, Node)> = Vec::new();
+    for source in sources {
+        let Value::Map(source_entries) = source.value else {
+            return Err(SyntaxError {
+                pos: source.pos,
+                message: format!(
+                    "a merge key `<<` takes a mapping or a list of mappings (e.g. `<<: *base`), found {}",
+                    source.type_name()
+                ),
+            });
+        };
+        for (key, node) in source_entries {
+            let written = |e: &(Key, Node)| e.0.name == key.name;
+            if !entries.iter().any(written) && !taken.iter().any(written) {
+                taken.push((key, node));
+            }
+        }
+    }
+    entries.splice(at..at, taken);
+    Ok(entries)
 }
 
 fn resolve_plain(text: &str) -> Value {
@@ -357,6 +442,7 @@ mod tests {
         assert_eq!(scalar("'12'"), Value::Str("12".into()));
         assert_eq!(scalar("1.0.2"), Value::Str("1.0.2".into()));
         assert_eq!(scalar("30m"), Value::Str("30m".into()));
+        assert_eq!(scalar("yes"), Value::Str("yes".into()));
     }
 
     #[test]
@@ -385,6 +471,66 @@ mod tests {
             root.get("other").unwrap().get("x").unwrap().value,
             Value::Int(1)
         );
+    }
+
+    fn keys(node: &Node) -> Vec<&str> {
+        let Value::Map(entries) = &node.value else {
+            panic!("not a mapping: {node:?}")
+        };
+        entries.iter().map(|(k, _)| k.name.as_str()).collect()
+    }
+
+    #[test]
+    fn a_merge_key_gives_the_keys_not_written_beside_it() {
+        // The mapping's own `x` wins though it comes after the merge key
+        // (as PyYAML reads it); `y` comes in where `<<` stands.
+        let root = parse("base: &b {x: 1, y: 2}\nm:\n  a: 1\n  <<: *b\n  b: 3\n  x: 9\n").unwrap();
+        let m = root.get("m").unwrap();
+        assert_eq!(keys(m), ["a", "y", "b", "x"]);
+        assert_eq!(m.get("x").unwrap().value, Value::Int(9));
+        assert_eq!(m.get("y").unwrap().value, Value::Int(2));
+        // A merged value is placed where it was written: the anchor's line.
+        assert_eq!(m.get("y").unwrap().pos, Pos { line: 1, col: 20 });
+    }
+
+    #[test]
+    fn in_a_list_of_merges_the_first_mapping_wins() {
+        let root = parse("a: &a {k: 1}\nb: &b {k: 2, j: 2}\nm: {<<: [*a, *b]}\n").unwrap();
+        let m = root.get("m").unwrap();
+        assert_eq!(keys(m), ["k", "j"]);
+        assert_eq!(m.get("k").unwrap().value, Value::Int(1));
+    }
+
+    #[test]
+    fn a_quoted_merge_key_is_an_ordinary_key() {
+        let root = parse("a: &a {k: 1}\nm: {'<<': *a}\n").unwrap();
+        assert_eq!(keys(root.get("m").unwrap()), ["<<"]);
+    }
+
+    #[test]
+    fn a_merge_of_what_is_not_a_mapping_is_an_error_at_it() {
+        let err = parse("m:\n  <<: [{k: 1}, 3]\n").unwrap_err();
+        assert_eq!(err.pos, Pos { line: 2, col: 16 });
+        assert!(err.message.contains("found an integer"), "{}", err.message);
+        let err = parse("m:\n  <<: {k: 1}\n  <<: {j: 1}\n").unwrap_err();
+        assert_eq!(err.pos, Pos { line: 3, col: 3 });
+        assert!(
+            err.message.contains("a second merge key"),
+            "{}",
+            err.message
+        );
+    }
+
+    #[test]
+    fn merges_count_against_the_alias_bound() {
+        // Each level holds two merged copies of the one before: 2^20 values.
+        let mut text = String::from("a0: &a0 {k: 1}\n");
+        for i in 1..=20 {
+            let prev = i - 1;
+            text += &format!("a{i}: &a{i} {{x: {{<<: *a{prev}}}, y: {{<<: *a{prev}}}}}\n");
+        }
+        let err = parse(&text).unwrap_err();
+        assert!(err.message.contains("alias bomb"), "{}", err.message);
     }
 
     #[test]
