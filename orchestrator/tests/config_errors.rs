@@ -83,6 +83,14 @@ fn wrong_types() {
             "key `retry.backoff`: cannot read `later` as a duration",
         ],
     );
+    // A count alone could mean either; the hint writes both.
+    rejects(
+        "name: t\nseeds: 5\nenvs: [a]\nmethods: [m]\n{worker}\n",
+        &[
+            "exp.yaml:2:8: key `seeds`: expected a list of seeds or {count, start}, found an integer",
+            "hint: `seeds: {count: 5}` runs 5 seeds from 0; `seeds: [5]` runs seed 5",
+        ],
+    );
 }
 
 /// Both durations of a file say what one looks like.

@@ -875,6 +875,19 @@ impl<'s> Reader<'s> {
                     }
                 }
             }
+            Value::Int(n) if *n >= 0 => {
+                // `seeds: 5` reads as five seeds to some and as seed 5 to
+                // others: say both ways to write it.
+                self.err(
+                    node.pos,
+                    "seeds",
+                    "expected a list of seeds or {count, start}, found an integer",
+                    Some(format!(
+                        "`seeds: {{count: {n}}}` runs {n} seeds from 0; `seeds: [{n}]` runs seed {n}"
+                    )),
+                );
+                return Vec::new();
+            }
             _ => {
                 self.expected(node, "seeds", "a list of seeds or {count, start}");
                 return Vec::new();
