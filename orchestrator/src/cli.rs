@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use clap::builder::NonEmptyStringValueParser;
 use clap::{Args, Parser, Subcommand};
 
 use crate::progress::ProgressMode;
@@ -69,16 +70,16 @@ pub struct ExecutorArgs {
     #[arg(long, value_enum, default_value = "local")]
     pub executor: ExecutorKind,
     /// Slurm partition.
-    #[arg(long, value_name = "NAME", help_heading = "Slurm")]
+    #[arg(long, value_name = "NAME", help_heading = "Slurm", value_parser = NonEmptyStringValueParser::new())]
     pub partition: Option<String>,
     /// Slurm account.
-    #[arg(long, value_name = "NAME", help_heading = "Slurm")]
+    #[arg(long, value_name = "NAME", help_heading = "Slurm", value_parser = NonEmptyStringValueParser::new())]
     pub account: Option<String>,
     /// Slurm quality of service.
-    #[arg(long, value_name = "NAME", help_heading = "Slurm")]
+    #[arg(long, value_name = "NAME", help_heading = "Slurm", value_parser = NonEmptyStringValueParser::new())]
     pub qos: Option<String>,
     /// At most P tasks of an array at once (`--array=...%P`).
-    #[arg(long, value_name = "P", help_heading = "Slurm")]
+    #[arg(long, value_name = "P", help_heading = "Slurm", value_parser = clap::value_parser!(u32).range(1..))]
     pub array_parallelism: Option<u32>,
     /// An extra `#SBATCH` line for every array, e.g. `--sbatch=--constraint=a100`. Repeatable.
     #[arg(

@@ -300,6 +300,42 @@ fn bad_set_and_only() {
     );
 }
 
+/// Slurm's site options that would write a broken `#SBATCH` line are
+/// usage errors before anything is written: an empty name
+/// (`--partition=`), a throttle of 0 tasks (`%0`), a line break.
+#[test]
+fn slurm_options_that_would_break_the_batch_script_are_refused() {
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    for (args, expected) in [
+        (&["--partition", ""][..], "'--partition <NAME>'"),
+        (&["--account="][..], "'--account <NAME>'"),
+        (&["--array-parallelism", "0"][..], "0 is not in 1.."),
+        (
+            &["--qos", "a\n#SBATCH --mem=1"][..],
+            "--qos `a\n#SBATCH --mem=1`: use letters",
+        ),
+        (&["--sbatch=--x\nrm x"][..], "spans lines"),
+    ] {
+        for cmd in ["run", "plan"] {
+            let out = sb.run(
+                &[
+                    &[cmd, "exp.yaml", "--store", "store", "--executor", "slurm"],
+                    args,
+                ]
+                .concat(),
+            );
+            let err = stderr(&out);
+            assert_eq!(out.status.code(), Some(2), "{cmd} {args:?}: {err}");
+            assert!(
+                err.contains(expected),
+                "{cmd} {args:?}: expected {expected:?} in:\n{err}"
+            );
+            assert!(!sb.store().exists(), "{cmd} {args:?} made the store");
+        }
+    }
+}
+
 #[test]
 fn several_errors_are_reported_together() {
     let sb = Sandbox::new();

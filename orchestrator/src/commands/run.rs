@@ -5,7 +5,7 @@ use std::time::Duration;
 use super::{Error, load};
 use crate::cli::{ExecutorArgs, ExecutorKind, RunArgs};
 use crate::engine::{self, On, RunOptions};
-use crate::exec::slurm::scripts::SlurmOptions;
+use crate::exec::slurm::scripts::{self, SlurmOptions};
 
 pub fn run(args: RunArgs) -> Result<i32, Error> {
     let loaded = load(&args.experiment)?;
@@ -18,10 +18,17 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
         return Err(Error::Usage("--jobs must be at least 1".into()));
     }
     let on = match args.executor.executor {
-        ExecutorKind::Slurm => On::Slurm {
-            options: slurm_options(&args.executor),
-            detach: args.detach,
-        },
+        ExecutorKind::Slurm => {
+            let options = slurm_options(&args.executor);
+            let store = &loaded.store.root;
+            let store = std::path::absolute(store).unwrap_or_else(|_| store.clone());
+            scripts::check(&engine::this_binary()?, &store, &options)
+                .map_err(crate::exec::slurm::Error::from)?;
+            On::Slurm {
+                options,
+                detach: args.detach,
+            }
+        }
         ExecutorKind::Local if args.detach => {
             return Err(Error::Usage("--detach is for --executor slurm".into()));
         }

@@ -75,14 +75,10 @@ pub enum ScriptError {
     UnsafeArg(String),
 }
 
-/// The arrays for `jobs` (in plan order), grouped by stage and resources.
-pub fn arrays(
-    experiment: &str,
-    jobs: &[&Job],
-    sweep: &Path,
-    store: &Path,
-    opts: &SlurmOptions,
-) -> Result<Vec<ArrayScript>, ScriptError> {
+/// Whether the batch scripts can carry these paths and options, checked
+/// before anything is written (`sweep run` calls it before the store is
+/// made, so a typo leaves no store behind).
+pub fn check(sweep: &Path, store: &Path, opts: &SlurmOptions) -> Result<(), ScriptError> {
     check_path("the sweep binary", sweep)?;
     check_path("the store", store)?;
     if opts.max_array_size < 2 {
@@ -99,6 +95,18 @@ pub fn arrays(
     if let Some(arg) = opts.sbatch_args.iter().find(|a| a.contains(['\n', '\r'])) {
         return Err(ScriptError::UnsafeArg(arg.clone()));
     }
+    Ok(())
+}
+
+/// The arrays for `jobs` (in plan order), grouped by stage and resources.
+pub fn arrays(
+    experiment: &str,
+    jobs: &[&Job],
+    sweep: &Path,
+    store: &Path,
+    opts: &SlurmOptions,
+) -> Result<Vec<ArrayScript>, ScriptError> {
+    check(sweep, store, opts)?;
     // Indices run 0..n-1 and must be < MaxArraySize.
     let chunk = opts.max_array_size - 1;
     let mut groups: BTreeMap<(usize, String, ResourceKey), Vec<&Job>> = BTreeMap::new();
