@@ -55,6 +55,10 @@ pub enum StoreError {
         "the store {path} is a file, not a directory\n  hint: pass another --store: a new directory or one `sweep run` made"
     )]
     NotADirectory { path: PathBuf },
+    #[error(
+        "the store {path} cannot be made: {file} is a file\n  hint: pass another --store: a new directory or one `sweep run` made"
+    )]
+    UnderAFile { path: PathBuf, file: PathBuf },
     /// An index file that does not parse (truncated, garbled): that run
     /// alone is treated as incomplete, never the whole store.
     #[error("{path} is damaged ({problem})")]
@@ -1007,14 +1011,28 @@ impl Store {
         Ok(dest)
     }
 
-    /// A store is a directory, or nothing yet: said before the first read
-    /// meets a file there as "plan.json: Not a directory".
+    /// A store is a directory, or nothing yet below a directory: said
+    /// before the first read meets a file there as "plan.json: Not a
+    /// directory".
     pub fn check_root(&self) -> Result<(), StoreError> {
         match fs::metadata(&self.root) {
             Ok(meta) if !meta.is_dir() => Err(StoreError::NotADirectory {
                 path: self.root.clone(),
             }),
-            _ => Ok(()),
+            Ok(_) => Ok(()),
+            Err(_) => {
+                let file = self.root.ancestors().skip(1).find_map(|dir| {
+                    let meta = fs::metadata(dir).ok()?;
+                    Some((!meta.is_dir()).then(|| dir.to_path_buf()))
+                });
+                match file.flatten() {
+                    Some(file) => Err(StoreError::UnderAFile {
+                        path: self.root.clone(),
+                        file,
+                    }),
+                    None => Ok(()),
+                }
+            }
         }
     }
 

@@ -393,21 +393,25 @@ fn a_manifest_from_a_newer_sweep_is_not_rerun_over() {
 
 /// The same for the store's plan, which every sweep rewrites: a later
 /// layout stops the command, and is neither rewritten nor taken for damage.
-/// A file where the store would be: exit 3 naming it (before, a read of
-/// `plan.json` under it failed with "Not a directory"), the file untouched.
+/// A file where the store would be, or above it: exit 3 naming it (before,
+/// a read of `plan.json` under it failed with "Not a directory"), the file
+/// untouched.
 #[test]
 fn a_store_that_is_a_file_is_a_store_error_and_left_as_it_was() {
     let sb = Sandbox::new();
     sb.experiment("name: t\nenvs: [a]\nmethods: [m]\n{worker}\n");
     std::fs::write(sb.path().join("notes"), "mine\n").unwrap();
-    for cmd in ["run", "plan"] {
-        let out = sb.run(&[cmd, "exp.yaml", "--store", "notes"]);
+    for (cmd, store, expected) in [
+        ("run", "notes", "notes is a file, not a directory"),
+        ("plan", "notes", "notes is a file, not a directory"),
+        ("run", "notes/a/b", "notes/a/b cannot be made: "),
+        ("plan", "notes/a/b", "notes/a/b cannot be made: "),
+    ] {
+        let out = sb.run(&[cmd, "exp.yaml", "--store", store]);
         let err = stderr(&out);
         assert_eq!(out.status.code(), Some(3), "{cmd}: {err}");
-        assert!(
-            err.contains("notes is a file, not a directory"),
-            "{cmd}: {err}"
-        );
+        assert!(err.contains(expected), "{cmd} {store}: {err}");
+        assert!(err.contains("notes is a file"), "{cmd} {store}: {err}");
         assert_eq!(
             std::fs::read_to_string(sb.path().join("notes")).unwrap(),
             "mine\n"
