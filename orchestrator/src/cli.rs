@@ -318,8 +318,8 @@ pub struct AuditArgs {
     /// compare their episodes with the stored ones bit for bit.
     #[arg(long, value_name = "K", default_value = "0")]
     pub rerun: usize,
-    /// Re-run only each run's first N environment steps.
-    #[arg(long, value_name = "N")]
+    /// Re-run only each run's first N environment steps (with --rerun).
+    #[arg(long, value_name = "N", requires = "rerun", value_parser = clap::value_parser!(u64).range(1..))]
     pub steps: Option<u64>,
 }
 

@@ -194,6 +194,22 @@ fn reruns_are_compared_bit_for_bit_and_a_noisy_worker_fails_determinism() {
         "{e}"
     );
     assert!(e.contains("first 20 steps"), "{e}");
+
+    // Fewer steps than one episode compare nothing: said as such, with the
+    // --steps that would compare one.
+    let out = sb.run(&["audit", "store", "--json", "--rerun", "1", "--steps", "5"]);
+    assert_eq!(out.status.code(), Some(1));
+    let checks: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let e = evidence(check(&checks, "determinism"));
+    assert!(
+        e.contains("no episode ends within its first 5 steps (its first ends at step 10); give --steps 10 or more"),
+        "{e}"
+    );
+    // --steps 0, or without --rerun (where it would do nothing): usage errors.
+    for args in [&["--rerun", "1", "--steps", "0"][..], &["--steps", "20"]] {
+        let out = sb.run(&[&["audit", "store"][..], args].concat());
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+    }
 }
 
 /// A store audited while its sweep runs: a run in its first attempt has

@@ -110,6 +110,20 @@ pub fn check(
         }
         let (a, b) = (episodes(&original, steps), episodes(&again, steps));
         let compared = a.len().min(b.len());
+        let first_end = episodes(&original, None).first().and_then(|e| e.0);
+        if compared == 0
+            && let (Some(n), Some(end)) = (steps, first_end)
+            && end as u64 > n
+        {
+            c.note(
+                Level::Fail,
+                format!(
+                    "{}: no episode ends within its first {n} steps (its first ends at step {end}); give --steps {end} or more",
+                    job.id
+                ),
+            );
+            continue;
+        }
         if compared == 0 {
             c.note(
                 Level::Fail,
