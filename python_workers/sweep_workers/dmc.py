@@ -11,9 +11,13 @@ from __future__ import annotations
 
 import os
 
-# Workers never render; without this, importing dm_control probes for a
-# display and warns on every headless run.
-os.environ.setdefault("MUJOCO_GL", "disable")
+# Workers never render, so no renderer is loaded whatever the user's
+# environment says: with `MUJOCO_GL=egl` (often set on clusters for
+# rendering) dm_control and torch in one process segfault once torch loads
+# triton (research/feasibility-on-this-machine.md), `osmesa` fails to
+# import here, and unset, importing dm_control probes for a display and
+# warns on every headless run.
+os.environ["MUJOCO_GL"] = "disable"
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402

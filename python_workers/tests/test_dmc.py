@@ -1,6 +1,10 @@
 """The DeepMind Control tasks as gymnasium envs: flat observations, the
 task's action bounds, 1000-step episodes ending truncated, and seeding."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -44,3 +48,18 @@ def test_the_same_seed_gives_the_same_episode():
 
     assert np.array_equal(rollout(5), rollout(5))
     assert not np.array_equal(rollout(5), rollout(6))
+
+
+@pytest.mark.parametrize("gl", ["egl", "osmesa"])
+def test_a_users_renderer_setting_does_not_reach_the_workers(gl):
+    # With MUJOCO_GL=egl this process died of SIGSEGV once torch loaded
+    # triton (Adam imports it); with osmesa, dm_control failed to import.
+    code = (
+        "from sweep_workers.envs import make_env; import torch; "
+        "env = make_env('walker_walk'); env.reset(seed=0); env.step(env.action_space.sample()); "
+        "torch.optim.Adam(torch.nn.Linear(2, 2).parameters()); print('stepped')"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], env={**os.environ, "MUJOCO_GL": gl}, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0 and out.stdout.strip() == "stepped", out.stderr[-2000:]
