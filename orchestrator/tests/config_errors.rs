@@ -690,6 +690,45 @@ fn exclude_names_must_exist_and_must_not_drop_what_a_stage_needs() {
             "add `stage: train`",
         ],
     );
+    // Each exclude drops some jobs; together they drop all of them.
+    rejects(
+        "name: t\nseeds: [0]\nenvs: [a, b]\nmethods: [m]\nexclude:\n  - {env: a}\n  - {env: b}\n{worker}\n",
+        &["exp.yaml:6:3: key `exclude`: drops every job of the plan: nothing would run"],
+    );
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\n{worker}\n");
+    let out = sb.run(&[
+        "run",
+        "exp.yaml",
+        "--store",
+        "store",
+        "--set",
+        "exclude=[{env: a}]",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("error: --set: key `exclude`: drops every job of the plan"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!sb.store().exists());
+}
+
+/// A method no stage runs never reaches a job: found only when its rows
+/// are missing from the report, unless said here.
+#[test]
+fn a_method_no_stage_runs_is_an_error() {
+    rejects(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods: [m, n]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect], methods: [m]}\n{worker}\n",
+        &[
+            "exp.yaml:4:14: key `methods[1]`: method `n` runs in no stage",
+            "hint: list it in the `methods` of a stage over methods, or remove it",
+        ],
+    );
+    rejects(
+        "name: t\nseeds: [0]\nenvs: [a]\nmethods:\n  m: {}\n  n-big: {use: n}\nstages:\n  - {name: train, methods: [m]}\n{worker}\n",
+        &["exp.yaml:6:3: key `methods.n-big`: method `n-big` runs in no stage"],
+    );
 }
 
 #[test]

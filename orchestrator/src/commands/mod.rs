@@ -98,6 +98,21 @@ pub(crate) fn load(args: &ExperimentArgs) -> Result<Loaded, Error> {
     })?;
     let only = parse_only(&args.only, &exp)?;
     let plan = Plan::expand(&exp);
+    // Empty grids and stages are errors of their own, so an empty plan is
+    // what `exclude` left: an error, not an empty sweep and a store.
+    if plan.jobs.is_empty() {
+        let by_set = exp.sets.iter().any(|s| s.starts_with("exclude"));
+        return Err(Error::Config(ConfigErrors(vec![ConfigError {
+            source: match by_set {
+                true => "--set".into(),
+                false => exp.path.display().to_string(),
+            },
+            pos: exp.tree.get("exclude").filter(|_| !by_set).map(|n| n.pos),
+            key: "exclude".into(),
+            message: "drops every job of the plan: nothing would run".into(),
+            hint: None,
+        }])));
+    }
     // Each value is known, yet together they may match nothing: say so
     // rather than run (and write a store for) an empty selection.
     if !args.only.is_empty() && plan.select(&only).is_empty() {

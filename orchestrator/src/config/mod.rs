@@ -1295,6 +1295,29 @@ impl<'s> Reader<'s> {
                 );
             }
         }
+        // A method no stage runs is a name that never reaches a job: most
+        // likely left out of a stage's `methods` by mistake, found only
+        // when its rows are missing from the report.
+        for (i, method) in exp.methods.iter().enumerate() {
+            let runs = exp.stages.iter().any(|s| {
+                s.spans(Axis::Method)
+                    && s.methods
+                        .as_ref()
+                        .is_none_or(|only| only.contains(&method.name))
+            });
+            if !runs {
+                let key = match root.get("methods").map(|l| &l.value) {
+                    Some(Value::Seq(_)) => format!("methods[{i}]"),
+                    _ => format!("methods.{}", method.name),
+                };
+                self.err(
+                    entry_pos(root, root.get("methods"), &method.name),
+                    &key,
+                    format!("method `{}` runs in no stage", method.name),
+                    Some("list it in the `methods` of a stage over methods, or remove it".into()),
+                );
+            }
+        }
         if let Some(cycle) = find_cycle(&exp.stages) {
             self.err(
                 stages_pos,
@@ -1415,22 +1438,7 @@ impl<'s> Reader<'s> {
 
     /// With the default worker, names must be ones the workers implement.
     fn check_catalog(&mut self, exp: &Experiment, root: &Node, catalog: &Catalog) {
-        let find = |list: Option<&Node>, name: &str| -> Pos {
-            let Some(list) = list else { return root.pos };
-            match &list.value {
-                Value::Seq(items) => items
-                    .iter()
-                    .find(|n| n.value == Value::Str(name.to_string()))
-                    .map(|n| n.pos)
-                    .unwrap_or(list.pos),
-                Value::Map(entries) => entries
-                    .iter()
-                    .find(|(k, _)| k.name == name)
-                    .map(|(k, _)| k.pos)
-                    .unwrap_or(list.pos),
-                _ => list.pos,
-            }
-        };
+        let find = |list: Option<&Node>, name: &str| entry_pos(root, list, name);
         // A variant's problem is its `use:` value; a plain entry's, its name.
         let at = |list: &str, entry: &Entry| -> (Pos, String) {
             match &entry.uses {
@@ -1528,6 +1536,25 @@ fn written_at(
 
 /// Where `stages[i].field` is in the file: the field, else the stage, else
 /// the list, else the document.
+/// Where `name` is written in an `envs:`/`methods:` list or mapping (its
+/// list item, or its key), else the list, else the file's start.
+fn entry_pos(root: &Node, list: Option<&Node>, name: &str) -> Pos {
+    let Some(list) = list else { return root.pos };
+    match &list.value {
+        Value::Seq(items) => items
+            .iter()
+            .find(|n| n.value == Value::Str(name.to_string()))
+            .map(|n| n.pos)
+            .unwrap_or(list.pos),
+        Value::Map(entries) => entries
+            .iter()
+            .find(|(k, _)| k.name == name)
+            .map(|(k, _)| k.pos)
+            .unwrap_or(list.pos),
+        _ => list.pos,
+    }
+}
+
 fn stage_pos(root: &Node, i: usize, field: &str) -> Pos {
     let Some(list) = root.get("stages") else {
         return root.pos;
