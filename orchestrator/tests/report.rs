@@ -536,3 +536,38 @@ fn a_last_longer_than_the_runs_is_noted() {
     // As many as the runs have: nothing to note.
     assert_eq!(notes("4"), serde_json::json!([]));
 }
+
+/// A method with one finished run has no SD, t-interval or test: the
+/// report says why its cells are `—` (and its test is neither significant
+/// nor not), and the methods text names the fewest runs of a group, not
+/// the paper's five.
+#[test]
+fn a_method_with_one_run_is_noted_and_its_test_is_undefined() {
+    let sb = store_with("exclude:\n  - {method: rbrl, seed: [1, 2]}");
+    let (out, summary) = report(&sb, &[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert_eq!(
+        summary["envs"][0]["notes"],
+        serde_json::json!([
+            "fewer than 2 finished runs: `rbrl` (1); their SDs, t-intervals and tests are undefined (`—`)"
+        ])
+    );
+    let md = std::fs::read_to_string(sb.store().join("report/report.md")).unwrap();
+    let row = md
+        .lines()
+        .find(|l| l.starts_with("| rbrl | ") && l.contains("(m = "))
+        .unwrap_or_else(|| panic!("{md}"));
+    let cells: Vec<&str> = row.split(" | ").collect();
+    assert_eq!(cells[7], "—", "{row}");
+    assert!(
+        md.contains("at n = 1, the fewest runs of a group here"),
+        "{md}"
+    );
+
+    // Three runs each: no note, and the test is a plain yes or no.
+    let sb = store_with("");
+    let (_, summary) = report(&sb, &[]);
+    assert_eq!(summary["envs"][0]["notes"], serde_json::json!([]));
+    let md = std::fs::read_to_string(sb.store().join("report/report.md")).unwrap();
+    assert!(md.contains("at n = 3, the fewest runs"), "{md}");
+}

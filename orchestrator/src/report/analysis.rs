@@ -470,6 +470,19 @@ fn analyze_env(env: &str, runs: &[&Run], opts: &Options) -> EnvReport {
         })
         .collect();
 
+    // A t-test, a t-interval and an SD need two runs a group: with fewer
+    // the tables print `—`, which should not read as a missing number.
+    let few: Vec<String> = rows
+        .iter()
+        .filter(|r| r.runs.len() < 2)
+        .map(|r| format!("`{}` ({})", r.method, r.runs.len()))
+        .collect();
+    if !few.is_empty() {
+        notes.push(format!(
+            "fewer than 2 finished runs: {}; their SDs, t-intervals and tests are undefined (`—`)",
+            few.join(", ")
+        ));
+    }
     let mut comparisons = Vec::new();
     match rows.iter().find(|r| r.method == opts.baseline) {
         None => notes.push(format!(

@@ -166,7 +166,11 @@ pub fn markdown_env(env: &EnvReport, opts: &Options) -> String {
                 num(c.df),
                 pval(c.p),
                 adjusted,
-                if c.significant { "yes" } else { "no" },
+                match (c.p.is_nan(), c.significant) {
+                    (true, _) => "—",
+                    (false, true) => "yes",
+                    (false, false) => "no",
+                },
                 num(c.hedges_g),
                 interval(c.g_low, c.g_high),
                 num(c.p_improvement),
