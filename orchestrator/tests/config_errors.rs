@@ -510,6 +510,30 @@ fn a_bad_parameter_merged_in_is_named_at_its_anchor() {
     );
 }
 
+/// A parameter set for every job that only some job kinds take (`rater`:
+/// r4 and rbrl, not collect or env_reward) names who takes it and the
+/// override that reaches just them.
+#[test]
+fn a_parameter_only_some_jobs_take_names_them() {
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nenvs: [reacher]\nmethods: [r4, rbrl, env_reward]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\n",
+    );
+    let out = sb.run(&["plan", "exp.yaml", "--set", "params.rater.noise=0.2"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = stderr(&out);
+    let hint = "hint: `rater` is a parameter of method `r4`, `rbrl` only; to give it just to them, set it in an override with `when: {method: [r4, rbrl]}`";
+    assert_eq!(err.matches(hint).count(), 2, "{err}");
+    assert!(
+        err.contains("unknown parameter for stage `collect`"),
+        "{err}"
+    );
+    assert!(
+        err.contains("unknown parameter for method `env_reward`"),
+        "{err}"
+    );
+}
+
 /// A parameter named `a.b` could not be told from `a: {b: …}` by `--set`,
 /// `--explain` or a message: refused where it is written.
 #[test]

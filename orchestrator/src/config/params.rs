@@ -198,6 +198,7 @@ fn describe(value: &Json) -> &'static str {
 /// `sweep plan --explain` names it (a key two overrides set for two
 /// methods is two places), or the `--set` — with the jobs it affects.
 pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<(), ConfigErrors> {
+    let all_jobs = jobs;
     // (kind, path, message, place) → (hint, the jobs it reaches).
     type Found = BTreeMap<(String, Vec<String>, String, Place), (Option<String>, Vec<String>)>;
     let mut found = Found::new();
@@ -227,7 +228,13 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
     }
     let errors = found
         .into_iter()
-        .map(|((kind, _, message, place), (hint, jobs))| {
+        .map(|((kind, path, message, place), (hint, jobs))| {
+            let hint = match path.as_slice() {
+                [key] if message == "unknown parameter" => {
+                    taken_elsewhere(key, &kind, all_jobs, schemas).or(hint)
+                }
+                _ => hint,
+            };
             let (stage, method) = kind.split_once('/').unwrap_or((&kind, ""));
             let whose = if method.is_empty() {
                 format!("stage `{stage}`")
@@ -249,6 +256,53 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
         })
         .collect();
     Err(ConfigErrors(errors))
+}
+
+/// A top-level parameter one job kind does not take but others of the plan
+/// do (`rater` for `collect`, taken by `r4` and `rbrl`): most often set for
+/// every job where it was meant for some, as `--set params.…` and the
+/// file's `params` do. The hint names who takes it and how to reach just
+/// them.
+fn taken_elsewhere(key: &str, kind: &str, jobs: &[&Job], schemas: &Schemas) -> Option<String> {
+    let mut methods: Vec<&str> = Vec::new();
+    let mut stages: Vec<&str> = Vec::new();
+    for job in jobs {
+        let other = kind_of(&job.stage, job.worker_method.as_deref());
+        if other == kind || !schemas.get(&other).is_some_and(|f| f.contains_key(key)) {
+            continue;
+        }
+        match &job.method {
+            Some(m) if !methods.contains(&m.as_str()) => methods.push(m),
+            Some(_) => {}
+            None if !stages.contains(&job.stage.as_str()) => stages.push(&job.stage),
+            None => {}
+        }
+    }
+    let quoted = |names: &[&str]| {
+        names
+            .iter()
+            .map(|n| format!("`{n}`"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let (who, when) = match (methods.as_slice(), stages.as_slice()) {
+        ([], []) => return None,
+        (m, []) => (
+            format!("method {}", quoted(m)),
+            format!("{{method: [{}]}}", m.join(", ")),
+        ),
+        ([], st) => (
+            format!("stage {}", quoted(st)),
+            format!("{{stage: [{}]}}", st.join(", ")),
+        ),
+        (m, st) => (
+            format!("method {} and stage {}", quoted(m), quoted(st)),
+            format!("{{method: [{}]}}", m.join(", ")),
+        ),
+    };
+    Some(format!(
+        "`{key}` is a parameter of {who} only; to give it just to them, set it in an override with `when: {when}`"
+    ))
 }
 
 /// Where a problem's parameter reached a job from, as the error prints it.
