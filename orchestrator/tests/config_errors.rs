@@ -510,6 +510,24 @@ fn a_bad_parameter_merged_in_is_named_at_its_anchor() {
     );
 }
 
+/// A number outside its field's range (`Range` in the workers' params) is
+/// refused at plan time, where a worker would refuse it (or torch fail on
+/// it) only when its stage runs — after hours of the stages before it.
+#[test]
+fn a_parameter_out_of_its_range_is_refused_before_anything_runs() {
+    rejects(
+        "name: t\nenvs: [reacher]\nmethods: [r4, env_reward]\nstages:\n  - {name: collect, over: [env]}\n  - {name: train, needs: [collect]}\nparams:\n  sac: {batch_size: 0, gamma: 1.5, learning_rate: 0, net_arch: [64, 0], gradient_steps: -1}\noverrides:\n  - when: {method: r4}\n    params: {rater: {noise: -0.1, n_classes: 1}}\n",
+        &[
+            "exp.yaml:8:9: key `params.sac.batch_size`: 0 is out of range: must be at least 1 for stage `collect`",
+            "exp.yaml:8:24: key `params.sac.gamma`: 1.5 is out of range: must be between 0 and 1",
+            "exp.yaml:8:36: key `params.sac.learning_rate`: 0 is out of range: must be > 0",
+            "exp.yaml:8:54: key `params.sac.net_arch[1]`: 0 is out of range: must be at least 1",
+            "exp.yaml:11:22: key `overrides[0].params.rater.noise`: -0.1 is out of range: must be between 0 and 1",
+            "exp.yaml:11:35: key `overrides[0].params.rater.n_classes`: 1 is out of range: must be at least 2",
+        ],
+    );
+}
+
 /// A parameter set for every job that only some job kinds take (`rater`:
 /// r4 and rbrl, not collect or env_reward) names who takes it and the
 /// override that reaches just them.

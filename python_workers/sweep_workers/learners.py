@@ -26,23 +26,24 @@ import numpy as np
 import torch
 
 from .losses import bradley_terry_loss, l2_penalty
+from .params import Count, NonNegative, Positive
 
 
 @dataclass
 class TrainParams:
     """How each reward update trains."""
 
-    learning_rate: float = 3e-4
-    batch: int = 128
+    learning_rate: Positive = 3e-4
+    batch: Count = 128
     """Labelled items (pairs, rated segments or R4 stacks) per gradient step."""
-    epochs: float = 50.0
+    epochs: NonNegative = 50.0
     """Epochs per update (B-Pref's `reward_update`), counted as `counting` says."""
     counting: Literal["passes", "samples"] = "passes"
     """`passes`: epochs × ceil(N/batch) steps, a pass over all N labels
     each (B-Pref, RbRL); `samples`: ceil(epochs·N/batch) steps, epochs × N
     labels drawn in all (SURF, QPA). With fewer labels than a batch, a
     pass is one step, so the two differ by a factor of batch/N."""
-    stop_accuracy: float = 0.97
+    stop_accuracy: NonNegative = 0.97
     """Stop an update once the training accuracy `stop_rule` names reaches this (B-Pref: 0.97; > 1 never)."""
     stop_rule: Literal["pass", "cumulative"] = "pass"
     """`pass`: after each pass over the labels, stop if that pass's accuracy
@@ -50,7 +51,7 @@ class TrainParams:
     `on_policy_with_reward_algorithm.py:204-205`); `cumulative`: after each
     step, stop if the accuracy over every batch of this update so far is at
     least `stop_accuracy` (QPA `reward_model.py:761`)."""
-    l2: float = 0.0
+    l2: NonNegative = 0.0
     """β of the L2 term."""
     l2_form: Literal["returns", "params"] = "returns"
     """`returns`: β·mean(R̂²) (the paper); `params`: β·Σ‖θ‖ (the reference code); `losses.l2_penalty`."""

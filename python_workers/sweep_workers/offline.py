@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Callable, Literal, Protocol
+from typing import Annotated, Callable, Literal, Protocol
 
 import numpy as np
 import torch
@@ -19,6 +19,7 @@ from scipy.stats import kendalltau
 
 from . import datasets
 from .envs import make_env
+from .params import Count, Fraction, NonNegative, Positive, Range, Steps
 from .protocol import BadSpec, Events, Job
 from .losses import l2_penalty
 from .raters import PAPER_BINS, RatedSet, add_label_noise, balanced_sample, classify, edge_members, equal_width_edges
@@ -43,13 +44,13 @@ class RaterParams:
 
     bins: Literal["paper", "equal"] = "paper"
     """`paper`: the paper's return edges for the env; `equal`: `n_classes` equal-width classes."""
-    n_classes: int = 4
+    n_classes: Annotated[int, Range(min=2)] = 4
     """Classes when `bins: equal`."""
     span: Literal["paper", "data"] = "paper"
     """Range the equal-width classes cover: `paper` (the paper's outer edges) or `data` (the dataset's returns)."""
-    trajectories: int = 1000
+    trajectories: Count = 1000
     """Rated trajectories, spread evenly over the classes (oversampled where short)."""
-    noise: float = 0.0
+    noise: Fraction = 0.0
     """Fraction of labels moved to a neighbouring class."""
     noise_kind: Literal["reassign", "swap"] = "reassign"
     """How `noise` moves labels: `reassign` each chosen label to class ±1
@@ -57,7 +58,7 @@ class RaterParams:
     edges: Literal["half_open", "inclusive"] = "half_open"
     """`half_open`: b[k] ≤ G < b[k+1] (the paper); `inclusive`: b[k] ≤ G ≤
     b[k+1], a return on a shared edge in both classes (the reference code)."""
-    imbalance: float = 0.0
+    imbalance: Fraction = 0.0
     """If > 0, the fraction of rated trajectories in the lowest class."""
 
 
@@ -68,21 +69,21 @@ class RewardParams:
     model: Literal["medium", "large", "bpref"] = "large"
     """`medium` (1 hidden layer of 10) or `large` (1 of 100)."""
     tanh_output: bool = False
-    members: int = 1
+    members: Count = 1
     """Ensemble size; each member draws its own batches, r̂ is their mean."""
-    updates: int = 1000
+    updates: Steps = 1000
     """Gradient updates of the reward model."""
-    batch: int = 64
+    batch: Count = 64
     """B: stacks per update (R4); RbRL rates B·K trajectories per update, the same data."""
-    learning_rate: float = 3e-4
+    learning_rate: Positive = 3e-4
     discounted: bool = True
     """Rank discounted predicted returns (the paper); the reference code sums undiscounted."""
-    gamma: float = 0.99
-    l2: float = 0.0
+    gamma: Fraction = 0.99
+    l2: NonNegative = 0.0
     """β of the L2 term."""
     l2_form: Literal["returns", "params"] = "returns"
     """`returns`: β·mean(Ĝ²) (the paper); `params`: β·Σ‖θ‖ (the reference code)."""
-    ood: float = 0.0
+    ood: NonNegative = 0.0
     """Weight w of the out-of-distribution term w·(mean r̂ on uniform random
     (s, a) − mean r̂ on the batch's steps): it lowers r̂ where the data is
     not, so a policy gains nothing by leaving it. The random points fill the
@@ -91,7 +92,7 @@ class RewardParams:
     with w = 0.1; MuJoCo observations are unbounded). The term is linear in
     r̂, so without `tanh_output` nothing stops r̂ off the data from falling
     without bound (on Reacher it did, and ranking got worse)."""
-    ood_samples: int = 1024
+    ood_samples: Count = 1024
     """Random (s, a) per update for the OOD term."""
     normalize: bool = True
     """SAC sees r̂ divided by its standard deviation over the dataset's steps.

@@ -30,6 +30,7 @@ import torch
 
 from .envs import make_env
 from .offline import tac
+from .params import Count, Steps
 from .protocol import BadSpec, Events, Job
 from .reward_models import SIZES, Ensemble, Scaled, make_reward_model
 from .checkpoint import run_sac
@@ -46,15 +47,15 @@ class ScheduleParams:
     kind: Literal["uniform", "dynamic"] = "uniform"
     """`uniform`: every `interval` steps (the baselines); `dynamic`: after
     the waits in `intervals` (R4), frequent at first and then sparser."""
-    first: int = 0
+    first: Steps = 0
     """Env step of the first query; 0: right after the seed and
     unsupervised steps (uniform) or after `intervals[0]` steps (dynamic)."""
-    interval: int = 20_000
-    intervals: list[int] = field(default_factory=lambda: [10_000, 10_000, 20_000, 30_000, 30_000, 30_000, 40_000, 40_000, 40_000, 50_000])
+    interval: Count = 20_000
+    intervals: list[Count] = field(default_factory=lambda: [10_000, 10_000, 20_000, 30_000, 30_000, 30_000, 40_000, 40_000, 40_000, 50_000])
     """Dynamic: the wait after the first query is `intervals[1]`, and so on; the last repeats."""
-    per_query: int = 10
+    per_query: Count = 10
     """Feedback per query: rated segments, or compared pairs."""
-    budget: int = 100
+    budget: Steps = 100
     """Total feedback; no queries, reward updates or relabelling after it is spent."""
 
 
@@ -89,9 +90,9 @@ class Schedule:
 class RewardNetParams:
     architecture: Literal["medium", "large", "bpref"] = "large"
     """`large` (the paper's online model: 1 hidden layer of 100), `bpref` (3 × 256), or `medium`."""
-    members: int = 3
+    members: Count = 3
     tanh_output: bool = True
-    hidden: list[int] = field(default_factory=list)
+    hidden: list[Count] = field(default_factory=list)
     """Hidden widths in place of the architecture's (its activation kept),
     e.g. a narrower B-Pref network where CPU time is short."""
 

@@ -10,7 +10,7 @@ method differs from `env_reward` only in the reward it puts in the buffer.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from dataclasses import asdict, dataclass, field
 
@@ -18,6 +18,7 @@ import gymnasium as gym
 import torch
 from stable_baselines3 import SAC
 
+from .params import Count, Fraction, NonNegative, Positive, Range, Steps
 from .protocol import BadSpec
 from .sac_lean import LeanSAC
 
@@ -26,33 +27,33 @@ from .sac_lean import LeanSAC
 class SacParams:
     """SB3 SAC settings; the defaults are SB3's, except where noted."""
 
-    total_steps: int = 100_000
+    total_steps: Count = 100_000
     """Environment steps to train for."""
-    learning_starts: int = 1_000
+    learning_starts: Steps = 1_000
     """Steps of random actions before the first gradient update (SB3: 100)."""
-    batch_size: int = 256
+    batch_size: Count = 256
     """Transitions per gradient update."""
-    buffer_size: int = 1_000_000
+    buffer_size: Count = 1_000_000
     """Replay buffer capacity, in transitions."""
-    learning_rate: float = 3e-4
+    learning_rate: Positive = 3e-4
     """Adam learning rate of actor, critics and temperature."""
-    gamma: float = 0.99
+    gamma: Fraction = 0.99
     """Discount factor."""
-    tau: float = 0.005
+    tau: Fraction = 0.005
     """Polyak averaging rate of the target critics."""
-    train_freq: int = 1
+    train_freq: Count = 1
     """Environment steps between updates."""
-    gradient_steps: int = 1
-    """Gradient updates per update round."""
-    net_arch: list[int] = field(default_factory=lambda: [256, 256])
+    gradient_steps: Annotated[int, Range(min=-1)] = 1
+    """Gradient updates per update round; -1: as many as the round's steps (SB3)."""
+    net_arch: list[Count] = field(default_factory=lambda: [256, 256])
     """Hidden layer widths of actor and critics."""
-    total_episodes: int = 0
+    total_episodes: Steps = 0
     """If > 0, stop after this many episodes (the paper counts SAC episodes); `total_steps` still caps the run."""
-    init_temperature: float = 0.0
+    init_temperature: NonNegative = 0.0
     """Initial entropy coefficient α, learned from there; 0 keeps SB3's 1.0 (PEBBLE: 0.1)."""
-    alpha_learning_rate: float = 0.0
+    alpha_learning_rate: NonNegative = 0.0
     """Adam learning rate of α; 0 uses `learning_rate` (SB3; PEBBLE: 1e-4)."""
-    target_update_interval: int = 1
+    target_update_interval: Count = 1
     """Gradient updates between Polyak updates of the target critics (PEBBLE:
     2, the paper's "Critic target update freq", r4-paper.tex:1463; B-Pref
     `agent/sac.py:273` tests the env step, one update per step)."""
@@ -82,7 +83,7 @@ class SacParams:
     1e-5, relative, of `torch`'s after 30 updates). Why: MKL runs its AVX2
     path on AMD CPUs, oneDNN its AVX-512 one — about twice the multiply
     rate on the Zen 5 EPYC (docs/benchmarks.md, SAC backends)."""
-    checkpoint_seconds: float = 600.0
+    checkpoint_seconds: NonNegative = 600.0
     """Wall seconds between checkpoints (0: only when asked to stop); see `checkpoint.py`."""
 
     def gradient_updates(self) -> int:

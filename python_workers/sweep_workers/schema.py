@@ -18,6 +18,8 @@ import typing
 from pathlib import Path
 from typing import Any
 
+from . import params
+
 # (stage, method) -> "module:Class", the class `run` parses `job.params`
 # into; `collect` runs no method. Checked against each module's `run` by
 # `tests/test_schema.py`.
@@ -45,6 +47,11 @@ def describe_type(hint: Any, default: Any = None) -> dict[str, Any]:
     A nested dataclass is described with `default`'s values: a method may
     default a nested field differently from the nested class (SURF's
     `train.epochs`)."""
+    hint, bounds = params.unwrap(hint)
+    if bounds is not None:
+        entry = describe_type(hint, default)
+        entry.update({"min": bounds.min, "max": bounds.max, "min_open": bounds.min_open})
+        return {k: v for k, v in entry.items() if v is not None and v is not False}
     if dataclasses.is_dataclass(hint):
         return {"type": "object", "fields": describe_fields(hint, default)}
     origin = typing.get_origin(hint)
@@ -63,7 +70,7 @@ def describe_type(hint: Any, default: Any = None) -> dict[str, Any]:
 
 
 def describe_fields(cls: type, defaults: Any = None) -> dict[str, Any]:
-    hints = typing.get_type_hints(cls, include_extras=False)
+    hints = typing.get_type_hints(cls, include_extras=True)
     defaults = cls() if defaults is None else defaults
     out = {}
     for f in dataclasses.fields(cls):

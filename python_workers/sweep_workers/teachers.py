@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .params import Fraction, NonNegative
+
 
 def classify_half_open(values: np.ndarray, edges: list[float]) -> np.ndarray:
     """Class i holds values in [edges[i], edges[i+1]) (the online reference's
@@ -109,13 +111,13 @@ class PreferenceTeacherParams:
 
     beta: float = -1.0
     """≤ 0: rational (the better sum wins); > 0: Bernoulli(σ(β·(R2 − R1))) for "second better"."""
-    gamma: float = 1.0
+    gamma: Fraction = 1.0
     """Myopia: step t of H counts γ^(H−1−t), so recent steps weigh more."""
-    eps_mistake: float = 0.0
+    eps_mistake: Fraction = 0.0
     """Probability of flipping a label."""
-    eps_skip: float = 0.0
+    eps_skip: NonNegative = 0.0
     """Skip pairs whose better return is below eps_skip × the typical segment return."""
-    eps_equal: float = 0.0
+    eps_equal: NonNegative = 0.0
     """Call pairs closer than eps_equal × the typical segment return equally good (label ½)."""
     thresholds: Literal["once", "twice"] = "once"
     """`once`: the skip and equal thresholds are ε × the typical segment

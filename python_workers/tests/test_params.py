@@ -74,3 +74,25 @@ def test_a_literal_field_takes_only_its_choices():
     assert parse(P, {"kind": "dynamic"}).kind == "dynamic"
     with pytest.raises(BadSpec, match=r"params.kind: 'dynamc'; use uniform, dynamic"):
         parse(P, {"kind": "dynamc"})
+
+
+@pytest.mark.parametrize(
+    "params, message",
+    [
+        ({"batch_size": 0}, "params.batch_size: 0; must be at least 1"),
+        ({"learning_rate": 0}, r"params.learning_rate: 0.0; must be > 0"),
+        ({"gamma": 1.5}, "params.gamma: 1.5; must be between 0 and 1"),
+        ({"gradient_steps": -2}, "params.gradient_steps: -2; must be at least -1"),
+        ({"net_arch": [64, 0]}, r"params.net_arch\[1\]: 0; must be at least 1"),
+    ],
+)
+def test_a_number_outside_its_range_is_a_bad_spec(params, message):
+    with pytest.raises(BadSpec, match=message):
+        parse(SacParams, params)
+
+
+def test_the_ends_of_a_range_are_in_it():
+    # SB3's gradient_steps -1 (a round's steps), a discount of 0 and of 1,
+    # no warm-up and a linear network are all settings SB3 takes.
+    p = parse(SacParams, {"gradient_steps": -1, "gamma": 1, "tau": 0, "learning_starts": 0, "net_arch": []})
+    assert (p.gradient_steps, p.gamma, p.tau, p.learning_starts, p.net_arch) == (-1, 1.0, 0.0, 0, [])

@@ -30,8 +30,10 @@ def test_every_job_kind_has_the_class_its_run_parses():
 
 
 def test_types_nesting_literals_and_method_defaults_are_described():
-    from typing import Literal
+    from typing import Annotated, Literal
     from dataclasses import dataclass, field
+
+    from sweep_workers.params import Count, Fraction, Positive, Range
 
     @dataclass
     class Inner:
@@ -40,14 +42,18 @@ def test_types_nesting_literals_and_method_defaults_are_described():
 
     @dataclass
     class Outer:
-        steps: int = 5
-        arch: list[int] = field(default_factory=lambda: [4, 4])
+        steps: Count = 5
+        arch: list[Annotated[int, Range(min=1)]] = field(default_factory=lambda: [4, 4])
+        lr: Positive = 0.1
+        share: Fraction = 0.5
         inner: Inner = field(default_factory=lambda: Inner(epochs=3.0))
         on: bool = True
 
     assert schema.describe_fields(Outer) == {
-        "steps": {"type": "int", "default": 5},
-        "arch": {"type": "list", "items": {"type": "int"}, "default": [4, 4]},
+        "steps": {"type": "int", "min": 1, "default": 5},
+        "arch": {"type": "list", "items": {"type": "int", "min": 1}, "default": [4, 4]},
+        "lr": {"type": "float", "min": 0, "min_open": True, "default": 0.1},
+        "share": {"type": "float", "min": 0, "max": 1, "default": 0.5},
         "inner": {
             "type": "object",
             "fields": {

@@ -3,8 +3,9 @@
 //!
 //! The workers export the dataclass each (stage, method) parses its params
 //! into (`python_workers/sweep_workers/schema.py` → `catalog.json`'s
-//! `params`). A key the worker does not know, a value of the wrong type or
-//! outside a field's choices is an error here, at the position of the key
+//! `params`). A key the worker does not know, a value of the wrong type,
+//! outside a field's choices or outside its range (`Range` in the workers'
+//! `params.py`) is an error here, at the position of the key
 //! in the experiment file (or the `--set` that introduced it), instead of
 //! a worker's exit 2 hours into a sweep. The rules are the workers'
 //! `params.parse`: integers are not floats' superset in reverse (an int
@@ -33,6 +34,40 @@ pub struct Field {
     pub choices: Option<Vec<Json>>,
     /// The worker's default (absent for nested mappings).
     pub default: Option<Json>,
+    /// The smallest number allowed (`Range` in `params.py`); with
+    /// `min_open`, numbers above it only.
+    pub min: Option<f64>,
+    #[serde(default)]
+    pub min_open: bool,
+    /// The largest number allowed.
+    pub max: Option<f64>,
+}
+
+impl Field {
+    /// Whether a number is in the field's range, and the range in words
+    /// (as `Range.words` in `params.py` says it, so the plan and a worker
+    /// run by hand word one error alike).
+    fn admits(&self, x: f64) -> Result<(), String> {
+        let above = self
+            .min
+            .is_none_or(|m| if self.min_open { x > m } else { x >= m });
+        if above && self.max.is_none_or(|m| x <= m) {
+            return Ok(());
+        }
+        let low = self.min.map(|m| match self.min_open {
+            true => format!("> {m}"),
+            false => format!("at least {m}"),
+        });
+        Err(match (low, self.max) {
+            (Some(_), Some(hi)) if !self.min_open => {
+                format!("between {} and {hi}", self.min.unwrap_or_default())
+            }
+            (Some(low), Some(hi)) => format!("{low} and at most {hi}"),
+            (Some(low), None) => low,
+            (None, Some(hi)) => format!("at most {hi}"),
+            (None, None) => unreachable!("no bound refuses nothing"),
+        })
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -156,6 +191,16 @@ fn check_value(value: &Json, field: &Field, path: &mut Vec<String>, out: &mut Ve
             _ => out.push(wrong("a mapping")),
         },
         _ => {}
+    }
+    if matches!(field.kind, Kind::Int | Kind::Float)
+        && let Some(x) = value.as_f64()
+        && let Err(range) = field.admits(x)
+    {
+        out.push(Problem {
+            path: path.clone(),
+            message: format!("{value} is out of range: must be {range}"),
+            hint: None,
+        });
     }
     if let Some(choices) = &field.choices {
         let fits = choices.iter().any(|c| c == value)

@@ -43,7 +43,7 @@ import numpy as np
 from .. import online
 from ..feedback import ask_preferences, check_pair_selection
 from ..learners import PreferenceLearner, TrainParams
-from ..params import parse
+from ..params import Count, Fraction, Steps, parse
 from ..protocol import Events, Job
 from ..protocol_choices import ProtocolName, resolve
 from ..sac import SacParams
@@ -57,28 +57,28 @@ class PebbleParams:
     the defaults are B-Pref's DMC scripts'."""
 
     sac: SacParams = field(default_factory=SacParams)
-    unsupervised_steps: int = 9000
+    unsupervised_steps: Steps = 9000
     """State-entropy pre-training steps after the seed steps (B-Pref scripts `num_unsup_steps`)."""
-    entropy_k: int = 5
+    entropy_k: Count = 5
     """k of the state entropy (B-Pref `topK` 5)."""
     reset_critic: bool = True
     """A fresh critic after the first reward update (B-Pref `agent.reset_critic()`)."""
-    reset_updates: int = 100
+    reset_updates: Steps = 100
     """SAC updates right after the reset (B-Pref `reset_update` 100)."""
-    segment: int = 50
+    segment: Count = 50
     """Steps per segment (B-Pref `segment` 50)."""
-    pool: int = 100
+    pool: Count = 100
     """Recent episodes queries come from (B-Pref `max_size` 100)."""
     schedule: online.ScheduleParams = field(default_factory=online.ScheduleParams)
     """Uniform: a query every 20,000 steps (B-Pref walker `num_interact`), 10 pairs each, 100 in all (the SURF README's PEBBLE run)."""
     reward_net: online.RewardNetParams = field(default_factory=lambda: online.RewardNetParams("bpref", 3, True))
     """Three 3 × 256 LeakyReLU members with a tanh head (B-Pref `gen_net`, `ensemble_size` 3)."""
-    hybrid_fraction: float = 0.0
+    hybrid_fraction: Fraction = 0.0
     """QPA's hybrid replay; PEBBLE samples uniformly."""
-    hybrid_episodes: int = 10
+    hybrid_episodes: Count = 10
     normalize_reward: bool = False
     """B-Pref rewards SAC with the raw r̂."""
-    tac_episodes: int = 200
+    tac_episodes: Steps = 200
     protocol: ProtocolName = ""
     """`paper`, `reference` or "": where the paper's text and the reference
     code differ, which every choice not set on its own follows
@@ -87,7 +87,7 @@ class PebbleParams:
     """Up to 50 passes over the labels, stopping once a pass is above 97% accurate (B-Pref `learn_reward`)."""
     selection: Literal["uniform", "disagreement", "entropy"] = "disagreement"
     """`disagreement`, `entropy` or `uniform` (B-Pref `feed_type` 1, 2, 0)."""
-    candidates: int = 10
+    candidates: Count = 10
     """Random pairs scored per pair asked (B-Pref's `large_batch`)."""
     teacher: PreferenceTeacherParams = field(default_factory=PreferenceTeacherParams)
 

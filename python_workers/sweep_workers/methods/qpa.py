@@ -35,7 +35,7 @@ import numpy as np
 from .. import online
 from ..feedback import ask_preferences, check_pair_selection
 from ..learners import Crops, PreferenceLearner, TrainParams
-from ..params import parse
+from ..params import Count, Fraction, Steps, parse
 from ..protocol import Events, Job
 from ..protocol_choices import ProtocolName, resolve
 from ..sac import SacParams
@@ -48,30 +48,30 @@ class QpaParams:
     """Every QPA setting (what each shared field does: `online.LoopParams`)."""
 
     sac: SacParams = field(default_factory=SacParams)
-    unsupervised_steps: int = 9000
+    unsupervised_steps: Steps = 9000
     """State-entropy pre-training steps after the seed steps (QPA
     `config/train_QPA.yaml` num_unsup_steps: 9000, as PEBBLE)."""
-    entropy_k: int = 5
+    entropy_k: Count = 5
     """k of the state entropy (QPA `topK` 5)."""
     reset_critic: bool = True
     """A fresh critic after the first reward update (QPA `train_QPA.py:218-224`)."""
-    reset_updates: int = 100
+    reset_updates: Steps = 100
     """SAC updates right after the reset (QPA `reset_update` 100)."""
-    segment: int = 50
+    segment: Count = 50
     """Steps per segment (QPA `segment` 50)."""
-    pool: int = 100
+    pool: Count = 100
     """Recent episodes kept; queries use only the newest `recent_episodes` of them."""
     schedule: online.ScheduleParams = field(default_factory=online.ScheduleParams)
     """Uniform: a query every 20,000 steps, 10 pairs each, 100 in all (`run_QPA.sh` walker_walk)."""
     reward_net: online.RewardNetParams = field(default_factory=lambda: online.RewardNetParams("bpref", 1, True))
     """One 3 × 256 LeakyReLU network with a tanh head (QPA `ensemble_size=1`)."""
-    hybrid_fraction: float = 0.5
+    hybrid_fraction: Fraction = 0.5
     """Share of each SAC batch from the newest transitions (QPA `her_ratio` 0.5)."""
-    hybrid_episodes: int = 10
+    hybrid_episodes: Count = 10
     """Episodes the newest transitions span (QPA `max_reward_buffer_size` 10)."""
     normalize_reward: bool = False
     """QPA rewards SAC with the raw r̂."""
-    tac_episodes: int = 200
+    tac_episodes: Steps = 200
     protocol: ProtocolName = ""
     """`paper`, `reference` or "": where the paper's text and the reference
     code differ, which every choice not set on its own follows
@@ -83,10 +83,10 @@ class QpaParams:
     stopping once the update's accuracy so far is ≥ 0.98 (`reward_model.py:761`)."""
     selection: Literal["uniform", "disagreement", "entropy"] = "uniform"
     """Uniform over the newest episodes (QPA `uniform_sampling`)."""
-    candidates: int = 10
+    candidates: Count = 10
     """Random pairs scored per pair asked, where `selection` scores them."""
     teacher: PreferenceTeacherParams = field(default_factory=PreferenceTeacherParams)
-    recent_episodes: int = 10
+    recent_episodes: Count = 10
     """Queries come from this many newest episodes (QPA's `max_reward_buffer_size`)."""
     crop_min: int = 35
     crop_max: int = 45

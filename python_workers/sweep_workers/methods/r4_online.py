@@ -41,7 +41,7 @@ from .. import online
 from ..feedback import SegmentSelection, ask_ratings
 from ..learners import RatedSegments, TrainParams
 from ..losses import rmse_loss
-from ..params import parse
+from ..params import Count, Fraction, Steps, parse
 from ..protocol import Events, Job
 from ..protocol_choices import ProtocolName, resolve
 from ..raters import stack_columns
@@ -55,29 +55,29 @@ class R4OnlineParams:
     """Every online R4 setting (what each shared field does: `online.LoopParams`)."""
 
     sac: SacParams = field(default_factory=SacParams)
-    unsupervised_steps: int = 0
+    unsupervised_steps: Steps = 0
     """No pre-training (the R4 code's `--unsupervised_steps 0`)."""
-    entropy_k: int = 5
+    entropy_k: Count = 5
     reset_critic: bool = False
     """No critic reset (the R4 code keeps its SAC)."""
-    reset_updates: int = 100
-    segment: int = 50
+    reset_updates: Steps = 100
+    segment: Count = 50
     """Steps per rated segment (the R4 code's `subtrajectory_length` 50)."""
-    pool: int = 50
+    pool: Count = 50
     """The 50 most recent episodes (r4-paper.tex:233; `deque(maxlen=50)`)."""
     schedule: online.ScheduleParams = field(default_factory=lambda: online.ScheduleParams(kind="dynamic"))
     """Dynamic: queries after waits of 10k, 10k, 20k, 30k, … steps, 10 ratings each, 100 in all (`online_envs.json`)."""
     reward_net: online.RewardNetParams = field(default_factory=online.RewardNetParams)
     """Three Large (1 × 100) members with a tanh head (the R4 code's `ensamble_number=3`, `large`)."""
-    hybrid_fraction: float = 0.0
-    hybrid_episodes: int = 10
+    hybrid_fraction: Fraction = 0.0
+    hybrid_episodes: Count = 10
     normalize_reward: bool = False
     """A loss that fixes r̂ only up to scale (rMSE: about one unit of
     segment return per class) can leave its per-step spread small against
     SAC's entropy bonus in a short run; `true` divides SAC's reward by its
     standard deviation over the buffer after each update, which changes no
     ranking, preference or optimal policy. The R4 code uses the raw r̂."""
-    tac_episodes: int = 200
+    tac_episodes: Steps = 200
     protocol: ProtocolName = ""
     """`paper`, `reference` or "": where the paper's text and the reference
     code differ, which every choice not set on its own follows
@@ -87,7 +87,7 @@ class R4OnlineParams:
     )
     """`batch`: stacks per step (the paper's B = 64; the R4 code uses 10);
     β = 0.01 (`reward_l2_lambda`, walker); a new Adam per update."""
-    max_updates: int = 1000
+    max_updates: Count = 1000
     """Gradient steps of an update once the whole budget is held (the paper's
     "Reward Updates"); fewer before, in proportion to the feedback held."""
     strength: float = 1.0

@@ -50,7 +50,7 @@ from .. import online
 from ..feedback import SegmentSelection, ask_ratings
 from ..learners import RatedSegments, TrainParams
 from ..losses import rbrl_scores
-from ..params import parse
+from ..params import Count, Fraction, Steps, parse
 from ..protocol import Events, Job
 from ..protocol_choices import ProtocolName, resolve
 from ..sac import SacParams
@@ -63,24 +63,24 @@ class RbRLOnlineParams:
     """Every online RbRL setting (what each shared field does: `online.LoopParams`)."""
 
     sac: SacParams = field(default_factory=SacParams)
-    unsupervised_steps: int = 9000
+    unsupervised_steps: Steps = 9000
     """State-entropy pre-training after the seed steps (PEBBLE's 9000; RbRL's
     code 32,000 on 32 envs, i.e. 31000 here for its 32-episode pool)."""
-    entropy_k: int = 5
+    entropy_k: Count = 5
     reset_critic: bool = True
     """A fresh critic after the first reward update (PEBBLE; RbRL's `reset_value()`)."""
-    reset_updates: int = 100
-    segment: int = 50
-    pool: int = 100
+    reset_updates: Steps = 100
+    segment: Count = 50
+    pool: Count = 100
     """Recent episodes kept for queries (RbRL `reward_model.py:41`, max_size 100)."""
     schedule: online.ScheduleParams = field(default_factory=online.ScheduleParams)
     """Uniform, as the paper runs every baseline (r4-paper.tex:401)."""
     reward_net: online.RewardNetParams = field(default_factory=lambda: online.RewardNetParams("bpref", 3, True))
     """RbRL's 3 × 256 ensemble of three with a tanh head (`reward_model.py:40,122-123`)."""
-    hybrid_fraction: float = 0.0
-    hybrid_episodes: int = 10
+    hybrid_fraction: Fraction = 0.0
+    hybrid_episodes: Count = 10
     normalize_reward: bool = False
-    tac_episodes: int = 200
+    tac_episodes: Steps = 200
     protocol: ProtocolName = ""
     """`paper`, `reference` or "": where the paper's text and the reference
     code differ, which every choice not set on its own follows

@@ -37,7 +37,7 @@ from .. import online
 from ..feedback import ask_preferences, check_pair_selection
 from ..learners import Crops, PreferenceLearner, TrainParams
 from ..losses import bradley_terry_loss
-from ..params import parse
+from ..params import Count, Fraction, Steps, parse
 from ..protocol import Events, Job
 from ..protocol_choices import ProtocolName, resolve
 from ..sac import SacParams
@@ -50,23 +50,23 @@ class SurfParams:
     """Every SURF setting (what each shared field does: `online.LoopParams`)."""
 
     sac: SacParams = field(default_factory=SacParams)
-    unsupervised_steps: int = 9000
+    unsupervised_steps: Steps = 9000
     """State-entropy pre-training steps after the seed steps (SURF README `num_unsup_steps`, as PEBBLE)."""
-    entropy_k: int = 5
+    entropy_k: Count = 5
     reset_critic: bool = True
     """A fresh critic after the first reward update (PEBBLE's, which SURF keeps)."""
-    reset_updates: int = 100
-    segment: int = 50
+    reset_updates: Steps = 100
+    segment: Count = 50
     """Steps the teacher judges (SURF `segment` 50)."""
-    pool: int = 100
+    pool: Count = 100
     schedule: online.ScheduleParams = field(default_factory=online.ScheduleParams)
     """Uniform: a query every 20,000 steps, 10 pairs each, 100 in all (SURF README walker)."""
     reward_net: online.RewardNetParams = field(default_factory=lambda: online.RewardNetParams("bpref", 3, True))
     """B-Pref's three 3 × 256 members with a tanh head, as SURF."""
-    hybrid_fraction: float = 0.0
-    hybrid_episodes: int = 10
+    hybrid_fraction: Fraction = 0.0
+    hybrid_episodes: Count = 10
     normalize_reward: bool = False
-    tac_episodes: int = 200
+    tac_episodes: Steps = 200
     protocol: ProtocolName = ""
     """`paper`, `reference` or "": where the paper's text and the reference
     code differ, which every choice not set on its own follows
@@ -75,7 +75,7 @@ class SurfParams:
     """SURF trains ceil(1000·N/128) steps, with no early stop (`train_PEBBLE_semi_dataaug.py:162-170`)."""
     selection: Literal["uniform", "disagreement", "entropy"] = "disagreement"
     """`disagreement`, `entropy` or `uniform` (README walker `feed_type` 1)."""
-    candidates: int = 10
+    candidates: Count = 10
     """Random pairs scored per pair asked (B-Pref's `large_batch`)."""
     teacher: PreferenceTeacherParams = field(default_factory=PreferenceTeacherParams)
     threshold: float = 0.99

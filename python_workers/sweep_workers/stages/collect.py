@@ -14,7 +14,7 @@ import numpy as np
 from .. import datasets
 from ..checkpoint import run_sac
 from ..envs import make_env
-from ..params import parse
+from ..params import Fraction, parse
 from ..protocol_choices import ProtocolName, resolve
 from ..protocol import Events, Job
 from ..sac import SacParams, describe
@@ -29,7 +29,7 @@ class CollectParams:
     dataset's discount."""
 
     sac: SacParams = field(default_factory=SacParams)
-    gamma_returns: float = 0.99
+    gamma_returns: Fraction = 0.99
     """Discount of the recorded discounted returns."""
     protocol: ProtocolName = ""
     """`paper`, `reference` or "": where the paper's text and the reference
