@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from .learners import PreferenceLearner
+from .params import Count, Fraction
 from .segments import Episode, Windows, gather, select_segments
 from .teachers import PreferenceTeacher, RatingTeacher
 
@@ -72,13 +73,13 @@ class SegmentSelection:
     B-Pref's, asks its first query uniformly, since an untrained ensemble's
     disagreement means nothing yet (RbRL
     `stable_baselines3/common/on_policy_with_reward_algorithm.py:181-182`)."""
-    candidates: int = 10
+    candidates: Count = 10
     """Disagreement: random segments scored per segment asked."""
-    top_fraction: float = 0.3
+    top_fraction: Fraction = 0.3
     """Stratified: the share of the pool's episodes, by predicted return, in the top stratum."""
-    top_share: float = 1 / 3
+    top_share: Fraction = 1 / 3
     """Stratified: the share of the segments drawn from the top stratum."""
-    best_window: float = 0.5
+    best_window: Fraction = 0.5
     """Stratified: probability a segment is its episode's highest-predicted window."""
     stratum: Literal["top", "bottom"] = "top"
     """Stratified: which end of the predicted-return order the `top_fraction`
