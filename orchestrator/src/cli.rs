@@ -3,7 +3,6 @@
 
 use std::path::PathBuf;
 
-use clap::builder::NonEmptyStringValueParser;
 use clap::{Args, Parser, Subcommand};
 
 use crate::progress::ProgressMode;
@@ -70,13 +69,13 @@ pub struct ExecutorArgs {
     #[arg(long, value_enum, default_value = "local")]
     pub executor: ExecutorKind,
     /// Slurm partition.
-    #[arg(long, value_name = "NAME", help_heading = "Slurm", value_parser = NonEmptyStringValueParser::new())]
+    #[arg(long, value_name = "NAME", help_heading = "Slurm")]
     pub partition: Option<String>,
     /// Slurm account.
-    #[arg(long, value_name = "NAME", help_heading = "Slurm", value_parser = NonEmptyStringValueParser::new())]
+    #[arg(long, value_name = "NAME", help_heading = "Slurm")]
     pub account: Option<String>,
     /// Slurm quality of service.
-    #[arg(long, value_name = "NAME", help_heading = "Slurm", value_parser = NonEmptyStringValueParser::new())]
+    #[arg(long, value_name = "NAME", help_heading = "Slurm")]
     pub qos: Option<String>,
     /// At most P tasks of an array at once (`--array=...%P`).
     #[arg(long, value_name = "P", help_heading = "Slurm", value_parser = clap::value_parser!(u32).range(1..))]
@@ -319,7 +318,7 @@ pub struct AuditArgs {
     #[arg(long, value_name = "K", default_value = "0")]
     pub rerun: usize,
     /// Re-run only each run's first N environment steps (with --rerun).
-    #[arg(long, value_name = "N", requires = "rerun", value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub steps: Option<u64>,
 }
 

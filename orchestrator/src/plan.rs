@@ -99,12 +99,7 @@ impl Plan {
                 exp.methods
                     .iter()
                     .map(|m| m.name.as_str())
-                    .filter(|m| {
-                        stage
-                            .methods
-                            .as_ref()
-                            .is_none_or(|only| only.iter().any(|o| o == m))
-                    })
+                    .filter(|m| stage.runs(m))
                     .map(Some)
                     .collect()
             } else {

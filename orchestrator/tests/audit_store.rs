@@ -206,7 +206,11 @@ fn reruns_are_compared_bit_for_bit_and_a_noisy_worker_fails_determinism() {
         "{e}"
     );
     // --steps 0, or without --rerun (where it would do nothing): usage errors.
-    for args in [&["--rerun", "1", "--steps", "0"][..], &["--steps", "20"]] {
+    for args in [
+        &["--rerun", "1", "--steps", "0"][..],
+        &["--steps", "20"],
+        &["--rerun", "0", "--steps", "20"],
+    ] {
         let out = sb.run(&[&["audit", "store"][..], args].concat());
         assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
     }

@@ -91,6 +91,11 @@ fn wrong_types() {
             "hint: `seeds: {count: 5}` runs 5 seeds from 0; `seeds: [5]` runs seed 5",
         ],
     );
+    // A count of 0 would be no seeds: only the list is offered.
+    rejects(
+        "name: t\nseeds: 0\nenvs: [a]\nmethods: [m]\n{worker}\n",
+        &["found an integer\n  hint: `seeds: [0]` runs seed 0"],
+    );
 }
 
 /// Both durations of a file say what one looks like.
@@ -308,8 +313,9 @@ fn slurm_options_that_would_break_the_batch_script_are_refused() {
     let sb = Sandbox::new();
     sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\n{worker}\n");
     for (args, expected) in [
-        (&["--partition", ""][..], "'--partition <NAME>'"),
-        (&["--account="][..], "'--account <NAME>'"),
+        (&["--partition", ""][..], "--partition is empty"),
+        (&["--account="][..], "--account is empty"),
+        (&["--sbatch="][..], "--sbatch is empty"),
         (&["--array-parallelism", "0"][..], "0 is not in 1.."),
         (
             &["--qos", "a\n#SBATCH --mem=1"][..],
@@ -526,6 +532,14 @@ fn a_parameter_out_of_its_range_is_refused_before_anything_runs() {
             "exp.yaml:11:35: key `overrides[0].params.rater.n_classes`: 1 is out of range: must be at least 2",
         ],
     );
+    // A number of the wrong type is one error, not also one of range.
+    let sb = Sandbox::new();
+    sb.experiment(
+        "name: t\nenvs: [reacher]\nmethods: [env_reward]\nparams: {sac: {batch_size: 0.5}}\n",
+    );
+    let err = stderr(&sb.run(&["plan", "exp.yaml"]));
+    assert!(err.contains("expected an integer, found a float"), "{err}");
+    assert!(!err.contains("out of range"), "{err}");
 }
 
 /// A parameter set for every job that only some job kinds take (`rater`:
@@ -540,7 +554,7 @@ fn a_parameter_only_some_jobs_take_names_them() {
     let out = sb.run(&["plan", "exp.yaml", "--set", "params.rater.noise=0.2"]);
     assert_eq!(out.status.code(), Some(2));
     let err = stderr(&out);
-    let hint = "hint: `rater` is a parameter of method `r4`, `rbrl` only; to give it just to them, set it in an override with `when: {method: [r4, rbrl]}`";
+    let hint = "hint: `rater` is a parameter of methods `r4`, `rbrl` only; to give it just to them, set it in an override with `when: {method: [r4, rbrl]}`";
     assert_eq!(err.matches(hint).count(), 2, "{err}");
     assert!(
         err.contains("unknown parameter for stage `collect`"),
@@ -771,6 +785,21 @@ fn a_method_no_stage_runs_is_an_error() {
         "name: t\nseeds: [0]\nenvs: [a]\nmethods:\n  m: {}\n  n-big: {use: n}\nstages:\n  - {name: train, methods: [m]}\n{worker}\n",
         &["exp.yaml:6:3: key `methods.n-big`: method `n-big` runs in no stage"],
     );
+    // A typo in a stage's list is said once, as the typo.
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m, n]\nstages:\n  - {name: train, methods: [m, nn]}\n{worker}\n");
+    let err = stderr(&sb.run(&["plan", "exp.yaml"]));
+    assert!(
+        err.contains("`nn` is not one of the experiment's methods"),
+        "{err}"
+    );
+    assert!(!err.contains("runs in no stage"), "{err}");
+    // No stage over methods (a file that only collects datasets): its
+    // methods run nowhere by design.
+    let sb = Sandbox::new();
+    sb.experiment("name: t\nseeds: [0]\nenvs: [a]\nmethods: [m]\nstages:\n  - {name: collect, over: [env]}\n{worker}\n");
+    let out = sb.run(&["plan", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
 }
 
 #[test]

@@ -559,8 +559,9 @@ fn a_method_with_one_run_is_noted_and_its_test_is_undefined() {
         .unwrap_or_else(|| panic!("{md}"));
     let cells: Vec<&str> = row.split(" | ").collect();
     assert_eq!(cells[7], "—", "{row}");
+    // r4 and env_reward have 3 runs, rbrl the one without a t-interval.
     assert!(
-        md.contains("at n = 1, the fewest runs of a group here"),
+        md.contains("at n = 3, the fewest runs of a group here"),
         "{md}"
     );
 
@@ -570,4 +571,11 @@ fn a_method_with_one_run_is_noted_and_its_test_is_undefined() {
     assert_eq!(summary["envs"][0]["notes"], serde_json::json!([]));
     let md = std::fs::read_to_string(sb.store().join("report/report.md")).unwrap();
     assert!(md.contains("at n = 3, the fewest runs"), "{md}");
+
+    // One run a method: no t-interval anywhere, so no advice to read it.
+    let sb = store_with("exclude:\n  - {seed: [1, 2]}");
+    let (out, _) = report(&sb, &[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let md = std::fs::read_to_string(sb.store().join("report/report.md")).unwrap();
+    assert!(md.contains("(10000 resamples, seeded)"), "{md}");
 }

@@ -13,10 +13,10 @@ import os
 
 # Workers never render, so no renderer is loaded whatever the user's
 # environment says: with `MUJOCO_GL=egl` (often set on clusters for
-# rendering) dm_control and torch in one process segfault once torch loads
-# triton (research/feasibility-on-this-machine.md), `osmesa` fails to
-# import here, and unset, importing dm_control probes for a display and
-# warns on every headless run.
+# rendering) dm_control and torch in one process die of SIGSEGV once torch
+# loads triton (Adam's construction imports it; tests/test_dmc.py),
+# `osmesa` fails to import where OSMesa is missing, and unset, importing
+# dm_control probes for a display and warns on every headless run.
 os.environ["MUJOCO_GL"] = "disable"
 
 import gymnasium as gym  # noqa: E402

@@ -58,8 +58,8 @@ class RaterParams:
     edges: Literal["half_open", "inclusive"] = "half_open"
     """`half_open`: b[k] ≤ G < b[k+1] (the paper); `inclusive`: b[k] ≤ G ≤
     b[k+1], a return on a shared edge in both classes (the reference code)."""
-    imbalance: Fraction = 0.0
-    """If > 0, the fraction of rated trajectories in the lowest class."""
+    imbalance: Annotated[float, Range(min=0, max=1, max_open=True)] = 0.0
+    """If > 0, the fraction of rated trajectories in the lowest class (below 1: the others keep some)."""
 
 
 @dataclass

@@ -22,25 +22,28 @@ T = TypeVar("T")
 @dataclasses.dataclass(frozen=True)
 class Range:
     """The numbers a field takes, written into its type
-    (`Annotated[int, Range(min=1)]`); `min_open` leaves `min` itself out (a
-    learning rate is > 0)."""
+    (`Annotated[int, Range(min=1)]`); `min_open` and `max_open` leave the
+    end itself out (a learning rate is > 0)."""
 
     min: float | None = None
     max: float | None = None
     min_open: bool = False
+    max_open: bool = False
 
     def admits(self, x: float) -> bool:
         above = self.min is None or (x > self.min if self.min_open else x >= self.min)
-        return above and (self.max is None or x <= self.max) and not math.isnan(x)
+        below = self.max is None or (x < self.max if self.max_open else x <= self.max)
+        return above and below and not math.isnan(x)
 
     def words(self) -> str:
-        """As the error says it: "at least 1", "between 0 and 1", "> 0"."""
-        low = "" if self.min is None else f"{'>' if self.min_open else 'at least'} {self.min:g}"
-        if self.max is None:
-            return low
-        if self.min is not None and not self.min_open:
+        """As the error says it: "at least 1", "between 0 and 1", "> 0",
+        "at least 0 and < 1" (`Field::admits` in sweep's config/params.rs
+        says it the same way)."""
+        low = None if self.min is None else f"{'>' if self.min_open else 'at least'} {self.min:g}"
+        high = None if self.max is None else f"{'<' if self.max_open else 'at most'} {self.max:g}"
+        if low and high and not (self.min_open or self.max_open):
             return f"between {self.min:g} and {self.max:g}"
-        return f"{low + ' and ' if low else ''}at most {self.max:g}"
+        return " and ".join(w for w in (low, high) if w)
 
 
 # The ranges most fields share. A field whose special values (SB3's

@@ -50,7 +50,8 @@ def describe_type(hint: Any, default: Any = None) -> dict[str, Any]:
     hint, bounds = params.unwrap(hint)
     if bounds is not None:
         entry = describe_type(hint, default)
-        entry.update({"min": bounds.min, "max": bounds.max, "min_open": bounds.min_open})
+        ends = {"min": bounds.min, "max": bounds.max, "min_open": bounds.min_open, "max_open": bounds.max_open}
+        entry.update(ends)
         return {k: v for k, v in entry.items() if v is not None and v is not False}
     if dataclasses.is_dataclass(hint):
         return {"type": "object", "fields": describe_fields(hint, default)}

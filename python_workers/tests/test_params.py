@@ -96,3 +96,12 @@ def test_the_ends_of_a_range_are_in_it():
     # no warm-up and a linear network are all settings SB3 takes.
     p = parse(SacParams, {"gradient_steps": -1, "gamma": 1, "tau": 0, "learning_starts": 0, "net_arch": []})
     assert (p.gradient_steps, p.gamma, p.tau, p.learning_starts, p.net_arch) == (-1, 1.0, 0.0, 0, [])
+
+
+def test_an_open_end_is_left_out_and_said_so():
+    from sweep_workers.offline import RaterParams
+
+    # raters.balanced_sample needs 0 < imbalance < 1; 0 switches it off.
+    assert parse(RaterParams, {"imbalance": 0}).imbalance == 0.0
+    with pytest.raises(BadSpec, match=r"params.imbalance: 1.0; must be at least 0 and < 1"):
+        parse(RaterParams, {"imbalance": 1})

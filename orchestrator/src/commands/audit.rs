@@ -13,6 +13,12 @@ use crate::store;
 pub fn audit(args: AuditArgs) -> Result<i32, Error> {
     match args.command {
         None => {
+            if args.steps.is_some() && args.rerun == 0 {
+                return Err(Error::Usage(
+                    "--steps bounds the runs --rerun K re-executes: give --rerun 1 or more with it"
+                        .into(),
+                ));
+            }
             let st = existing_store(args.store.as_deref(), None)?;
             let mut checks = store_audit::audit(&st)?;
             let out = args.out.clone().unwrap_or_else(|| st.root.join("audit"));

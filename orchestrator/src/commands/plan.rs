@@ -34,12 +34,11 @@ pub fn plan(args: PlanArgs) -> Result<i32, Error> {
             .filter(|(_, s)| s.needs_run())
             .map(|(j, _)| *j)
             .collect();
-        let root = std::path::absolute(&store.root).unwrap_or_else(|_| store.root.clone());
         let arrays = scripts::arrays(
             &loaded.exp.name,
             &to_run,
             &crate::engine::this_binary()?,
-            &root,
+            &store.root,
             &super::run::slurm_options(&args.executor),
         )
         .map_err(crate::exec::slurm::Error::from)?;

@@ -20,9 +20,7 @@ pub fn run(args: RunArgs) -> Result<i32, Error> {
     let on = match args.executor.executor {
         ExecutorKind::Slurm => {
             let options = slurm_options(&args.executor);
-            let store = &loaded.store.root;
-            let store = std::path::absolute(store).unwrap_or_else(|_| store.clone());
-            scripts::check(&engine::this_binary()?, &store, &options)
+            scripts::check(&engine::this_binary()?, &loaded.store.root, &options)
                 .map_err(crate::exec::slurm::Error::from)?;
             On::Slurm {
                 options,

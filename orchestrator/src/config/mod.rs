@@ -172,6 +172,16 @@ impl Stage {
     pub fn spans(&self, axis: Axis) -> bool {
         self.over.contains(&axis)
     }
+
+    /// Whether the stage has jobs of `method`: it is over methods and its
+    /// `methods:` (if given) lists it.
+    pub fn runs(&self, method: &str) -> bool {
+        self.spans(Axis::Method)
+            && self
+                .methods
+                .as_ref()
+                .is_none_or(|only| only.iter().any(|m| m == method))
+    }
 }
 
 /// Extra params/resources for the jobs that match `when`.
@@ -877,13 +887,15 @@ impl<'s> Reader<'s> {
             }
             Value::Int(n) if *n >= 0 => {
                 // `seeds: 5` reads as five seeds to some and as seed 5 to
-                // others: say both ways to write it.
+                // others: say both ways to write it (a count of 0 is none).
+                let count = format!("`seeds: {{count: {n}}}` runs {n} seeds from 0; ");
                 self.err(
                     node.pos,
                     "seeds",
                     "expected a list of seeds or {count, start}, found an integer",
                     Some(format!(
-                        "`seeds: {{count: {n}}}` runs {n} seeds from 0; `seeds: [{n}]` runs seed {n}"
+                        "{}`seeds: [{n}]` runs seed {n}",
+                        if *n > 0 { count.as_str() } else { "" }
                     )),
                 );
                 return Vec::new();
@@ -1297,15 +1309,18 @@ impl<'s> Reader<'s> {
         }
         // A method no stage runs is a name that never reaches a job: most
         // likely left out of a stage's `methods` by mistake, found only
-        // when its rows are missing from the report.
+        // when its rows are missing from the report. Not said where no
+        // stage is over methods (a file that only collects datasets), nor
+        // beside a stage's unknown name, the likelier typo.
+        let over_methods = exp.stages.iter().any(|s| s.spans(Axis::Method));
+        let unknown_named = exp.stages.iter().any(|s| {
+            s.methods
+                .iter()
+                .flatten()
+                .any(|m| !method_names.contains(&m.as_str()))
+        });
         for (i, method) in exp.methods.iter().enumerate() {
-            let runs = exp.stages.iter().any(|s| {
-                s.spans(Axis::Method)
-                    && s.methods
-                        .as_ref()
-                        .is_none_or(|only| only.contains(&method.name))
-            });
-            if !runs {
+            if over_methods && !unknown_named && !exp.stages.iter().any(|s| s.runs(&method.name)) {
                 let key = match root.get("methods").map(|l| &l.value) {
                     Some(Value::Seq(_)) => format!("methods[{i}]"),
                     _ => format!("methods.{}", method.name),
@@ -1534,8 +1549,6 @@ fn written_at(
     }
 }
 
-/// Where `stages[i].field` is in the file: the field, else the stage, else
-/// the list, else the document.
 /// Where `name` is written in an `envs:`/`methods:` list or mapping (its
 /// list item, or its key), else the list, else the file's start.
 fn entry_pos(root: &Node, list: Option<&Node>, name: &str) -> Pos {
@@ -1555,6 +1568,8 @@ fn entry_pos(root: &Node, list: Option<&Node>, name: &str) -> Pos {
     }
 }
 
+/// Where `stages[i].field` is in the file: the field, else the stage, else
+/// the list, else the document.
 fn stage_pos(root: &Node, i: usize, field: &str) -> Pos {
     let Some(list) = root.get("stages") else {
         return root.pos;

@@ -39,8 +39,10 @@ pub struct Field {
     pub min: Option<f64>,
     #[serde(default)]
     pub min_open: bool,
-    /// The largest number allowed.
+    /// The largest number allowed; with `max_open`, numbers below it only.
     pub max: Option<f64>,
+    #[serde(default)]
+    pub max_open: bool,
 }
 
 impl Field {
@@ -51,21 +53,29 @@ impl Field {
         let above = self
             .min
             .is_none_or(|m| if self.min_open { x > m } else { x >= m });
-        if above && self.max.is_none_or(|m| x <= m) {
+        let below = self
+            .max
+            .is_none_or(|m| if self.max_open { x < m } else { x <= m });
+        if above && below {
             return Ok(());
         }
         let low = self.min.map(|m| match self.min_open {
             true => format!("> {m}"),
             false => format!("at least {m}"),
         });
-        Err(match (low, self.max) {
-            (Some(_), Some(hi)) if !self.min_open => {
-                format!("between {} and {hi}", self.min.unwrap_or_default())
+        let high = self.max.map(|m| match self.max_open {
+            true => format!("< {m}"),
+            false => format!("at most {m}"),
+        });
+        Err(match (self.min, self.max) {
+            (Some(lo), Some(hi)) if !self.min_open && !self.max_open => {
+                format!("between {lo} and {hi}")
             }
-            (Some(low), Some(hi)) => format!("{low} and at most {hi}"),
-            (Some(low), None) => low,
-            (None, Some(hi)) => format!("at most {hi}"),
-            (None, None) => unreachable!("no bound refuses nothing"),
+            _ => [low, high]
+                .into_iter()
+                .flatten()
+                .collect::<Vec<_>>()
+                .join(" and "),
         })
     }
 }
@@ -93,6 +103,10 @@ pub fn kind_of(stage: &str, worker_method: Option<&str>) -> String {
         None => stage.to_string(),
     }
 }
+
+/// The message of a key the worker does not take (one place, as
+/// `check_plan` tells this problem from the others by it).
+const UNKNOWN: &str = "unknown parameter";
 
 /// A problem with one parameter: its dotted path under `params`, what is
 /// wrong, and a hint.
@@ -124,7 +138,7 @@ fn check_map(
         match fields.get(key) {
             None => out.push(Problem {
                 path: path.clone(),
-                message: "unknown parameter".into(),
+                message: UNKNOWN.into(),
                 hint: nested_home(key, fields)
                     .or_else(|| {
                         did_you_mean(key, fields.keys().map(String::as_str))
@@ -192,7 +206,10 @@ fn check_value(value: &Json, field: &Field, path: &mut Vec<String>, out: &mut Ve
         },
         _ => {}
     }
+    // Only a number of the right type is measured against the range: one
+    // error a key.
     if matches!(field.kind, Kind::Int | Kind::Float)
+        && out.last().is_none_or(|p| p.path != *path)
         && let Some(x) = value.as_f64()
         && let Err(range) = field.admits(x)
     {
@@ -275,7 +292,7 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
         .into_iter()
         .map(|((kind, path, message, place), (hint, jobs))| {
             let hint = match path.as_slice() {
-                [key] if message == "unknown parameter" => {
+                [key] if message == UNKNOWN => {
                     taken_elsewhere(key, &kind, all_jobs, schemas).or(hint)
                 }
                 _ => hint,
@@ -323,30 +340,35 @@ fn taken_elsewhere(key: &str, kind: &str, jobs: &[&Job], schemas: &Schemas) -> O
             None => {}
         }
     }
-    let quoted = |names: &[&str]| {
-        names
-            .iter()
-            .map(|n| format!("`{n}`"))
-            .collect::<Vec<_>>()
-            .join(", ")
+    let quoted = |what: &str, names: &[&str]| {
+        let list: Vec<String> = names.iter().map(|n| format!("`{n}`")).collect();
+        let plural = if names.len() > 1 { "s" } else { "" };
+        format!("{what}{plural} {}", list.join(", "))
     };
-    let (who, when) = match (methods.as_slice(), stages.as_slice()) {
+    let when = |axis: &str, names: &[&str]| format!("`when: {{{axis}: [{}]}}`", names.join(", "));
+    // One `when` matches all its axes at once, so jobs of methods and jobs
+    // of a stage without methods need an override each.
+    let (who, how) = match (methods.as_slice(), stages.as_slice()) {
         ([], []) => return None,
         (m, []) => (
-            format!("method {}", quoted(m)),
-            format!("{{method: [{}]}}", m.join(", ")),
+            quoted("method", m),
+            format!("an override with {}", when("method", m)),
         ),
         ([], st) => (
-            format!("stage {}", quoted(st)),
-            format!("{{stage: [{}]}}", st.join(", ")),
+            quoted("stage", st),
+            format!("an override with {}", when("stage", st)),
         ),
         (m, st) => (
-            format!("method {} and stage {}", quoted(m), quoted(st)),
-            format!("{{method: [{}]}}", m.join(", ")),
+            format!("{} and {}", quoted("method", m), quoted("stage", st)),
+            format!(
+                "overrides with {} and {}",
+                when("method", m),
+                when("stage", st)
+            ),
         ),
     };
     Some(format!(
-        "`{key}` is a parameter of {who} only; to give it just to them, set it in an override with `when: {when}`"
+        "`{key}` is a parameter of {who} only; to give it just to them, set it in {how}"
     ))
 }
 

@@ -6,11 +6,14 @@
 //! small tree from `saphyr-parser`'s event stream and convert it to typed
 //! config by hand (see `config::load`). Scalars are resolved with the YAML 1.2
 //! core schema: `null`/`~`, `true`/`false`, integers, floats; quoted scalars
-//! are always strings. Anchors and aliases copy nodes, and the merge key
-//! `<<` of YAML 1.1 is read as PyYAML (what most experiment configs in the
-//! field are written for) reads it: `<<: *base` or `<<: [*a, *b]` gives the
-//! mapping every key of those mappings it does not write itself, an earlier
-//! one's over a later one's.
+//! are always strings, as are `!!str` ones. Anchors and aliases copy nodes,
+//! and the merge key `<<` of YAML 1.1 gives the values PyYAML gives (what
+//! most experiment configs in the field are written for): `<<: *base` or
+//! `<<: [*a, *b]` gives the mapping every key of those mappings it does not
+//! write itself, an earlier one's over a later one's. The merged keys stand
+//! where `<<` is written, in the list's order (PyYAML puts them first, the
+//! list's last mapping's first), since the order of `methods` is the order
+//! of the jobs and the report's rows; one `<<` a mapping, as every key.
 
 use std::fmt;
 
@@ -217,9 +220,13 @@ impl Builder {
                     });
                 }
             }
-            Event::Scalar(text, style, anchor, _tag) => {
+            Event::Scalar(text, style, anchor, tag) => {
                 self.grow(1, pos)?;
+                // `!!str 12` is a string, as a quoted one is; other tags
+                // are not read (the typed config says what it expects).
+                let as_string = tag.as_ref().is_some_and(|t| t.suffix == "str");
                 if style == ScalarStyle::Plain
+                    && !as_string
                     && text == "<<"
                     && let Some(Open::Map(map)) = self.stack.last_mut()
                     && map.pending.is_none()
@@ -233,7 +240,7 @@ impl Builder {
                     map.pending = Some(Pending::Merge);
                     return Ok(false);
                 }
-                let value = if style == ScalarStyle::Plain {
+                let value = if style == ScalarStyle::Plain && !as_string {
                     resolve_plain(&text)
                 } else {
                     Value::Str(text.into_owned())
@@ -483,7 +490,7 @@ mod tests {
     #[test]
     fn a_merge_key_gives_the_keys_not_written_beside_it() {
         // The mapping's own `x` wins though it comes after the merge key
-        // (as PyYAML reads it); `y` comes in where `<<` stands.
+        // (the value PyYAML gives); `y` comes in where `<<` stands.
         let root = parse("base: &b {x: 1, y: 2}\nm:\n  a: 1\n  <<: *b\n  b: 3\n  x: 9\n").unwrap();
         let m = root.get("m").unwrap();
         assert_eq!(keys(m), ["a", "y", "b", "x"]);
@@ -502,9 +509,15 @@ mod tests {
     }
 
     #[test]
-    fn a_quoted_merge_key_is_an_ordinary_key() {
-        let root = parse("a: &a {k: 1}\nm: {'<<': *a}\n").unwrap();
-        assert_eq!(keys(root.get("m").unwrap()), ["<<"]);
+    fn a_quoted_or_tagged_merge_key_is_an_ordinary_key() {
+        for text in [
+            "a: &a {k: 1}\nm: {'<<': *a}\n",
+            "a: &a {k: 1}\nm: {!!str <<: *a}\n",
+        ] {
+            let root = parse(text).unwrap();
+            assert_eq!(keys(root.get("m").unwrap()), ["<<"], "{text}");
+        }
+        assert_eq!(scalar("!!str 12"), Value::Str("12".into()));
     }
 
     #[test]

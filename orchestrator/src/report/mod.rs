@@ -195,8 +195,7 @@ fn methods_text(analysis: &Analysis, opts: &Options) -> String {
         "**Methods.** Each method ran once per seed. Per run, the final return is the mean true return of its last {last} \
          episodes and the AUC is the area under its per-episode true-return curve by the trapezoid rule (axis per \
          environment — {axes}). Groups are summarized by mean ± sample SD (ddof = 1), a 95% t-interval and a 95% \
-         percentile bootstrap interval ({boot} resamples, seeded; at n = {fewest}, the fewest runs of a group here, its \
-         coverage is below nominal, so read the t-interval first), and the interquartile mean. `{base}` is compared with every other method of an environment \
+         percentile bootstrap interval ({boot} resamples, seeded{coverage}), and the interquartile mean. `{base}` is compared with every other method of an environment \
          by {test} t-test (two-sided, α = {alpha}); the {corr} correction runs over the family of those comparisons{oracle}, \
          and its size m is printed beside each adjusted p. Hedges' g (small-sample corrected, normal-approximation \
          interval), the probability that a `{base}` run beats a run of the other method (Mann–Whitney U / n₁n₂), and the \
@@ -213,14 +212,18 @@ fn methods_text(analysis: &Analysis, opts: &Options) -> String {
         last = opts.last,
         axes = axes.join(", "),
         boot = opts.bootstrap_resamples,
-        fewest = analysis
+        // Said of the smallest group that has a t-interval to read instead.
+        coverage = analysis
             .envs
             .iter()
             .flat_map(|e| &e.methods)
             .map(|m| m.runs.len())
-            .filter(|&n| n > 0)
+            .filter(|&n| n >= 2)
             .min()
-            .unwrap_or(0),
+            .map(|n| format!(
+                "; at n = {n}, the fewest runs of a group here, its coverage is below nominal, so read the t-interval first"
+            ))
+            .unwrap_or_default(),
         base = opts.baseline,
         test = analysis::test_name(opts.test),
         alpha = opts.alpha,

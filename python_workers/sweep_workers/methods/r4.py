@@ -15,7 +15,7 @@ import torch
 
 from .. import offline
 from ..losses import rmse_loss
-from ..params import parse
+from ..params import Positive, parse
 from ..protocol_choices import ProtocolName, resolve
 from ..protocol import Events, Job
 from ..raters import RatedSet, stacks
@@ -35,7 +35,7 @@ class R4Params:
     """`paper`, `reference` or "": where the paper's text and the reference
     code differ, which every choice not set on its own follows
     (`protocol_choices.py`; "": each at its own default)."""
-    strength: float = 1.0
+    strength: Positive = 1.0
     """Soft-rank regularization strength ε (paper: 1.0)."""
 
 

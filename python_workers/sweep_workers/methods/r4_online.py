@@ -41,7 +41,7 @@ from .. import online
 from ..feedback import SegmentSelection, ask_ratings
 from ..learners import RatedSegments, TrainParams
 from ..losses import rmse_loss
-from ..params import Count, Fraction, Steps, parse
+from ..params import Count, Fraction, Positive, Steps, parse
 from ..protocol import Events, Job
 from ..protocol_choices import ProtocolName, resolve
 from ..raters import stack_columns
@@ -90,7 +90,7 @@ class R4OnlineParams:
     max_updates: Count = 1000
     """Gradient steps of an update once the whole budget is held (the paper's
     "Reward Updates"); fewer before, in proportion to the feedback held."""
-    strength: float = 1.0
+    strength: Positive = 1.0
     """Soft-rank regularization strength ε."""
     selection: SegmentSelection = field(default_factory=SegmentSelection)
     teacher: RatingTeacherParams = field(default_factory=RatingTeacherParams)

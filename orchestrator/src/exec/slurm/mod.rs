@@ -54,7 +54,7 @@ pub fn prepare(
 ) -> Result<Vec<Prepared>, ScriptError> {
     let by_id: HashMap<&str, &Job> = plan.jobs.iter().map(|j| (j.id.as_str(), j)).collect();
     let jobs: Vec<&Job> = to_run.iter().map(|id| by_id[id.as_str()]).collect();
-    let store = std::path::absolute(&ctx.store.root).unwrap_or_else(|_| ctx.store.root.clone());
+    let store = ctx.store.root.clone();
     let arrays = scripts::arrays(&ctx.experiment, &jobs, sweep_bin, &store, opts)?;
     Ok(arrays
         .into_iter()

@@ -73,6 +73,10 @@ pub enum ScriptError {
     UnsafeName { flag: &'static str, value: String },
     #[error("sbatch argument `{0}` spans lines; give each argument without newlines")]
     UnsafeArg(String),
+    #[error(
+        "--{0} is empty (it would write an empty #SBATCH line); give a value, or leave the option out"
+    )]
+    Empty(&'static str),
 }
 
 /// Whether the batch scripts can carry these paths and options, checked
@@ -85,6 +89,9 @@ pub fn check(sweep: &Path, store: &Path, opts: &SlurmOptions) -> Result<(), Scri
         return Err(ScriptError::ArraySize(opts.max_array_size));
     }
     for (flag, value) in site_names(opts) {
+        if value.is_empty() {
+            return Err(ScriptError::Empty(flag));
+        }
         if safe_name(value) != *value {
             return Err(ScriptError::UnsafeName {
                 flag,
@@ -94,6 +101,9 @@ pub fn check(sweep: &Path, store: &Path, opts: &SlurmOptions) -> Result<(), Scri
     }
     if let Some(arg) = opts.sbatch_args.iter().find(|a| a.contains(['\n', '\r'])) {
         return Err(ScriptError::UnsafeArg(arg.clone()));
+    }
+    if opts.sbatch_args.iter().any(|a| a.trim().is_empty()) {
+        return Err(ScriptError::Empty("sbatch"));
     }
     Ok(())
 }
