@@ -88,10 +88,10 @@ class QpaParams:
     teacher: PreferenceTeacherParams = field(default_factory=PreferenceTeacherParams)
     recent_episodes: Count = 10
     """Queries come from this many newest episodes (QPA's `max_reward_buffer_size`)."""
-    crop_min: int = 35
-    crop_max: int = 45
+    crop_min: Count = 35
+    crop_max: Count = 45
     """Crop lengths (QPA: segment − 15 to segment − 5, `reward_model.py:684`)."""
-    crop_copies: int = 20
+    crop_copies: Count = 20
     """Crops per labelled pair in each batch (QPA `data_aug_ratio` 20, `config/train_QPA.yaml`)."""
 
 

@@ -37,7 +37,7 @@ from .. import online
 from ..feedback import ask_preferences, check_pair_selection
 from ..learners import Crops, PreferenceLearner, TrainParams
 from ..losses import bradley_terry_loss
-from ..params import Count, Fraction, Steps, parse
+from ..params import Count, Fraction, NonNegative, Steps, parse
 from ..protocol import Events, Job
 from ..protocol_choices import ProtocolName, resolve
 from ..sac import SacParams
@@ -78,21 +78,21 @@ class SurfParams:
     candidates: Count = 10
     """Random pairs scored per pair asked (B-Pref's `large_batch`)."""
     teacher: PreferenceTeacherParams = field(default_factory=PreferenceTeacherParams)
-    threshold: float = 0.99
+    threshold: Fraction = 0.99
     """τ: confidence a pseudo-label needs (README walker `threshold_u`)."""
-    unlabelled_weight: float = 1.0
+    unlabelled_weight: NonNegative = 1.0
     """λ_u (`lambda_u`)."""
-    unlabelled_ratio: int = 4
+    unlabelled_ratio: Steps = 4
     """μ: unlabelled pairs per labelled pair in a batch (README walker `mu`)."""
-    unlabelled_per_label: int = 100
+    unlabelled_per_label: Steps = 100
     """Unlabelled pairs drawn per pair asked (SURF's `inv_label_ratio`)."""
-    unlabelled_capacity: int = 500_000
+    unlabelled_capacity: Count = 500_000
     """Newest unlabelled pairs kept (SURF's `capacity` 5e5,
     `reward_model_semi_dataaug.py:22,86-87`; its training script does not
     override it)."""
-    window: int = 5
+    window: Steps = 5
     """Extra steps stored either side of a segment for cropping (`dataaug_window`)."""
-    crop: int = 5
+    crop: Steps = 5
     """Crops are segment ± crop steps long, one length per pair (`reward_model_semi_dataaug.py:436-447`)."""
 
 
