@@ -260,7 +260,6 @@ fn describe(value: &Json) -> &'static str {
 /// `sweep plan --explain` names it (a key two overrides set for two
 /// methods is two places), or the `--set` — with the jobs it affects.
 pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<(), ConfigErrors> {
-    let all_jobs = jobs;
     // (kind, path, message, place) → (hint, the jobs it reaches).
     type Found = BTreeMap<(String, Vec<String>, String, Place), (Option<String>, Vec<String>)>;
     let mut found = Found::new();
@@ -290,11 +289,9 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
     }
     let errors = found
         .into_iter()
-        .map(|((kind, path, message, place), (hint, jobs))| {
+        .map(|((kind, path, message, place), (hint, reached))| {
             let hint = match path.as_slice() {
-                [key] if message == UNKNOWN => {
-                    taken_elsewhere(key, &kind, all_jobs, schemas).or(hint)
-                }
+                [key] if message == UNKNOWN => taken_elsewhere(key, &kind, jobs, schemas).or(hint),
                 _ => hint,
             };
             let (stage, method) = kind.split_once('/').unwrap_or((&kind, ""));
@@ -303,10 +300,10 @@ pub fn check_plan(exp: &Experiment, jobs: &[&Job], schemas: &Schemas) -> Result<
             } else {
                 format!("method `{method}` (stage `{stage}`)")
             };
-            let of = if jobs.len() == 1 {
-                format!("job {}", jobs[0])
+            let of = if reached.len() == 1 {
+                format!("job {}", reached[0])
             } else {
-                format!("{} jobs, e.g. {}", jobs.len(), jobs[0])
+                format!("{} jobs, e.g. {}", reached.len(), reached[0])
             };
             ConfigError {
                 source: place.source,

@@ -177,7 +177,7 @@ struct OpenMap {
 
 enum Pending {
     Key(Key),
-    /// A plain `<<` (a quoted one is an ordinary key).
+    /// A plain, untagged `<<` (a quoted or `!!str` one is an ordinary key).
     Merge,
 }
 

@@ -591,7 +591,21 @@ mod tests {
         std::fs::write(&script, "pwd; echo \"$1\"\n").unwrap();
         std::fs::set_permissions(&script, std::os::unix::fs::PermissionsExt::from_mode(0o755))
             .unwrap();
-        let (mut child, out) = start(&["./job", "arg"], &[], dir.path(), None).unwrap();
+        // Another test's thread may fork while this file is still open for
+        // writing here; its child holds the descriptor until it execs, and
+        // until then exec of the script fails with ETXTBSY (a race of every
+        // multithreaded program that writes and runs a file,
+        // rust-lang/rust#114554). Once that child has exec'd, it runs.
+        let mut tries = 0;
+        let (mut child, out) = loop {
+            match start(&["./job", "arg"], &[], dir.path(), None) {
+                Err(e) if e.kind() == io::ErrorKind::ExecutableFileBusy && tries < 100 => {
+                    tries += 1;
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                started => break started.unwrap(),
+            }
+        };
         let mut text = String::new();
         tokio::net::unix::pipe::Receiver::from_owned_fd(out)
             .unwrap()

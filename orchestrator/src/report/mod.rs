@@ -195,8 +195,8 @@ fn methods_text(analysis: &Analysis, opts: &Options) -> String {
         "**Methods.** Each method ran once per seed. Per run, the final return is the mean true return of its last {last} \
          episodes and the AUC is the area under its per-episode true-return curve by the trapezoid rule (axis per \
          environment — {axes}). Groups are summarized by mean ± sample SD (ddof = 1), a 95% t-interval and a 95% \
-         percentile bootstrap interval ({boot} resamples, seeded{coverage}), and the interquartile mean. `{base}` is compared with every other method of an environment \
-         by {test} t-test (two-sided, α = {alpha}); the {corr} correction runs over the family of those comparisons{oracle}, \
+         percentile bootstrap interval ({boot} resamples, seeded{coverage}), and the interquartile mean. `{base}` is \
+         compared with every other method of an environment by {test} t-test (two-sided, α = {alpha}); the {corr} correction runs over the family of those comparisons{oracle}, \
          and its size m is printed beside each adjusted p. Hedges' g (small-sample corrected, normal-approximation \
          interval), the probability that a `{base}` run beats a run of the other method (Mann–Whitney U / n₁n₂), and the \
          minimum detectable effect at this n, α/m and 80% power (exact noncentral t) go with each test. {tac}",
